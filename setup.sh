@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Sets up PD-GS on a fresh Debian machine: a Vulkan driver when none is present (Mesa's lavapipe),
+# a virtual environment in .venv with the CPU build of torch 2.13.0 and every Python package.
+# Idempotent: a second run only checks. Usage: bash setup.sh
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV=${PDGS_VENV:-.venv}
+PY=${PYTHON:-python3.11}
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+
+have_vulkan_icd() {
+  ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json >/dev/null 2>&1
+}
+if ! have_vulkan_icd; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: no Vulkan driver found, installing Mesa's lavapipe (mesa-vulkan-drivers)" >&2
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+  else
+    echo "setup: no Vulkan driver found; install one (Debian: apt-get install mesa-vulkan-drivers)" >&2
+  fi
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+  "$PY" -m venv "$VENV"
+fi
+PIP="$VENV/bin/python -m pip --disable-pip-version-check -q"
+# torch first and pinned: the CPU build lies on local disk; an unpinned torch pulls a CUDA build.
+$PIP install "torch==2.13.0"
+# mediapipe without its dependencies: a plain install downgrades numpy and overwrites the
+# headless opencv with a GUI one (see docs/install.md).
+$PIP install --no-deps "mediapipe==0.10.21"
+$PIP install ".[train,dev]"
+echo "setup: done; environment in $VENV" >&2
