@@ -126,7 +126,7 @@ def look_at(eye, target, up=(0.0, -1.0, 0.0)) -> np.ndarray:
     eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
     z = target - eye
     z /= np.linalg.norm(z)
-    x = np.cross(z, -up)  # image right
+    x = np.cross(-up, z)  # image right
     if np.linalg.norm(x) < 1e-9:
         raise ValueError("look_at: up is parallel to the view direction")
     x /= np.linalg.norm(x)

@@ -1,0 +1,115 @@
+"""Which splats each 8x8 sub-tile evaluates, in depth order, grouped into work chunks.
+
+Id spaces: `splat` indexes the visible Splats (0..V-1); `pair` indexes (sub-tile, splat)
+intersections sorted by sub-tile then depth; `subtile` is sy * subtiles_x + sx.
+
+A splat enters the sub-tiles of its 16x16 tile rect (the reference rule), minus those where its
+alpha stays below 1/255 on every pixel (the reference skips it there, so the image is unchanged):
+the exact minimum of the quadratic form over the sub-tile's pixel rectangle decides.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+SUB = 8  # sub-tile edge in pixels
+SUB_PIXELS = SUB * SUB
+ALPHA_MIN = 1.0 / 255.0
+
+
+@dataclass
+class Chunk:
+    """B sub-tiles padded to the longest list L among them.
+
+    splat: [B, L] int64 splat id (0 where padded), valid: [B, L] bool,
+    origin: [B, 2] float pixel coordinate of each sub-tile's top-left pixel,
+    pixel: [B, 64] int64 flat pixel index y * W + x; H * W (one spare row) for pixels outside the image.
+    """
+
+    splat: torch.Tensor
+    valid: torch.Tensor
+    origin: torch.Tensor
+    pixel: torch.Tensor
+
+
+def _min_quadratic_over_rect(a, b, c, xlo, xhi, ylo, yhi):
+    """min of a dx^2 + 2 b dx dy + c dy^2 over [xlo, xhi] x [ylo, yhi] (a, c > 0, ac > b^2)."""
+    best = None
+    for x in (xlo, xhi):
+        y = torch.clamp(-b * x / c, ylo, yhi)
+        q = a * x * x + 2 * b * x * y + c * y * y
+        best = q if best is None else torch.minimum(best, q)
+    for y in (ylo, yhi):
+        x = torch.clamp(-b * y / a, xlo, xhi)
+        best = torch.minimum(best, a * x * x + 2 * b * x * y + c * y * y)
+    inside = (xlo <= 0) & (xhi >= 0) & (ylo <= 0) & (yhi >= 0)
+    return torch.where(inside, torch.zeros_like(best), best)
+
+
+def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int):
+    """-> (pair_splat [P] int64, pair_subtile [P] int64), sorted by (subtile, depth, splat id)."""
+    dev = mean2d.device
+    sx_n, sy_n = math.ceil(width / SUB), math.ceil(height / SUB)
+    sx0 = rect[:, 0] * 2
+    sy0 = rect[:, 1] * 2
+    sx1 = torch.clamp(rect[:, 2] * 2, max=sx_n)
+    sy1 = torch.clamp(rect[:, 3] * 2, max=sy_n)
+    wdt = (sx1 - sx0).clamp_min(0)
+    counts = wdt * (sy1 - sy0).clamp_min(0)
+    v = mean2d.shape[0]
+    splat = torch.repeat_interleave(torch.arange(v, device=dev), counts)
+    first = torch.cumsum(counts, 0) - counts
+    local = torch.arange(splat.shape[0], device=dev) - first[splat]
+    w = wdt[splat]
+    sx = sx0[splat] + local % w
+    sy = sy0[splat] + local // w
+    m = mean2d[splat]
+    con = conic[splat]
+    xlo = sx.to(m.dtype) * SUB - m[:, 0]
+    ylo = sy.to(m.dtype) * SUB - m[:, 1]
+    xhi = torch.clamp((sx + 1) * SUB - 1, max=width - 1).to(m.dtype) - m[:, 0]
+    yhi = torch.clamp((sy + 1) * SUB - 1, max=height - 1).to(m.dtype) - m[:, 1]
+    q = _min_quadratic_over_rect(con[:, 0], con[:, 1], con[:, 2], xlo, xhi, ylo, yhi)
+    limit = 2.0 * torch.log(torch.clamp_min(opacity[splat] / ALPHA_MIN, 1e-30))
+    keep = q <= limit + 1e-3
+    splat, subtile = splat[keep], (sy * sx_n + sx)[keep]
+    depth_rank = torch.empty(v, dtype=torch.int64, device=dev)
+    depth_rank[torch.sort(depth, stable=True).indices] = torch.arange(v, device=dev)
+    order = torch.sort(subtile * max(v, 1) + depth_rank[splat]).indices
+    return splat[order], subtile[order]
+
+
+def plan_chunks(pair_splat, pair_subtile, width: int, height: int, budget: int = 1 << 18) -> list[Chunk]:
+    """Group sub-tiles of similar list length into chunks of about `budget` (pair, pixel) elements."""
+    dev = pair_splat.device
+    sx_n, sy_n = math.ceil(width / SUB), math.ceil(height / SUB)
+    n_sub = sx_n * sy_n
+    lengths = torch.bincount(pair_subtile, minlength=n_sub)
+    starts = torch.cumsum(lengths, 0) - lengths
+    order = torch.sort(lengths, descending=True, stable=True).indices
+    lens_sorted = lengths[order].tolist()
+    uv = torch.arange(SUB_PIXELS, device=dev)
+    du, dv = uv % SUB, uv // SUB
+    chunks = []
+    i = 0
+    while i < n_sub and lens_sorted[i] > 0:
+        lmax = lens_sorted[i]
+        b = max(1, budget // (SUB_PIXELS * lmax))
+        sel = order[i:i + b]
+        sel = sel[lengths[sel] > 0]
+        i += b
+        lens = lengths[sel]
+        ar = torch.arange(lmax, device=dev)
+        valid = ar[None, :] < lens[:, None]
+        idx = torch.where(valid, starts[sel, None] + ar[None, :], torch.zeros_like(valid, dtype=torch.int64))
+        splat = torch.where(valid, pair_splat[idx], torch.zeros_like(idx))
+        ox, oy = (sel % sx_n) * SUB, (sel // sx_n) * SUB
+        px, py = ox[:, None] + du[None], oy[:, None] + dv[None]
+        inside = (px < width) & (py < height)
+        pixel = torch.where(inside, py * width + px, torch.full_like(px, width * height))
+        origin = torch.stack([ox, oy], -1)
+        chunks.append(Chunk(splat, valid, origin, pixel))
+    return chunks
