@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from pdgs.camera import Camera, look_at
 from pdgs.gaussians import GaussianCloud, rgb_to_sh_dc
 from pdgs.scenes import random_cloud
@@ -153,7 +152,8 @@ def test_gradients_match_finite_differences(name):
             minus = dict(params, **{name: params[name] - eps * direction})
             numeric = (loss(plus) - loss(minus)) / (2 * eps)
         predicted = (analytic * direction).sum()
-        assert abs(float(predicted - numeric)) <= 1e-5 * max(1.0, abs(float(numeric))), (name, predicted, numeric)
+        tolerance = 1e-5 * max(1.0, abs(float(numeric)))
+        assert abs(float(predicted - numeric)) <= tolerance, (name, predicted, numeric)
 
 
 def test_densification_statistics():
@@ -166,7 +166,8 @@ def test_densification_statistics():
     assert out.radii.shape == (100,) and out.radii[0] == 0 and not out.visible[0]
     assert (out.radii[out.visible] > 0).all()
     g = out.means2d.grad
-    assert g.shape == (100, 2) and (g[0] == 0).all() and (g[out.visible].abs().sum(-1) > 0).float().mean() > 0.5
+    assert g.shape == (100, 2) and (g[0] == 0).all()
+    assert (g[out.visible].abs().sum(-1) > 0).float().mean() > 0.5
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
