@@ -175,3 +175,24 @@ def test_cuda_matches_cpu():
     cloud = random_cloud(500, sh_degree=2, seed=9)
     cam = _camera(w=64, h=48, fx=50, fy=50)
     np.testing.assert_allclose(render_cloud(cloud, cam, device="cuda"), render_cloud(cloud, cam), atol=1e-5)
+
+
+def test_compiled_kernels_match_eager():
+    from pdgs.trainer.render import rasterize
+
+    cloud = random_cloud(150, sh_degree=1, seed=11)
+    cam = _camera(w=40, h=32, fx=40, fy=40)
+    p = {k: v.requires_grad_() for k, v in cloud_tensors(cloud).items()}
+    results = []
+    try:
+        for compiled in (False, True):
+            rasterize.use_compiled_kernels(compiled)
+            out = render(**p, camera=cam)
+            grads = torch.autograd.grad(out.image.square().sum(), list(p.values()))
+            results.append((out.image.detach(), grads))
+    finally:
+        rasterize.use_compiled_kernels(False)
+    (img_a, grads_a), (img_b, grads_b) = results
+    torch.testing.assert_close(img_a, img_b, atol=1e-5, rtol=1e-5)
+    for a, b in zip(grads_a, grads_b, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)

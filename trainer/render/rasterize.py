@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .tiles import SUB, SUB_PIXELS, Chunk
+from .tiles import SUB, SUB_PIXELS
 
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
@@ -65,15 +65,34 @@ def _coefficients_backward(m, con, dk):
     return torch.stack([dmx, dmy], -1), torch.stack([da, db, dc], -1)
 
 
-def _unpack(rows: torch.Tensor, ch: Chunk):
+def _unpack(rows: torch.Tensor, origin: torch.Tensor, valid: torch.Tensor):
     """rows: [B, L, 9] gathered splats -> mean relative to the sub-tile, conic, opacity, colour."""
-    m = rows[..., 0:2] - ch.origin[:, None, :].to(rows.dtype)
-    return m, rows[..., 2:5], rows[..., 5] * ch.valid, rows[..., 6:9]
+    m = rows[..., 0:2] - origin[:, None, :].to(rows.dtype)
+    return m, rows[..., 2:5], rows[..., 5] * valid, rows[..., 6:9]
 
 
-def _chunk_forward(ch: Chunk, rows: torch.Tensor, need_grad: bool):
-    m, con, o, col = _unpack(rows, ch)
-    feats = _monomials(rows.dtype, rows.device)
+def _chunk_backward(rows, origin, valid, feats, g_rgb, g_t, w, r, t_final):
+    """Gradients of one chunk: g_rgb [B, 64, 3], g_t [B, 64] -> d_rows [B, L, 9]."""
+    m, con, o, col = _unpack(rows, origin, valid)
+    gc = torch.matmul(g_rgb, col.transpose(1, 2))  # [B, 64, L]
+    q = w * gc
+    tail = q.sum(-1, keepdim=True) + (g_t * t_final)[..., None]
+    d_power = q - r * (tail - torch.cumsum(q, -1))
+    d_power = torch.where(r >= 0, d_power, torch.zeros((), dtype=q.dtype, device=q.device))
+    d_o = d_power.sum(1) / o.clamp_min(1e-30)  # dalpha/do = alpha / o
+    d_col = torch.matmul(w.transpose(1, 2), g_rgb)  # [B, L, 3]
+    d_coef = torch.matmul(d_power.transpose(1, 2), feats)  # [B, L, 6]
+    d_m, d_con = _coefficients_backward(m, con, d_coef)
+    return torch.cat([d_m, d_con, d_o[..., None], d_col], -1) * valid[..., None]
+
+
+
+
+def _chunk_forward(rows: torch.Tensor, origin: torch.Tensor, valid: torch.Tensor, feats: torch.Tensor,
+                   need_grad: bool):
+    """rows [B, L, 9], origin [B, 2], valid [B, L], feats [64, 6] -> rgb [B, 64, 3], T [B, 64] and,
+    with need_grad, what the backward needs: w [B, 64, L], r [B, 64, L], T."""
+    m, con, o, col = _unpack(rows, origin, valid)
     # The true exponent is <= 0 (the conic is positive definite): clamp rounding, never skip.
     power = torch.clamp_max(torch.matmul(feats, _coefficients(m, con).transpose(1, 2)), 0.0)  # [B,64,L]
     alpha = torch.clamp_max(torch.exp(power) * o[:, None, :], ALPHA_MAX)
@@ -97,6 +116,19 @@ def _chunk_forward(ch: Chunk, rows: torch.Tensor, need_grad: bool):
     return rgb, t_final, (w, r, t_final)
 
 
+_kernels = {"forward": _chunk_forward, "backward": _chunk_backward}
+
+
+def use_compiled_kernels(enabled: bool = True) -> None:
+    """Run the per-chunk math through torch.compile (dynamic shapes): about 2x faster on the CPU
+    after 20-30 s of compilation, so worth it for training, not for a few renders."""
+    if enabled:
+        _kernels["forward"] = torch.compile(_chunk_forward, dynamic=True)
+        _kernels["backward"] = torch.compile(_chunk_backward, dynamic=True)
+    else:
+        _kernels.update(forward=_chunk_forward, backward=_chunk_backward)
+
+
 class RasterizeFunction(torch.autograd.Function):
     """(mean2d [V,2], conic [V,3], opacity [V], color [V,3]) -> (rgb [H*W,3], T [H*W])."""
 
@@ -106,10 +138,11 @@ class RasterizeFunction(torch.autograd.Function):
         rgb = packed.new_zeros((num_pixels + 1, 3))  # the spare last row takes off-image pixels
         trans = packed.new_ones((num_pixels + 1,))
         need_grad = any(ctx.needs_input_grad[:4])
+        feats = _monomials(packed.dtype, packed.device)
         saved = []
         for ch in chunks:
             rows = packed[ch.splat]  # [B, L, 9]
-            c, t, keep = _chunk_forward(ch, rows, need_grad)
+            c, t, keep = _kernels["forward"](rows, ch.origin, ch.valid, feats, need_grad)
             pix = ch.pixel.reshape(-1)
             rgb.index_copy_(0, pix, c.reshape(-1, 3))
             trans.index_copy_(0, pix, t.reshape(-1))
@@ -120,32 +153,14 @@ class RasterizeFunction(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_rgb, grad_trans):
-        feats = None
-        grad = None
-        if grad_rgb is None:
-            grad_rgb = torch.zeros((0, 3))
+        # Autograd materialises unused output gradients as zeros, so both are tensors.
         g_rgb_all = F.pad(grad_rgb, (0, 0, 0, 1))  # zero gradient for the spare row
-        g_t_all = F.pad(grad_trans, (0, 1)) if grad_trans is not None else None
+        g_t_all = F.pad(grad_trans, (0, 1))
+        grad = grad_rgb.new_zeros((ctx.num_splats, _PACK))
+        feats = _monomials(grad.dtype, grad.device)
         for ch, (rows, w, r, t_final) in zip(ctx.chunks, ctx.saved_chunks, strict=True):
-            if grad is None:
-                grad = rows.new_zeros((ctx.num_splats, _PACK))
-                feats = _monomials(rows.dtype, rows.device)
-            m, con, o, col = _unpack(rows, ch)
-            g_rgb = g_rgb_all[ch.pixel]  # [B, 64, 3]
-            gc = torch.matmul(g_rgb, col.transpose(1, 2))  # [B, 64, L]
-            q = w * gc
-            tail = q.sum(-1, keepdim=True)
-            if g_t_all is not None:
-                tail = tail + (g_t_all[ch.pixel] * t_final)[..., None]
-            d_power = q - r * (tail - torch.cumsum(q, -1))
-            d_power = torch.where(r >= 0, d_power, torch.zeros((), dtype=q.dtype))
-            d_o = d_power.sum(1) / o.clamp_min(1e-30)  # dalpha/do = alpha / o
-            d_col = torch.matmul(w.transpose(1, 2), g_rgb)  # [B, L, 3]
-            d_coef = torch.matmul(d_power.transpose(1, 2), feats)  # [B, L, 6]
-            d_m, d_con = _coefficients_backward(m, con, d_coef)
-            d_rows = torch.cat([d_m, d_con, d_o[..., None], d_col], -1) * ch.valid[..., None]
+            d_rows = _kernels["backward"](rows, ch.origin, ch.valid, feats, g_rgb_all[ch.pixel],
+                                          g_t_all[ch.pixel], w, r, t_final)
             grad.index_add_(0, ch.splat.reshape(-1), d_rows.reshape(-1, _PACK))
         ctx.chunks = ctx.saved_chunks = None
-        if grad is None:
-            return None, None, None, None, None, None
         return grad[:, 0:2], grad[:, 2:5], grad[:, 5], grad[:, 6:9], None, None

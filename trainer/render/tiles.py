@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
+TILE = 16  # the reference tile edge: tile rects are in these units
 SUB = 8  # sub-tile edge in pixels
 SUB_PIXELS = SUB * SUB
 ALPHA_MIN = 1.0 / 255.0
@@ -53,10 +54,11 @@ def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int):
     """-> (pair_splat [P] int64, pair_subtile [P] int64), sorted by (subtile, depth, splat id)."""
     dev = mean2d.device
     sx_n, sy_n = math.ceil(width / SUB), math.ceil(height / SUB)
-    sx0 = rect[:, 0] * 2
-    sy0 = rect[:, 1] * 2
-    sx1 = torch.clamp(rect[:, 2] * 2, max=sx_n)
-    sy1 = torch.clamp(rect[:, 3] * 2, max=sy_n)
+    per_tile = TILE // SUB
+    sx0 = rect[:, 0] * per_tile
+    sy0 = rect[:, 1] * per_tile
+    sx1 = torch.clamp(rect[:, 2] * per_tile, max=sx_n)
+    sy1 = torch.clamp(rect[:, 3] * per_tile, max=sy_n)
     wdt = (sx1 - sx0).clamp_min(0)
     counts = wdt * (sy1 - sy0).clamp_min(0)
     v = mean2d.shape[0]
