@@ -1,0 +1,37 @@
+"""Settings of `pdgs-prepare`, one frozen dataclass; each field's comment is its CLI help."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PrepareConfig:
+    size: int = 512  # output frame side in pixels (square)
+    max_seconds: float | None = None  # use only the first N seconds of the video
+    fov_deg: float = 20.0  # horizontal = vertical field of view of the fixed pinhole camera
+    max_gap: int = 12  # longest run of frames without a face that is interpolated (else an error)
+    landmark_sigma: float = 0.7  # temporal Gaussian smoothing of landmarks, in frames
+    pose_sigma: float = 1.5  # temporal Gaussian smoothing of head pose and face depth, in frames
+    n_basis: int = 24  # expression blendshapes (PCA components of the residuals)
+    jpeg_quality: int = 95
+    background_samples: int = 64  # frames sampled for the background plate (bounds its memory)
+    test_fraction: float = 1.0 / 11.0  # the last share of frames held out for testing
+
+    FPS = 25
+    SAMPLE_RATE = 16000
+
+    def __post_init__(self):
+        from pdgs.errors import PdgsError
+        if not 64 <= self.size <= 4096:
+            raise PdgsError(f"--size must be in [64, 4096], got {self.size}")
+        if self.max_seconds is not None and self.max_seconds <= 0:
+            raise PdgsError("--max-seconds must be positive")
+        # settings are hashed: 4 and 4.0 must give the same key
+        for name in ("max_seconds", "fov_deg", "landmark_sigma", "pose_sigma", "test_fraction"):
+            v = getattr(self, name)
+            object.__setattr__(self, name, None if v is None else float(v))
+        if not 1.0 <= self.fov_deg <= 120.0:
+            raise PdgsError("--fov must be in [1, 120] degrees")
+        if self.max_gap < 0:
+            raise PdgsError("--max-gap must be >= 0")

@@ -1,0 +1,351 @@
+"""The preparation stages in order (decode, track, face, masks, features, phonemes, split, preview)
+and the `prepare()` call that runs them and writes the `dataset.json` manifest last."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pdgs.atomic import atomic_path, atomic_write_text
+from pdgs.errors import PdgsError
+from pdgs.features import compute_features, feature_info, load_audio, write_wav16
+from tqdm import tqdm
+
+from . import facemodel, media, topology
+from .config import PrepareConfig
+from .dataset import FORMAT_VERSION
+from .stages import Stage, StageRunner, atomic_dir, file_digest
+from .track import FaceTracker, fill_gaps, gaussian_smooth
+
+
+@dataclass
+class Context:
+    video: Path
+    out: Path
+    cfg: PrepareConfig
+    audio: Path | None = None
+    transcript: Path | None = None
+    textgrid: Path | None = None
+    progress: bool = True
+    digests: dict = field(default_factory=dict)
+
+    def bar(self, total, desc):
+        return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, disable=not self.progress,
+                    leave=False, dynamic_ncols=True)
+
+    def n_frames(self) -> int:
+        return json.loads((self.out / "stages" / "decode.json").read_text())["info"]["n_frames"]
+
+    def frames(self, desc):
+        n = self.n_frames()
+        with self.bar(n, desc) as bar:
+            for t in range(n):
+                img = cv2.imread(str(self.out / "frames" / f"{t:06d}.jpg"), cv2.IMREAD_COLOR)
+                if img is None:
+                    raise PdgsError(f"{self.out}/frames/{t:06d}.jpg: missing frame (use --force decode)")
+                yield t, img[:, :, ::-1]
+                bar.update(1)
+
+
+def _choose_crop(ctx: Context, info: media.VideoInfo) -> tuple[int, int, int]:
+    """Square crop (x0, y0, side): the whole frame when square, else the largest square centred
+    (as far as the frame allows) on the median face centre of three sampled frames."""
+    w, h = info.width, info.height
+    if w == h:
+        return 0, 0, w
+    side = min(w, h)
+    tracker = FaceTracker()
+    centres = []
+    try:
+        for frac in (0.1, 0.5, 0.9):
+            img = media.grab_frame(ctx.video, frac * max(info.duration, 0.1))
+            if img is None:
+                continue
+            box = tracker.face_box(img)
+            if box is not None:
+                s = w / img.shape[1]
+                centres.append((box[0] * s, box[1] * s))
+    finally:
+        tracker.close()
+    cx, cy = np.median(centres, 0) if centres else (w / 2, h / 2)
+    x0 = int(np.clip(round(cx - side / 2), 0, w - side))
+    y0 = int(np.clip(round(cy - side / 2), 0, h - side))
+    return x0 & ~1, y0 & ~1, side & ~1
+
+
+def run_decode(ctx: Context) -> dict:
+    cfg = ctx.cfg
+    info = media.probe(ctx.video)
+    if ctx.audio is None and not info.has_audio:
+        raise PdgsError(f"{ctx.video}: the video has no audio track; pass the speech with --audio FILE")
+    crop = _choose_crop(ctx, info)
+    n = 0
+    with atomic_dir(ctx.out / "frames") as tmp:
+        est = int(min(info.duration, cfg.max_seconds or 1e9) * cfg.FPS) or None
+        with ctx.bar(est, "decode") as bar:
+            for rgb in media.stream_frames(ctx.video, cfg.size, crop, cfg.FPS, cfg.max_seconds):
+                ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+                (tmp / f"{n:06d}.jpg").write_bytes(buf.tobytes())
+                n += 1
+                bar.update(1)
+        if n == 0:
+            raise PdgsError(f"{ctx.video}: no video frames decoded")
+        audio = load_audio(ctx.audio if ctx.audio is not None else ctx.video, cfg.SAMPLE_RATE)
+        if cfg.max_seconds is not None:
+            audio = audio[: int(round(cfg.max_seconds * cfg.SAMPLE_RATE))]
+        video_s, audio_s = n / cfg.FPS, audio.size / cfg.SAMPLE_RATE
+        # one frame of the source plus one of the output: what frame-rate resampling can shift
+        tol = 1.0 / cfg.FPS + 1.0 / info.fps
+        if abs(video_s - audio_s) > tol:
+            src = ctx.audio or ctx.video
+            raise PdgsError(f"audio ({src}: {audio_s:.2f} s) and video ({ctx.video}: {video_s:.2f} s at"
+                            f" {cfg.FPS} fps) differ by {abs(video_s - audio_s):.2f} s, more than a frame")
+        spf = cfg.SAMPLE_RATE // cfg.FPS
+        fitted = np.zeros(n * spf, np.float32)
+        fitted[: min(audio.size, fitted.size)] = audio[: fitted.size]
+        write_wav16(ctx.out / "audio.wav", fitted, cfg.SAMPLE_RATE)
+    return {"n_frames": n, "source": {"width": info.width, "height": info.height, "fps": info.fps,
+                                      "duration": info.duration, "has_audio": info.has_audio},
+            "crop": {"x0": crop[0], "y0": crop[1], "side": crop[2]}, "audio_seconds_raw": audio_s,
+            "length_difference_s": round(audio_s - video_s, 4)}
+
+
+def run_track(ctx: Context) -> dict:
+    cfg = ctx.cfg
+    n = ctx.n_frames()
+    lm = np.full((n, topology.N_VERTICES, 3), np.nan, np.float32)
+    detected = np.zeros(n, bool)
+    max_faces, multi = 0, []
+    tracker = FaceTracker()
+    try:
+        for t, rgb in ctx.frames("track"):
+            got = tracker.track(rgb)
+            if got is not None:
+                lm[t], detected[t] = got, True
+            if t % cfg.FPS == 0:  # a sparse check for other people in the picture
+                k = tracker.count_faces(rgb)
+                max_faces = max(max_faces, k)
+                if k > 1:
+                    multi.append(t)
+    finally:
+        tracker.close()
+    gaps = fill_gaps(lm, detected, cfg.max_gap)
+    lm = gaussian_smooth(lm, cfg.landmark_sigma)
+    warnings = []
+    if multi:
+        warnings.append(f"several faces seen (e.g. frames {multi[:5]}): tracking the main one")
+    if gaps:
+        warnings.append(f"no face in {sum(b - a + 1 for a, b in gaps)} frame(s), interpolated: "
+                        + ", ".join(f"{a}-{b}" for a, b in gaps))
+    with atomic_dir(ctx.out / "track") as tmp:
+        np.save(tmp / "landmarks.npy", lm)
+        np.save(tmp / "detected.npy", detected)
+        atomic_write_text(tmp / "track.json", json.dumps(
+            {"filled_gaps": gaps, "frames_detected": int(detected.sum()), "max_faces": max_faces,
+             "multi_face_frames": multi}, indent=1) + "\n")
+    return {"frames_detected": int(detected.sum()), "filled_gaps": gaps, "max_faces": max_faces,
+            "warnings": warnings}
+
+
+def intrinsics(cfg: PrepareConfig) -> dict:
+    f = facemodel.focal_for_fov(cfg.size, cfg.fov_deg)
+    c = (cfg.size - 1) / 2.0
+    return {"width": cfg.size, "height": cfg.size, "fx": f, "fy": f, "cx": c, "cy": c}
+
+
+def run_face(ctx: Context) -> dict:
+    cfg = ctx.cfg
+    lm = np.load(ctx.out / "track" / "landmarks.npy").astype(np.float64)
+    intr = intrinsics(cfg)
+    f, c = intr["fx"], intr["cx"]
+    model = facemodel.build_face_model(lm, f, c, cfg.pose_sigma, cfg.n_basis)
+    neutral = model["neutral"]
+    head = neutral[None] + model["residuals"]
+    openness = facemodel.eye_openness(head)
+    blink = facemodel.blink_signal(openness)
+    tris = topology.oriented_triangles(neutral)
+    lips = topology.lip_ids()
+    proj = facemodel.project(head.astype(np.float64), model["head_pose"], f, c)
+    err = np.linalg.norm(proj - lm[:, :, :2], axis=-1)
+    recon = neutral[None] + np.einsum("tk,knd->tnd", model["weights"], model["basis"])
+    err_pca = np.linalg.norm(facemodel.project(recon.astype(np.float64), model["head_pose"], f, c)
+                             - lm[:, :, :2], axis=-1)
+    with atomic_dir(ctx.out / "face") as tmp:
+        np.save(tmp / "neutral.npy", neutral)
+        np.save(tmp / "triangles.npy", tris)
+        np.save(tmp / "residuals.npy", model["residuals"])
+        np.save(tmp / "basis.npy", model["basis"])
+        np.save(tmp / "weights.npy", model["weights"])
+        np.save(tmp / "head_pose.npy", model["head_pose"])
+        np.save(tmp / "articulation_ids.npy", topology.articulation_ids(neutral))
+        np.save(tmp / "blink.npy", blink)
+        np.save(tmp / "eye_openness.npy", openness)
+    with atomic_dir(ctx.out / "lips") as tmp:
+        np.save(tmp / "landmarks2d.npy", lm[:, lips, :2].astype(np.float32))
+        np.save(tmp / "vertex_ids.npy", lips)
+    atomic_write_text(ctx.out / "camera.json", json.dumps(intr, indent=1) + "\n")
+    return {"triangles": len(tris), "basis_explained": round(model["explained"], 4),
+            "rigid_rms_m": round(model["rigid_rms"], 5),
+            "reprojection_px": {"mesh_max": float(err.max()), "pca_mean": float(err_pca.mean()),
+                                "pca_lips_mean": float(err_pca[:, lips].mean())},
+            "blinks": int(np.sum(np.diff((blink > 0.5).astype(int)) == 1))}
+
+
+def run_masks(ctx: Context) -> dict:
+    from .masks import PersonSegmenter, background_plate, face_mask, mouth_mask
+    cfg = ctx.cfg
+    n = ctx.n_frames()
+    lm = np.load(ctx.out / "track" / "landmarks.npy", mmap_mode="r")
+    step = max(1, n // cfg.background_samples)
+    samples, sample_masks = [], []
+    seg = PersonSegmenter()
+    png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    try:
+        with atomic_dir(ctx.out / "masks") as tmp:
+            for kind in ("person", "face", "mouth"):
+                (tmp / kind).mkdir()
+            for t, rgb in ctx.frames("masks"):
+                person = seg.person(np.ascontiguousarray(rgb))
+                pts = np.asarray(lm[t, :, :2])
+                cv2.imwrite(str(tmp / "person" / f"{t:06d}.png"), person, png)
+                cv2.imwrite(str(tmp / "face" / f"{t:06d}.png"), face_mask(pts, cfg.size), png)
+                cv2.imwrite(str(tmp / "mouth" / f"{t:06d}.png"), mouth_mask(pts, cfg.size), png)
+                if t % step == 0 and len(samples) < cfg.background_samples:
+                    samples.append(rgb.copy())
+                    sample_masks.append(person)
+            plate, inpainted = background_plate(samples, sample_masks)
+            with atomic_path(ctx.out / "background.png") as p:
+                cv2.imwrite(str(p), plate[:, :, ::-1])
+    finally:
+        seg.close()
+    return {"background_samples": len(samples), "background_inpainted_share": round(inpainted, 4)}
+
+
+def run_features(ctx: Context) -> dict:
+    import soundfile
+    audio = soundfile.read(str(ctx.out / "audio.wav"), dtype="float32")[0]
+    feats = compute_features(audio, ctx.n_frames())
+    with atomic_dir(ctx.out / "features") as tmp:
+        np.save(tmp / "audio_features.npy", feats)
+        atomic_write_text(tmp / "features.json", json.dumps(feature_info(), indent=1) + "\n")
+    return {"shape": list(feats.shape)}
+
+
+def run_phonemes(ctx: Context) -> dict:
+    import soundfile
+    from pdgs.phonemes import (
+        PHONES,
+        VOCAB_VERSION,
+        Tier,
+        phonemes_for_audio,
+        tokens_for_frames,
+        write_textgrid,
+    )
+    audio = soundfile.read(str(ctx.out / "audio.wav"), dtype="float32")[0]
+    text = None
+    if ctx.transcript is not None:
+        try:
+            text = ctx.transcript.read_text(encoding="utf-8", errors="replace")
+        except OSError as exc:
+            raise PdgsError(f"{ctx.transcript}: cannot read transcript ({exc.strerror})") from None
+    with ctx.bar(1, "phonemes") as bar:
+        intervals, info = phonemes_for_audio(audio, transcript=text, textgrid=ctx.textgrid)
+        bar.update(1)
+    n = ctx.n_frames()
+    tokens = tokens_for_frames(intervals, n, ctx.cfg.FPS)
+    duration = audio.size / ctx.cfg.SAMPLE_RATE
+    with atomic_dir(ctx.out / "phonemes") as tmp:
+        np.save(tmp / "frame_tokens.npy", tokens)
+        atomic_write_text(tmp / "phonemes.json", json.dumps(
+            {"vocab_version": VOCAB_VERSION, "vocabulary": list(PHONES),
+             "intervals": [[round(s, 4), round(e, 4), lab] for s, e, lab in intervals], "info": info},
+            indent=1) + "\n")
+        words = [(float(s), float(e), str(w)) for s, e, w in info.get("words", [])]
+        write_textgrid(tmp / "alignment.TextGrid",
+                       [Tier("words", tuple((max(0.0, s), min(duration, e), w) for s, e, w in words)),
+                        Tier("phones", tuple(intervals))], 0.0, duration)
+    warnings = [f"phonemes: {w}" for w in info["warnings"]]
+    return {"source": info["source"], "n_intervals": len(intervals), "warnings": warnings}
+
+
+def run_split(ctx: Context) -> dict:
+    n = ctx.n_frames()
+    n_test = max(1, int(round(n * ctx.cfg.test_fraction))) if n > 1 else 0
+    split = {"n_frames": n, "train": [0, n - n_test], "test": [n - n_test, n]}
+    atomic_write_text(ctx.out / "split.json", json.dumps(split, indent=1) + "\n")
+    return split
+
+
+def run_preview(ctx: Context) -> dict:
+    from .preview import phoneme_plot, preview_image
+    preview_image(ctx.out, ctx.out / "preview" / "preview.png")
+    phoneme_plot(ctx.out, ctx.out / "preview" / "phonemes.png")
+    return {}
+
+
+def _cfg(*names):
+    return lambda ctx: {k: getattr(ctx.cfg, k) for k in names}
+
+
+STAGES = [
+    Stage("decode", 1, (), ("frames", "audio.wav"), run_decode,
+          lambda ctx: {**_cfg("size", "max_seconds", "jpeg_quality")(ctx), "inputs": ctx.digests}),
+    Stage("track", 1, ("decode",), ("track",), run_track, _cfg("max_gap", "landmark_sigma")),
+    Stage("face", 1, ("track",), ("face", "lips", "camera.json"), run_face,
+          _cfg("fov_deg", "pose_sigma", "n_basis")),
+    Stage("masks", 1, ("decode", "track"), ("masks", "background.png"), run_masks,
+          _cfg("background_samples")),
+    Stage("features", 1, ("decode",), ("features",), run_features,
+          lambda ctx: {"feature": feature_info()}),
+    Stage("phonemes", 1, ("decode",), ("phonemes",), run_phonemes,
+          lambda ctx: {k: ctx.digests.get(k) for k in ("transcript", "textgrid")}),
+    Stage("split", 1, ("decode",), ("split.json",), run_split, _cfg("test_fraction")),
+    Stage("preview", 1, ("face", "masks", "phonemes"), ("preview",), run_preview),
+]
+STAGE_NAMES = tuple(s.name for s in STAGES)
+
+
+def _check_readable(path: Path | None, what: str) -> None:
+    if path is not None and not path.is_file():
+        raise PdgsError(f"{path}: {what} not found")
+
+
+def prepare(video, out, cfg: PrepareConfig | None = None, audio=None, transcript=None, textgrid=None,
+            force=(), progress: bool = True, log=None) -> StageRunner:
+    """Run every stage (skipping those up to date) and write `dataset.json`. Returns the runner, whose
+    `ran` / `skipped` lists name the stages."""
+    cfg = cfg or PrepareConfig()
+    ctx = Context(Path(video), Path(out), cfg, Path(audio) if audio else None,
+                  Path(transcript) if transcript else None, Path(textgrid) if textgrid else None, progress)
+    if transcript is not None and textgrid is not None:
+        raise PdgsError("give --transcript or --textgrid, not both")
+    _check_readable(ctx.video, "video")
+    _check_readable(ctx.audio, "audio file")
+    _check_readable(ctx.transcript, "transcript")
+    _check_readable(ctx.textgrid, "TextGrid")
+    for name, p in (("video", ctx.video), ("audio", ctx.audio), ("transcript", ctx.transcript),
+                    ("textgrid", ctx.textgrid)):
+        ctx.digests[name] = file_digest(p) if p is not None else None
+    unknown = set(force) - set(STAGE_NAMES) - {"all"}
+    if unknown:
+        raise PdgsError(f"--force: unknown stage {sorted(unknown)[0]!r} (stages: {', '.join(STAGE_NAMES)})")
+    force = set(STAGE_NAMES) if "all" in force else set(force)
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    runner = StageRunner(ctx.out, STAGES, force, log)
+    runner.run_all(ctx)
+    warnings = [w for name in STAGE_NAMES for w in runner.infos[name].get("warnings", [])]
+    manifest = {
+        "format_version": FORMAT_VERSION, "n_frames": ctx.n_frames(), "fps": cfg.FPS, "size": cfg.size,
+        "sample_rate": cfg.SAMPLE_RATE, "intrinsics": intrinsics(cfg), "config": asdict(cfg),
+        "feature": feature_info(), "stages": {n: runner.keys[n] for n in STAGE_NAMES},
+        "info": runner.infos, "warnings": warnings,
+        "inputs": {"video": str(ctx.video), "audio": str(ctx.audio) if ctx.audio else None,
+                   "transcript": str(ctx.transcript) if ctx.transcript else None,
+                   "textgrid": str(ctx.textgrid) if ctx.textgrid else None},
+    }
+    atomic_write_text(ctx.out / "dataset.json", json.dumps(manifest, indent=1, default=str) + "\n")
+    return runner

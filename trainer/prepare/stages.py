@@ -1,0 +1,109 @@
+"""The stage machinery: each named stage hashes its inputs and settings, writes its outputs
+atomically, records a manifest under `stages/`, and is skipped when nothing it depends on changed."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pdgs.atomic import atomic_write_text
+
+
+def file_digest(path: Path) -> str:
+    """sha256 of a file's content (streamed: no whole-file read)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:32]
+
+
+@contextlib.contextmanager
+def atomic_dir(path: Path) -> Iterator[Path]:
+    """Yield an empty temporary folder beside `path`; on success it replaces `path` as a whole."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    try:
+        yield tmp
+        old = None
+        if path.exists():
+            old = path.parent / f".{path.name}.old-{os.getpid()}"
+            os.replace(path, old)
+        os.replace(tmp, path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A named step: `run(ctx) -> info` writes `outputs` (paths relative to the dataset)."""
+    name: str
+    version: int  # bump when the stage's code changes what it writes
+    deps: tuple[str, ...]
+    outputs: tuple[str, ...]
+    run: Callable
+    settings: Callable = field(default=lambda ctx: {})  # what the stage reads besides its deps
+
+
+class StageRunner:
+    """Runs stages in order against one dataset folder; `force` names stages to redo."""
+
+    def __init__(self, out: Path, stages: list[Stage], force: set[str] = frozenset(), log=None):
+        self.out = Path(out)
+        self.stages = stages
+        self.force = set(force)
+        self.keys: dict[str, str] = {}
+        self.infos: dict[str, dict] = {}
+        self.ran: list[str] = []
+        self.skipped: list[str] = []
+        self.log = log or (lambda msg: print(msg, file=sys.stderr))
+
+    def manifest_path(self, name: str) -> Path:
+        return self.out / "stages" / f"{name}.json"
+
+    def run_all(self, ctx) -> None:
+        for st in self.stages:
+            key = digest({"stage": st.name, "version": st.version, "settings": st.settings(ctx),
+                          "deps": [self.keys[d] for d in st.deps]})
+            self.keys[st.name] = key
+            mpath = self.manifest_path(st.name)
+            present = mpath.is_file() and all((self.out / o).exists() for o in st.outputs)
+            if st.name not in self.force and present:
+                try:
+                    m = json.loads(mpath.read_text())
+                except (OSError, json.JSONDecodeError):
+                    m = {}
+                if m.get("key") == key:
+                    self.infos[st.name] = m.get("info", {})
+                    self.skipped.append(st.name)
+                    self.log(f"[{st.name}] up to date, skipped")
+                    continue
+            # invalidate first: a crash inside the stage must not leave a manifest that vouches for it
+            (self.out / "dataset.json").unlink(missing_ok=True)
+            mpath.unlink(missing_ok=True)
+            t0 = time.perf_counter()
+            info = st.run(ctx) or {}
+            seconds = time.perf_counter() - t0
+            self.infos[st.name] = info
+            self.ran.append(st.name)
+            atomic_write_text(mpath, json.dumps({"stage": st.name, "key": key, "version": st.version,
+                                                 "seconds": round(seconds, 3), "outputs": list(st.outputs),
+                                                 "info": info}, indent=1, default=str) + "\n")
+            self.log(f"[{st.name}] done in {seconds:.1f} s")

@@ -1,0 +1,103 @@
+"""Face tracking: mediapipe face mesh (478 points) on every frame, gaps filled, lightly smoothed."""
+
+from __future__ import annotations
+
+import numpy as np
+from pdgs.errors import PdgsError
+
+
+def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian filter along axis 0 with edge replication (x: [T, ...])."""
+    if sigma <= 0 or len(x) < 2:
+        return x.copy()
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    pad = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)], 0)
+    out = np.zeros_like(x, dtype=np.float64)
+    for i, w in enumerate(k):
+        out += w * pad[i:i + len(x)]
+    return out.astype(x.dtype)
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive (first, last) index ranges where mask is True."""
+    out, start = [], None
+    for i, m in enumerate(mask):
+        if m and start is None:
+            start = i
+        elif not m and start is not None:
+            out.append((start, i - 1))
+            start = None
+    if start is not None:
+        out.append((start, len(mask) - 1))
+    return out
+
+
+def fill_gaps(landmarks: np.ndarray, detected: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
+    """Interpolate missing frames in place (linear between neighbours, held at the ends).
+
+    Raises PdgsError naming every run of missing frames longer than max_gap. Returns the filled runs."""
+    missing = ~detected
+    gaps = runs(missing)
+    if not detected.any():
+        raise PdgsError(f"no face found in any frame (frames 0-{len(detected) - 1})")
+    long = [g for g in gaps if g[1] - g[0] + 1 > max_gap]
+    if long:
+        ranges = ", ".join(f"{a}-{b}" for a, b in long)
+        raise PdgsError(f"no face in frames {ranges} (runs longer than {max_gap} frames at 25 fps;"
+                        f" trim the video or raise --max-gap)")
+    idx = np.nonzero(detected)[0]
+    flat = landmarks.reshape(len(landmarks), -1)
+    for a, b in gaps:
+        lo = idx[idx < a]
+        hi = idx[idx > b]
+        for t in range(a, b + 1):
+            if len(lo) and len(hi):
+                w = (t - lo[-1]) / (hi[0] - lo[-1])
+                flat[t] = (1 - w) * flat[lo[-1]] + w * flat[hi[0]]
+            else:
+                flat[t] = flat[lo[-1]] if len(lo) else flat[hi[0]]
+    return gaps
+
+
+class FaceTracker:
+    """Video-mode face mesh; `track(rgb) -> [478, 3] or None` in pixels (u, v) and z in pixels.
+
+    u = x_norm * S - 0.5 puts mediapipe's normalised coordinates (0 at the image's left edge) into the
+    OpenCV convention where pixel i is centred at i. z is mediapipe's relative depth times S."""
+
+    def __init__(self):
+        import mediapipe as mp
+        self._mesh = mp.solutions.face_mesh.FaceMesh(static_image_mode=False, max_num_faces=1,
+                                                     refine_landmarks=True, min_detection_confidence=0.5,
+                                                     min_tracking_confidence=0.5)
+        self._detector = mp.solutions.face_detection.FaceDetection(model_selection=1,
+                                                                   min_detection_confidence=0.6)
+
+    def track(self, rgb: np.ndarray) -> np.ndarray | None:
+        res = self._mesh.process(rgb)
+        if not res.multi_face_landmarks:
+            return None
+        h, w = rgb.shape[:2]
+        lm = res.multi_face_landmarks[0].landmark
+        a = np.array([(p.x, p.y, p.z) for p in lm], np.float32)
+        return np.stack([a[:, 0] * w - 0.5, a[:, 1] * h - 0.5, a[:, 2] * w], 1)
+
+    def count_faces(self, rgb: np.ndarray) -> int:
+        res = self._detector.process(rgb)
+        return len(res.detections or [])
+
+    def face_box(self, rgb: np.ndarray) -> tuple[float, float, float] | None:
+        """(centre x, centre y, size) in pixels of the largest detected face."""
+        res = self._detector.process(rgb)
+        if not res.detections:
+            return None
+        h, w = rgb.shape[:2]
+        boxes = [d.location_data.relative_bounding_box for d in res.detections]
+        b = max(boxes, key=lambda b: b.width * b.height)
+        return ((b.xmin + b.width / 2) * w, (b.ymin + b.height / 2) * h, max(b.width * w, b.height * h))
+
+    def close(self):
+        self._mesh.close()
+        self._detector.close()
