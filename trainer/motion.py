@@ -1,0 +1,127 @@
+"""The dual-stream motion generator of PD-GS: audio (and phonemes) -> per-vertex deformation of
+the proxy mesh, D_total = D_lip + D_exp.
+
+Shapes (B batch, T frames, F audio feature size per frame, V mesh vertices, L lip/jaw vertices,
+K expression basis size, H hidden size):
+  audio    [B, T, F] float   features per video frame (pdgs.features)
+  phonemes [B, T]    int64   one token per frame (pdgs.phonemes vocabulary)
+  blink    [B, T]    float   eye-blink signal of the frame
+  -> deform [B, T, V, 3] float (head coordinates, metres), gate [B, T] (mean gate per frame)
+
+Temporal context comes from dilated 1-D convolutions with "same" padding, so any sequence length
+works and the ONNX export has a free T axis:
+  audio context:   kernel 3, dilations 1, 2, 4, 1 -> receptive field 17 frames (+-8, +-320 ms)
+  phoneme context: kernel 3, dilations 1, 2       -> receptive field  7 frames (+-3, +-120 ms)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+FUSIONS = ("gated", "concat", "none")
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    hidden: int = 128  # H: audio context size, and the gate's size
+    phoneme_dim: int = 64  # size of the phoneme embedding e_t
+    expression_hidden: int = 64  # hidden size of the expression stream
+    fusion: str = "gated"  # gated (the LFM) | concat | none (audio only)
+
+    def __post_init__(self) -> None:
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+
+
+class TemporalEncoder(nn.Module):
+    """[B, T, C_in] -> [B, T, C_out] by residual dilated convolutions over time."""
+
+    def __init__(self, c_in: int, c_out: int, dilations: tuple[int, ...]):
+        super().__init__()
+        self.inp = nn.Linear(c_in, c_out)
+        self.convs = nn.ModuleList(
+            nn.Conv1d(c_out, c_out, 3, padding=d, dilation=d, padding_mode="replicate") for d in dilations)
+        self.act = nn.GELU()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.act(self.inp(x)).transpose(1, 2)  # [B, C, T]
+        for conv in self.convs:
+            y = y + self.act(conv(y))
+        return y.transpose(1, 2)
+
+
+def _mlp(c_in: int, c_hidden: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(c_in, c_hidden), nn.GELU(), nn.Linear(c_hidden, c_out))
+
+
+class LinguisticFusion(nn.Module):
+    """The LFM: g = sigmoid(MLP_gate([h, e])), f = (1 - g) * h + g * MLP_ph(e).
+    The `concat` variant replaces it by MLP([h, e]); `none` passes h through."""
+
+    def __init__(self, hidden: int, phoneme_dim: int, fusion: str):
+        super().__init__()
+        self.fusion = fusion
+        if fusion == "gated":
+            self.gate = _mlp(hidden + phoneme_dim, hidden, hidden)
+            self.phoneme = _mlp(phoneme_dim, hidden, hidden)
+        elif fusion == "concat":
+            self.mix = _mlp(hidden + phoneme_dim, hidden, hidden)
+
+    def forward(self, h: torch.Tensor, e: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """h [B, T, H], e [B, T, P] -> f [B, T, H], g [B, T, H] (zeros without a gate)."""
+        if self.fusion == "gated":
+            g = torch.sigmoid(self.gate(torch.cat([h, e], -1)))
+            return (1 - g) * h + g * self.phoneme(e), g
+        if self.fusion == "concat":
+            return self.mix(torch.cat([h, e], -1)), torch.zeros_like(h)
+        return h, torch.zeros_like(h)
+
+
+class MotionGenerator(nn.Module):
+    """Expression stream (audio + blink -> basis weights -> D_exp) and articulation stream
+    (audio context h_t, phoneme embedding e_t, LFM, decoder -> D_lip on the lip/jaw vertices)."""
+
+    def __init__(self, cfg: MotionConfig, audio_dim: int, vocab_size: int, num_vertices: int,
+                 lip_vertices: torch.Tensor, expression_basis: torch.Tensor):
+        super().__init__()
+        self.cfg = cfg
+        k = expression_basis.shape[0]
+        assert expression_basis.shape == (k, num_vertices, 3), expression_basis.shape
+        self.num_vertices = num_vertices
+        self.register_buffer("lip_vertices", lip_vertices.long().clone())  # [L]
+        self.register_buffer("expression_basis", expression_basis.float().clone())  # [K, V, 3]
+        # Expression stream.
+        self.exp_encoder = TemporalEncoder(audio_dim + 1, cfg.expression_hidden, (1, 2, 4, 8))
+        self.exp_head = nn.Linear(cfg.expression_hidden, k)
+        # Articulation stream.
+        self.audio_encoder = TemporalEncoder(audio_dim, cfg.hidden, (1, 2, 4, 1))
+        self.phoneme_embedding = nn.Embedding(vocab_size, cfg.phoneme_dim)
+        self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2))
+        self.fusion = LinguisticFusion(cfg.hidden, cfg.phoneme_dim, cfg.fusion)
+        self.lip_decoder = _mlp(cfg.hidden, cfg.hidden, lip_vertices.numel() * 3)
+        # Start from the canonical avatar: no motion until the losses ask for it.
+        for head in (self.exp_head, self.lip_decoder[-1]):
+            nn.init.zeros_(head.weight)
+            nn.init.zeros_(head.bias)
+
+    def streams(self, audio, phonemes, blink):
+        """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],
+        exp_weights [B,T,K], d_lip [B,T,L,3], d_exp [B,T,V,3]."""
+        b, t, _ = audio.shape
+        exp_in = torch.cat([audio, blink[..., None].to(audio.dtype)], -1)
+        exp_weights = self.exp_head(self.exp_encoder(exp_in))
+        d_exp = torch.einsum("btk,kvc->btvc", exp_weights, self.expression_basis)
+        h = self.audio_encoder(audio)
+        e = self.phoneme_context(self.phoneme_embedding(phonemes))
+        f, g = self.fusion(h, e)
+        d_lip = self.lip_decoder(f).reshape(b, t, -1, 3)
+        return {"h": h, "e": e, "g": g, "f": f, "exp_weights": exp_weights, "d_lip": d_lip, "d_exp": d_exp}
+
+    def forward(self, audio: torch.Tensor, phonemes: torch.Tensor, blink: torch.Tensor):
+        """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T]."""
+        s = self.streams(audio, phonemes, blink)
+        d_lip_full = torch.zeros_like(s["d_exp"]).index_add(2, self.lip_vertices, s["d_lip"])
+        return d_lip_full + s["d_exp"], s["g"].mean(-1)
