@@ -1,0 +1,88 @@
+"""The avatar's Gaussians and how they move: three groups bound to the proxy mesh, the rigid head
+or nothing, posed into camera coordinates for rendering.
+
+Groups (`group` [N] int64):
+  STATIC (0): torso and anything below the head; parameters in camera coordinates, never move.
+  RIGID  (1): hair, ears, back of the head; head coordinates, follow the rigid head pose.
+  FACE   (2): on the proxy mesh; head coordinates, follow the pose and the per-vertex
+              deformation through fixed skinning: offset = sum_k w_k D[v_k] (3 vertices each).
+Posing (frame t, head->camera pose [R | t], deformation D [V, 3] in head coordinates):
+  mean_cam = R (mean + offset) + t, quat_cam = q(R) * quat   for RIGID and FACE,
+  mean_cam = mean, quat_cam = quat                          for STATIC.
+View-dependent colour (SH) is evaluated with camera-frame directions (the camera is fixed).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+STATIC, RIGID, FACE = 0, 1, 2
+
+
+def rotmat_to_quat(r: torch.Tensor) -> torch.Tensor:
+    """r: [3, 3] rotation -> [4] unit quaternion (w, x, y, z), w >= 0 (Shepperd's method)."""
+    m = r.double()
+    xx, yy, zz = m[0, 0], m[1, 1], m[2, 2]
+    a, b, c = m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]  # antisymmetric parts
+    d, e, f = m[0, 1] + m[1, 0], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1]  # symmetric parts
+    diag = torch.stack([1 + xx + yy + zz, 1 + xx - yy - zz, 1 - xx + yy - zz, 1 - xx - yy + zz])
+    cands = torch.stack([torch.stack([diag[0], a, b, c]), torch.stack([a, diag[1], d, e]),
+                         torch.stack([b, d, diag[2], f]), torch.stack([c, e, f, diag[3]])])
+    q = cands[torch.argmax(diag)]
+    q = q / q.norm()
+    return (q * torch.sign(q[0]) if q[0] != 0 else q).to(r.dtype)
+
+
+def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product a * b, (w, x, y, z); a [..., 4], b [..., 4]."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], -1)
+
+
+class Avatar(nn.Module):
+    """N Gaussians (raw parameters as in the 3DGS PLY) with their group and mesh binding."""
+
+    PARAMS = ("means", "log_scales", "quats", "opacity_raw", "sh_dc", "sh_rest")
+
+    def __init__(self, means, log_scales, quats, opacity_raw, sh, group, bind_vertices, bind_weights):
+        super().__init__()
+        n = means.shape[0]
+        assert sh.ndim == 3 and sh.shape[0] == n and group.shape == (n,)
+        assert bind_vertices.shape == (n, 3) and bind_weights.shape == (n, 3)
+        self.means = nn.Parameter(means.float().clone())  # [N, 3]
+        self.log_scales = nn.Parameter(log_scales.float().clone())  # [N, 3]
+        self.quats = nn.Parameter(quats.float().clone())  # [N, 4]
+        self.opacity_raw = nn.Parameter(opacity_raw.float().clone())  # [N]
+        self.sh_dc = nn.Parameter(sh[:, :1].float().clone())  # [N, 1, 3]
+        self.sh_rest = nn.Parameter(sh[:, 1:].float().clone())  # [N, K-1, 3]
+        self.register_buffer("group", group.long().clone())  # [N]
+        self.register_buffer("bind_vertices", bind_vertices.long().clone())  # [N, 3]
+        self.register_buffer("bind_weights", bind_weights.float().clone())  # [N, 3]
+
+    def __len__(self) -> int:
+        return self.means.shape[0]
+
+    @property
+    def sh(self) -> torch.Tensor:
+        return torch.cat([self.sh_dc, self.sh_rest], 1)
+
+    def posed(self, pose: torch.Tensor, deform: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """pose [4, 4] head->camera, deform [V, 3] or None -> render() arguments in camera space."""
+        means = self.means
+        if deform is not None:
+            offset = (deform[self.bind_vertices] * self.bind_weights[..., None]).sum(1)  # [N, 3]
+            means = means + offset * (self.group == FACE)[:, None]
+        rot, trans = pose[:3, :3].to(means.dtype), pose[:3, 3].to(means.dtype)
+        moving = (self.group != STATIC)[:, None]
+        means = torch.where(moving, means @ rot.T + trans, means)
+        q_pose = rotmat_to_quat(rot).expand_as(self.quats)
+        quats = torch.where(moving, quat_multiply(q_pose, self.quats), self.quats)
+        return {"means": means, "log_scales": self.log_scales, "quats": quats,
+                "opacity_raw": self.opacity_raw, "sh": self.sh}
