@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import torch
-
 from pdgs.trainer.avatar import FACE, RIGID, STATIC, Avatar, quat_multiply, rotmat_to_quat
 from pdgs.trainer.render.project import quat_to_rotmat
 
@@ -15,7 +14,8 @@ def test_rotation_quaternion_round_trip_and_product():
         r = quat_to_rotmat(q[None])[0]
         torch.testing.assert_close(quat_to_rotmat(rotmat_to_quat(r)[None])[0], r)
         b = torch.randn(4, generator=g, dtype=torch.float64)
-        torch.testing.assert_close(quat_to_rotmat(quat_multiply(q, b)[None])[0], r @ quat_to_rotmat(b[None])[0])
+        product = quat_to_rotmat(quat_multiply(q, b)[None])[0]
+        torch.testing.assert_close(product, r @ quat_to_rotmat(b[None])[0])
 
 
 def test_posed_groups():
