@@ -42,19 +42,28 @@ def background_plate(frames: list[np.ndarray], person: list[np.ndarray]) -> tupl
     """RGB [S, S, 3] uint8 and the share of pixels that had to be inpainted.
 
     Per pixel the median over the sampled frames where the (dilated) person mask is off; pixels
-    covered in every sample are filled by cv2.inpaint (Telea)."""
-    stack = np.stack(frames).astype(np.float32)  # [N, S, S, 3], N is bounded by the caller
+    covered in every sample are filled by cv2.inpaint (Telea) at a quarter of the size."""
+    n = len(frames)
+    s = frames[0].shape[0]
     kernel = np.ones((9, 9), np.uint8)
-    off = np.stack([cv2.dilate(p, kernel) < 64 for p in person])  # [N, S, S]
-    stack[~off] = np.nan
-    with np.errstate(all="ignore"):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(stack, axis=0)
-    hole = np.isnan(med[..., 0])
-    med = np.nan_to_num(med, nan=0.0)
-    plate = np.clip(med + 0.5, 0, 255).astype(np.uint8)
+    off = np.stack([cv2.dilate(p, kernel) < 64 for p in person])  # [N, S, S] bool
+    # np.nanmedian is slow: mark covered samples 65535 so a (radix) sort puts them last, and the
+    # lower median of the k valid samples is at index (k - 1) // 2
+    stack = np.where(off[..., None], np.stack(frames).astype(np.uint16), np.uint16(65535))
+    per_pixel = np.ascontiguousarray(stack.reshape(n, -1).T)  # [S*S*3, N]
+    per_pixel.sort(axis=1, kind="stable")
+    k = np.repeat(off.reshape(n, -1).sum(0), 3)  # [S*S*3]
+    med = per_pixel[np.arange(per_pixel.shape[0]), (np.maximum(k, 1) - 1) // 2]
+    hole = (k == 0).reshape(s, s, 3)[..., 0]
+    plate = np.where(k > 0, med, 0).astype(np.uint8).reshape(s, s, 3)
     if hole.any():
-        plate = cv2.inpaint(plate, hole.astype(np.uint8) * 255, 5, cv2.INPAINT_TELEA)
+        # inpainting costs grow with the hole; the filled area is smooth anyway, so fill at a
+        # quarter of the size and paste the upscaled result into the hole only
+        s = plate.shape[0]
+        small = cv2.resize(plate, (max(16, s // 4),) * 2, interpolation=cv2.INTER_AREA)
+        small_hole = cv2.resize(hole.astype(np.uint8) * 255, small.shape[:2][::-1],
+                                interpolation=cv2.INTER_NEAREST)
+        filled = cv2.inpaint(small, small_hole, 3, cv2.INPAINT_TELEA)
+        up = cv2.resize(filled, (s, s), interpolation=cv2.INTER_LINEAR)
+        plate[hole] = up[hole]
     return plate, float(hole.mean())

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -204,6 +205,14 @@ def run_masks(ctx: Context) -> dict:
     samples, sample_masks = [], []
     seg = PersonSegmenter()
     png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    # PNG encoding releases the GIL: a writer thread overlaps it with segmentation
+    pool = ThreadPoolExecutor(max_workers=1)
+    pending = []
+
+    def write(path, img):
+        if not cv2.imwrite(str(path), img, png):
+            raise PdgsError(f"{path}: cannot write mask")
+
     try:
         with atomic_dir(ctx.out / "masks") as tmp:
             for kind in ("person", "face", "mouth"):
@@ -211,16 +220,22 @@ def run_masks(ctx: Context) -> dict:
             for t, rgb in ctx.frames("masks"):
                 person = seg.person(np.ascontiguousarray(rgb))
                 pts = np.asarray(lm[t, :, :2])
-                cv2.imwrite(str(tmp / "person" / f"{t:06d}.png"), person, png)
-                cv2.imwrite(str(tmp / "face" / f"{t:06d}.png"), face_mask(pts, cfg.size), png)
-                cv2.imwrite(str(tmp / "mouth" / f"{t:06d}.png"), mouth_mask(pts, cfg.size), png)
+                name = f"{t:06d}.png"
+                pending.append(pool.submit(write, tmp / "person" / name, person))
+                pending.append(pool.submit(write, tmp / "face" / name, face_mask(pts, cfg.size)))
+                pending.append(pool.submit(write, tmp / "mouth" / name, mouth_mask(pts, cfg.size)))
+                while len(pending) > 24:  # bounded queue: memory stays flat
+                    pending.pop(0).result()
                 if t % step == 0 and len(samples) < cfg.background_samples:
                     samples.append(rgb.copy())
                     sample_masks.append(person)
+            for fut in pending:
+                fut.result()
             plate, inpainted = background_plate(samples, sample_masks)
             with atomic_path(ctx.out / "background.png") as p:
                 cv2.imwrite(str(p), plate[:, :, ::-1])
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         seg.close()
     return {"background_samples": len(samples), "background_inpainted_share": round(inpainted, 4)}
 
@@ -291,19 +306,20 @@ def _cfg(*names):
     return lambda ctx: {k: getattr(ctx.cfg, k) for k in names}
 
 
+# phonemes (pocketsphinx, one thread) runs in a second process beside tracking and masks
 STAGES = [
     Stage("decode", 1, (), ("frames", "audio.wav"), run_decode,
           lambda ctx: {**_cfg("size", "max_seconds", "jpeg_quality")(ctx), "inputs": ctx.digests}),
+    Stage("phonemes", 1, ("decode",), ("phonemes",), run_phonemes,
+          lambda ctx: {k: ctx.digests.get(k) for k in ("transcript", "textgrid")}, background=True),
+    Stage("features", 1, ("decode",), ("features",), run_features,
+          lambda ctx: {"feature": feature_info()}),
+    Stage("split", 1, ("decode",), ("split.json",), run_split, _cfg("test_fraction")),
     Stage("track", 1, ("decode",), ("track",), run_track, _cfg("max_gap", "landmark_sigma")),
     Stage("face", 1, ("track",), ("face", "lips", "camera.json"), run_face,
           _cfg("fov_deg", "pose_sigma", "n_basis")),
     Stage("masks", 1, ("decode", "track"), ("masks", "background.png"), run_masks,
           _cfg("background_samples")),
-    Stage("features", 1, ("decode",), ("features",), run_features,
-          lambda ctx: {"feature": feature_info()}),
-    Stage("phonemes", 1, ("decode",), ("phonemes",), run_phonemes,
-          lambda ctx: {k: ctx.digests.get(k) for k in ("transcript", "textgrid")}),
-    Stage("split", 1, ("decode",), ("split.json",), run_split, _cfg("test_fraction")),
     Stage("preview", 1, ("face", "masks", "phonemes"), ("preview",), run_preview),
 ]
 STAGE_NAMES = tuple(s.name for s in STAGES)
@@ -336,7 +352,10 @@ def prepare(video, out, cfg: PrepareConfig | None = None, audio=None, transcript
     force = set(STAGE_NAMES) if "all" in force else set(force)
     ctx.out.mkdir(parents=True, exist_ok=True)
     runner = StageRunner(ctx.out, STAGES, force, log)
-    runner.run_all(ctx)
+    try:
+        runner.run_all(ctx)
+    finally:
+        runner.close()
     warnings = [w for name in STAGE_NAMES for w in runner.infos[name].get("warnings", [])]
     manifest = {
         "format_version": FORMAT_VERSION, "n_frames": ctx.n_frames(), "fps": cfg.FPS, "size": cfg.size,

@@ -60,6 +60,7 @@ class Stage:
     outputs: tuple[str, ...]
     run: Callable
     settings: Callable = field(default=lambda ctx: {})  # what the stage reads besides its deps
+    background: bool = False  # run in another process beside the following stages (single-threaded work)
 
 
 class StageRunner:
@@ -74,6 +75,8 @@ class StageRunner:
         self.ran: list[str] = []
         self.skipped: list[str] = []
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        self._pending: dict[str, tuple] = {}  # background stage -> (future, key, start time)
+        self._pool = None
 
     def manifest_path(self, name: str) -> Path:
         return self.out / "stages" / f"{name}.json"
@@ -98,12 +101,35 @@ class StageRunner:
             # invalidate first: a crash inside the stage must not leave a manifest that vouches for it
             (self.out / "dataset.json").unlink(missing_ok=True)
             mpath.unlink(missing_ok=True)
+            for d in st.deps:
+                self._join(d)
             t0 = time.perf_counter()
-            info = st.run(ctx) or {}
-            seconds = time.perf_counter() - t0
-            self.infos[st.name] = info
-            self.ran.append(st.name)
-            atomic_write_text(mpath, json.dumps({"stage": st.name, "key": key, "version": st.version,
-                                                 "seconds": round(seconds, 3), "outputs": list(st.outputs),
-                                                 "info": info}, indent=1, default=str) + "\n")
-            self.log(f"[{st.name}] done in {seconds:.1f} s")
+            if st.background:
+                if self._pool is None:
+                    import multiprocessing
+                    from concurrent.futures import ProcessPoolExecutor
+                    # spawn: never fork a process that may hold mediapipe's threads
+                    self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+                self._pending[st.name] = (self._pool.submit(st.run, ctx), st, key, t0)
+                continue
+            self._finish(st, key, st.run(ctx) or {}, time.perf_counter() - t0)
+        for name in list(self._pending):
+            self._join(name)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def _join(self, name: str) -> None:
+        if name in self._pending:
+            fut, st, key, t0 = self._pending.pop(name)
+            self._finish(st, key, fut.result() or {}, time.perf_counter() - t0)
+
+    def _finish(self, st: Stage, key: str, info: dict, seconds: float) -> None:
+        self.infos[st.name] = info
+        self.ran.append(st.name)
+        atomic_write_text(self.manifest_path(st.name), json.dumps(
+            {"stage": st.name, "key": key, "version": st.version, "seconds": round(seconds, 3),
+             "outputs": list(st.outputs), "info": info}, indent=1, default=str) + "\n")
+        self.log(f"[{st.name}] done in {seconds:.1f} s")
