@@ -1,0 +1,124 @@
+"""Training losses: L1, D-SSIM, LPIPS (only with user-supplied weights), the lip landmark loss.
+
+LPIPS needs ImageNet backbone weights that nothing installable here ships: `Lpips.load(paths)`
+takes the user's files (torchvision's AlexNet state dict and the lpips package's linear heads,
+or one file with both), and training falls back to D-SSIM when none is given.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..errors import PdgsError
+
+
+def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return (pred - target).abs().mean()
+
+
+@functools.lru_cache(maxsize=4)
+def _gauss_window(size: int, sigma: float, device, dtype) -> torch.Tensor:
+    x = torch.arange(size, dtype=torch.float64) - size // 2
+    g = torch.exp(-x * x / (2 * sigma * sigma))
+    g = (g / g.sum()).to(device=device, dtype=dtype)
+    return g
+
+
+def ssim(pred: torch.Tensor, target: torch.Tensor, size: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """Mean SSIM of images [H, W, C] in [0, 1] (Gaussian window, constants of Wang et al.)."""
+    c = pred.shape[-1]
+    x = pred.permute(2, 0, 1)[None]
+    y = target.permute(2, 0, 1)[None]
+    g = _gauss_window(size, sigma, pred.device, pred.dtype)
+    wx = g.view(1, 1, 1, size).expand(c, 1, 1, size)
+    wy = g.view(1, 1, size, 1).expand(c, 1, size, 1)
+
+    def blur(t):
+        t = F.conv2d(t, wx, padding=(0, size // 2), groups=c)
+        return F.conv2d(t, wy, padding=(size // 2, 0), groups=c)
+
+    mx, my = blur(x), blur(y)
+    sxx, syy, sxy = blur(x * x) - mx * mx, blur(y * y) - my * my, blur(x * y) - mx * my
+    c1, c2 = 0.01 ** 2, 0.03 ** 2
+    s = ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2))
+    return s.mean()
+
+
+def dssim(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return 1.0 - ssim(pred, target)
+
+
+class Lpips(nn.Module):
+    """LPIPS with the AlexNet backbone (Zhang et al. 2018), from user-supplied weights.
+    Input images [H, W, 3] in [0, 1]; output the distance (a scalar tensor)."""
+
+    CHANNELS = (64, 192, 384, 256, 256)
+    _TAPS = (1, 4, 7, 9, 11)  # indices after the ReLUs in torchvision's alexnet.features
+
+    def __init__(self):
+        super().__init__()
+        self.features = nn.Sequential(
+            nn.Conv2d(3, 64, 11, 4, 2), nn.ReLU(), nn.MaxPool2d(3, 2),
+            nn.Conv2d(64, 192, 5, padding=2), nn.ReLU(), nn.MaxPool2d(3, 2),
+            nn.Conv2d(192, 384, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(384, 256, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(256, 256, 3, padding=1), nn.ReLU())
+        self.lins = nn.ModuleList(nn.Conv2d(c, 1, 1, bias=False) for c in self.CHANNELS)
+        self.register_buffer("shift", torch.tensor([-0.030, -0.088, -0.188]).view(1, 3, 1, 1))
+        self.register_buffer("scale", torch.tensor([0.458, 0.448, 0.450]).view(1, 3, 1, 1))
+        self.requires_grad_(False)
+
+    @staticmethod
+    def load(paths: list[str | os.PathLike]) -> Lpips:
+        """paths: files holding `features.*` (torchvision alexnet) and `lin{k}.model.1.weight`."""
+        model = Lpips()
+        state = {}
+        for path in paths:
+            try:
+                state.update(torch.load(path, map_location="cpu", weights_only=True))
+            except (OSError, RuntimeError) as exc:
+                raise PdgsError(f"{path}: cannot load LPIPS weights ({exc})") from None
+        mapped = {}
+        for k, v in state.items():
+            if k.startswith("features."):
+                mapped[k] = v
+            elif k.startswith("lin") and k.endswith(".model.1.weight"):
+                mapped[f"lins.{int(k[3])}.weight"] = v
+        missing = [k for k in model.state_dict() if k not in mapped and k not in ("shift", "scale")]
+        if missing:
+            raise PdgsError(f"LPIPS weights lack {len(missing)} tensors, e.g. {missing[0]}")
+        model.load_state_dict({**model.state_dict(), **mapped})
+        return model
+
+    def _taps(self, x):
+        out = []
+        for i, layer in enumerate(self.features):
+            x = layer(x)
+            if i in self._TAPS:
+                out.append(x / (x.norm(dim=1, keepdim=True) + 1e-10))
+        return out
+
+    def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        def prep(img):
+            return ((img.permute(2, 0, 1)[None] * 2 - 1) - self.shift) / self.scale
+
+        total = pred.new_zeros(())
+        for lin, a, b in zip(self.lins, self._taps(prep(pred)), self._taps(prep(target)), strict=True):
+            total = total + lin((a - b) ** 2).mean()
+        return total
+
+
+def lip_landmark_loss(lip_vertices_head: torch.Tensor, pose: torch.Tensor, fx: float, fy: float, cx: float,
+                      cy: float, landmarks: torch.Tensor, size: int) -> torch.Tensor:
+    """Deformed lip vertices [L, 3] (head coordinates) projected with the frame's camera (pose
+    [4, 4] head->camera, intrinsics) against detected 2D lip landmarks [L, 2] in pixels:
+    mean point distance divided by the image size (so the weight holds at any resolution)."""
+    pose = pose.to(lip_vertices_head.dtype)
+    cam = lip_vertices_head @ pose[:3, :3].T + pose[:3, 3]
+    uv = torch.stack([fx * cam[:, 0] / cam[:, 2] + cx, fy * cam[:, 1] / cam[:, 2] + cy], -1)
+    return (uv - landmarks.to(uv.dtype)).norm(dim=-1).mean() / size
