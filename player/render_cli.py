@@ -1,0 +1,194 @@
+"""`pdgs-play SCENE.ply`: headless rendering of a 3DGS PLY with the WGSL renderer, to one PNG
+from a camera file or to a turntable (a folder of PNGs or an .mp4)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+from pdgs.errors import PdgsError
+
+ORBIT_FPS = 25
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scene", help="3DGS PLY file to render")
+    parser.add_argument("--camera", help="camera JSON (docs/camera-format.md); required without --orbit")
+    parser.add_argument("--out", required=True,
+                        help="output: FRAME.png, or with --orbit a folder of PNGs or a .mp4 file")
+    parser.add_argument("--orbit", type=int, metavar="N",
+                        help="render a turntable of N frames around the scene's robust centre")
+    parser.add_argument("--size", default="512x512", metavar="WxH",
+                        help="turntable frame size when no --camera is given (default 512x512)")
+    parser.add_argument("--background", metavar="R,G,B",
+                        help="background colour in [0, 1], e.g. 1,1,1 (default: the camera's, else black)")
+    parser.add_argument("--profile", action="store_true", help="print per-pass GPU times (ms) on stderr")
+
+
+def to_rgb8(image: np.ndarray) -> np.ndarray:
+    """[H, W, 3] float in [0, 1] -> uint8, rounded to nearest."""
+    return np.clip(np.rint(image * 255), 0, 255).astype(np.uint8)
+
+
+def png_bytes(rgb8: np.ndarray) -> bytes:
+    """An 8-bit RGB PNG of `rgb8` [H, W, 3] uint8."""
+    h, w, _ = rgb8.shape
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    rows = np.concatenate([np.zeros((h, 1), np.uint8), rgb8.reshape(h, 3 * w)], axis=1)  # filter 0
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6))
+            + chunk(b"IEND", b""))
+
+
+def write_png(path: str | Path, image: np.ndarray) -> None:
+    from pdgs.atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, png_bytes(to_rgb8(image)))
+
+
+def _parse_background(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise PdgsError(f"--background expects three numbers r,g,b, got {text!r}")
+    return values
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise PdgsError(f"--size expects WxH, e.g. 512x512, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise PdgsError(f"--size must be positive, got {text!r}")
+    return w, h
+
+
+def robust_center_and_radius(means: np.ndarray) -> tuple[np.ndarray, float]:
+    """Median centre of the Gaussians [N, 3] and the 95th-percentile distance from it (outliers
+    and stray floaters do not move the turntable)."""
+    finite = means[np.all(np.isfinite(means), axis=1)]
+    if len(finite) == 0:
+        return np.zeros(3), 1.0
+    center = np.median(finite, axis=0)
+    extent = float(np.percentile(np.linalg.norm(finite - center, axis=1), 95))
+    return center, max(extent, 1e-3)
+
+
+def orbit_views(cloud, count: int, camera, size: tuple[int, int], background) -> list:
+    from pdgs.camera import orbit_cameras
+
+    center, extent = robust_center_and_radius(cloud.means)
+    if camera is not None:
+        width, height = camera.width, camera.height
+        fov = 2 * math.degrees(math.atan(camera.width / (2 * camera.fx)))
+    else:
+        (width, height), fov = size, 40.0
+    # Far enough that the robust extent fills about 80% of the narrower half-field of view.
+    half = math.radians(fov) / 2 * min(1.0, height / width)
+    distance = extent / math.sin(half) / 0.8 if half > 0 else 3 * extent
+    return orbit_cameras(center, distance, count, width, height, fov_deg=fov, background=background)
+
+
+def _print_profile(timings: list[dict[str, float]]) -> None:
+    names = [k for k in timings[0] if k != "total"] + ["total"]
+    print("pass          ms", file=sys.stderr)
+    for name in names:
+        print(f"{name:<12} {np.mean([t[name] for t in timings]):8.2f}", file=sys.stderr)
+
+
+def _write_mp4(path: Path, frames, width: int, height: int) -> None:
+    import imageio_ffmpeg
+    from pdgs.atomic import atomic_path
+
+    with atomic_path(path, suffix=".mp4") as tmp:
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error",
+               "-f", "rawvideo", "-pix_fmt", "rgb24",
+               "-s", f"{width}x{height}", "-r", str(ORBIT_FPS), "-i", "-",
+               "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p", str(tmp)]
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE)
+        try:
+            for frame in frames:
+                proc.stdin.write(to_rgb8(frame).tobytes())
+        finally:
+            proc.stdin.close()
+            code = proc.wait()
+        if code != 0:
+            raise PdgsError(f"ffmpeg failed (exit {code}) writing {path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Render as the parsed arguments say; 0 on success, 2 with one line on stderr on failure."""
+    try:
+        _run(args)
+    except PdgsError as exc:
+        print(f"pdgs-play: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"pdgs-play: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _run(args: argparse.Namespace) -> None:
+    from pdgs.camera import Camera, load_camera
+    from pdgs.ply import read_ply
+
+    from .gpu.renderer import GpuRenderer
+
+    if args.orbit is None and not args.camera:
+        raise PdgsError("give --camera CAMERA.json, or --orbit N for a turntable")
+    if args.orbit is not None and args.orbit <= 0:
+        raise PdgsError(f"--orbit expects a positive frame count, got {args.orbit}")
+    cloud = read_ply(args.scene)
+    camera = load_camera(args.camera) if args.camera else None
+    background = _parse_background(args.background) if args.background else None
+    if camera is not None and background is not None:
+        d = camera.to_dict()
+        d["background"] = background
+        camera = Camera.from_dict(d)
+    renderer = GpuRenderer(timing=args.profile)
+    renderer.set_scene(cloud)
+    timings: list[dict[str, float]] = []
+
+    def frame(cam) -> np.ndarray:
+        result = renderer.render(cam)
+        if result.timings_ms:
+            timings.append(result.timings_ms)
+        return result.image
+
+    out = Path(args.out)
+    if args.orbit is None:
+        write_png(out, frame(camera))
+    else:
+        bg = background or (camera.background if camera is not None else (0.0, 0.0, 0.0))
+        views = orbit_views(cloud, args.orbit, camera, _parse_size(args.size), bg)
+        if out.suffix.lower() == ".mp4":
+            _write_mp4(out, (frame(v) for v in views), views[0].width, views[0].height)
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            for i, view in enumerate(views):
+                write_png(out / f"frame_{i:04d}.png", frame(view))
+    if args.profile:
+        if timings:
+            _print_profile(timings)
+        else:
+            print("pdgs-play: this adapter has no timestamp queries; no profile", file=sys.stderr)
+    print(out)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="pdgs-play", description=__doc__)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
