@@ -30,6 +30,11 @@ from .sort import RadixSort
 STAGES = ("project", "compact", "depth_sort", "gather", "emit", "tile_sort", "tile_ranges", "rasterize")
 # Entries of one tile's list per rasterizer dispatch: under lavapipe's 65,535 loop iterations.
 RASTER_SEGMENT = 60000
+RASTER_STRIPS = 8  # 32 pixels per invocation: 8 invocations (one lavapipe SIMD group) per tile
+# Radix sort blocks of 16 invocations x 64 keys: the fastest shape measured on lavapipe.
+SORT_WORKGROUP, SORT_ITEMS = 16, 64
+# Intersection passes are sized for last frame's count times this margin, not the whole buffer.
+BOUND_MARGIN = 1.25
 # The emit loop walks a Gaussian's whole rect (plus any padding) within the same loop limit.
 MAX_TILES = 32768
 MAX_TEXTURE_ROWS = 16384
@@ -73,16 +78,19 @@ class GpuRenderer:
         self.arena = ParamsArena(self.device)
         self.binds = BindGroups()
         self.scan = PrefixScan(self.device)
-        self.depth_sort = RadixSort(self.device, with_values=True, scan=self.scan)
+        self.depth_sort = RadixSort(self.device, with_values=True, workgroup=SORT_WORKGROUP, items=SORT_ITEMS,
+                                    scan=self.scan)
         self._buffers: dict[str, object] = {}
         self._sizes: dict[str, int] = {}
         self._textures: dict[str, tuple] = {}
         self.num_gaussians = 0
         self.sh_degree = 0
-        self.capacity = 0
+        self.capacity = 0  # allocated intersection entries
+        self.bound = 0  # intersection entries this frame's passes cover (<= capacity)
         self.last_stats: FrameStats | None = None
         # Sort (tile, s) key-value pairs even where packed (tile << bits | s) keys fit (tests).
         self.force_pairs = False
+        self.strips = RASTER_STRIPS
         self._query_set = None
         if self.timing:
             self._query_set = self.device.create_query_set(type=wgpu.QueryType.timestamp,
@@ -153,6 +161,7 @@ class GpuRenderer:
         self._buffer("counters", 4 * NUM_COUNTERS)
         if self.capacity == 0:
             self._grow(max(8 * n, 1 << 16))
+        self.bound = self.capacity
 
     def _grow(self, wanted: int) -> None:
         capacity = _rows(wanted, LIST_ROW) * LIST_ROW
@@ -160,6 +169,7 @@ class GpuRenderer:
         if capacity * 4 > max_binding or capacity // LIST_ROW > MAX_TEXTURE_ROWS:
             raise PdgsError(f"{wanted} tile intersections exceed this GPU's buffer limits")
         self.capacity = capacity
+        self.bound = capacity
         for name in ("isect_keys", "isect_keys_tmp", "isect_values", "isect_values_tmp"):
             self._buffer(name, 4 * capacity)
         self._texture("list_tex", LIST_ROW, capacity // LIST_ROW, "r32uint")
@@ -181,9 +191,12 @@ class GpuRenderer:
             renders += 1
             out, counters, timings = self._render_once(camera, tiles_x, tiles_y)
             wanted = int(counters[SLOT_NUM_INTERSECTIONS])
-            if wanted <= self.capacity:
+            fits = wanted <= self.bound
+            if wanted > self.capacity:
+                self._grow(int(wanted * BOUND_MARGIN))
+            self.bound = min(self.capacity, _rows(int(wanted * BOUND_MARGIN), LIST_ROW) * LIST_ROW)
+            if fits:
                 break
-            self._grow(int(wanted * 1.25))
         self.last_stats = FrameStats(self.num_gaussians, int(counters[SLOT_NUM_VISIBLE]), wanted,
                                      self.capacity, renders)
         return RenderResult(out[..., :3].copy(), out[..., 3].copy(), timings)
@@ -207,7 +220,7 @@ class GpuRenderer:
         sorted_bits = 32 - tile_bits
         packed = n <= (1 << sorted_bits) and not self.force_pairs
         tile_passes = -(-tile_bits // 4)
-        cap = self.capacity
+        cap = self.bound
 
         # Scratch shared by every scan and both sorts (used one after another).
         hist_len = max(self.depth_sort.histogram_bytes(n), 4 * 16 * (-(-cap // self.depth_sort.block)))
@@ -224,14 +237,15 @@ class GpuRenderer:
         splat_tex = self._textures["splat_tex"]
         list_tex = self._textures["list_tex"]
         counters = b["counters"]
-        tile_sort = RadixSort(dev, with_values=not packed, scan=self.scan)
+        tile_sort = RadixSort(dev, with_values=not packed, workgroup=SORT_WORKGROUP, items=SORT_ITEMS,
+                              scan=self.scan)
         k_project = kernel(dev, "project", WORKGROUP=WORKGROUP)
         k_compact = kernel(dev, "compact", WORKGROUP=WORKGROUP)
         k_gather = kernel(dev, "gather", WORKGROUP=WORKGROUP)
         k_emit = kernel(dev, "emit_intersections", WORKGROUP=WORKGROUP, PACKED=packed,
                         SORTED_BITS=sorted_bits)
         k_ranges = kernel(dev, "tile_ranges", WORKGROUP=WORKGROUP, TILE_SHIFT=sorted_bits if packed else 0)
-        k_raster = kernel(dev, "rasterize", SEGMENT=RASTER_SEGMENT,
+        k_raster = kernel(dev, "rasterize", SEGMENT=RASTER_SEGMENT, STRIPS=self.strips,
                           LIST_MASK=((1 << sorted_bits) - 1) if packed else 0xFFFFFFFF)
         arena, binds, cam = self.arena, self.binds, self._camera_buffer
         arena.reset()
@@ -288,10 +302,11 @@ class GpuRenderer:
             length=cap, count_slot=SLOT_NUM_INTERSECTIONS, shift=sorted_bits if packed else 0,
             passes=tile_passes)
         cp.end()
+        list_rows = _rows(cap, LIST_ROW)
         enc.copy_buffer_to_texture(
             {"buffer": keys if packed else values, "offset": 0, "bytes_per_row": LIST_ROW * 4,
-             "rows_per_image": list_tex[1]},
-            {"texture": list_tex[0]}, (LIST_ROW, list_tex[1], 1))
+             "rows_per_image": list_rows},
+            {"texture": list_tex[0]}, (LIST_ROW, list_rows, 1))
         enc.clear_buffer(tile_ranges)
 
         cp = self._pass(enc, "tile_ranges")
