@@ -16,7 +16,7 @@ override STRIPS: u32 = 2u;
 @group(0) @binding(0) var<uniform> camera: Camera;
 @group(0) @binding(1) var<uniform> params: PassParams;                  // segment
 @group(0) @binding(2) var<storage, read> tile_ranges: array<vec2<u32>>;  // [tiles]
-@group(0) @binding(3) var list_tex: texture_2d<u32>;                    // intersection list
+@group(0) @binding(3) var sorted_from_intersection: texture_2d<u32>;  // tile-sorted list, packed or plain s
 @group(0) @binding(4) var splat_tex: texture_2d<f32>;                   // sorted splats
 @group(0) @binding(5) var<storage, read_write> state: array<vec4<f32>>;  // [H * W] r, g, b, +-T
 @group(0) @binding(6) var<storage, read_write> image: array<vec4<f32>>;  // [H * W] r, g, b, alpha
@@ -135,7 +135,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             live = live || any(s4.live) || any(s5.live) || any(s6.live) || any(s7.live);
         }
         if (live) {
-            let s = textureLoad(list_tex, vec2<u32>(i & ((1u << LIST_ROW_LOG2) - 1u), i >> LIST_ROW_LOG2), 0).x
+            let s = textureLoad(sorted_from_intersection, vec2<u32>(i & ((1u << LIST_ROW_LOG2) - 1u), i >> LIST_ROW_LOG2), 0).x
                 & LIST_MASK;
             let col = (s & ((1u << SPLATS_PER_ROW_LOG2) - 1u)) * 3u;
             let row = s >> SPLATS_PER_ROW_LOG2;

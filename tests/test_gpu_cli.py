@@ -99,3 +99,19 @@ def test_errors_are_one_line_and_exit_2(scene, capsys, args, message):
     assert main(args + ["--out", str(scene / "x.png")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err
+
+
+def test_no_adapter_is_one_clear_line(scene):
+    import os
+    import subprocess
+    import sys
+
+    argv = [str(scene / "head.ply"), "--orbit", "1", "--out", str(scene / "n.png")]
+    code = f"from pdgs.player.render_cli import main; import sys; sys.exit(main({argv!r}))"
+    env = {**os.environ, "WGPU_BACKEND_TYPE": "D3D12"}  # a backend this machine cannot have
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if proc.returncode == 0:
+        pytest.skip("this machine has a D3D12 adapter")
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if "pdgs-play" in line]
+    assert len(lines) == 1 and "no GPU adapter found" in lines[0] and "mesa-vulkan-drivers" in lines[0]

@@ -125,7 +125,13 @@ class GpuRenderer:
 
     @property
     def means_buffer(self):
+        """The scene's means [N, 4] float32 (xyz, 0): a deformation pass may write it between frames."""
         return self._buffers["means"]
+
+    @property
+    def scene_buffers(self) -> dict:
+        """The raw Gaussian storage buffers: means, scales_opacity, quats [N, 4]; sh [N * K, 4]."""
+        return {k: self._buffers[k] for k in ("means", "scales_opacity", "quats", "sh")}
 
     def set_scene(self, cloud: GaussianCloud) -> None:
         """Upload a cloud (means [N,3], log_scales [N,3], quats [N,4], opacity_raw [N], sh [N,K,3])."""
@@ -319,8 +325,8 @@ class GpuRenderer:
         for segment in range(max(1, math.ceil(n / RASTER_SEGMENT))):
             off = arena.add(segment=segment)
             run_kernel(cp, binds, k_raster, (tiles_x, tiles_y), off, camera=cam, params=arena.buffer,
-                       tile_ranges=tile_ranges, list_tex=list_tex[2], splat_tex=splat_tex[2], state=state,
-                       image=image)
+                       tile_ranges=tile_ranges, sorted_from_intersection=list_tex[2], splat_tex=splat_tex[2],
+                       state=state, image=image)
         cp.end()
 
         image_bytes = 16 * width * height
