@@ -21,3 +21,16 @@ def shared_data() -> Path:
     if not path.is_dir():
         pytest.skip(f"real media not found at {path} (set PDGS_SHARED_DATA)")
     return path
+
+
+@pytest.fixture(scope="session")
+def obama(tmp_path_factory, shared_data):
+    """The 30 fps Obama clip with its WAV, prepared at 128 px for 3 s (75 frames): shared by the
+    preparation, training, export and playing tests."""
+    from pdgs.trainer.prepare.cli import main
+
+    out = tmp_path_factory.mktemp("obama") / "ds"
+    video = shared_data / "video"
+    assert main([str(video / "obama_30s_30fps_silent.mp4"), "--audio", str(video / "obama_30s.wav"),
+                 "--out", str(out), "--size", "128", "--max-seconds", "3", "--quiet"]) == 0
+    return out

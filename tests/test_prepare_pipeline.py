@@ -29,14 +29,6 @@ def hdtf(tmp_path_factory):
     return out
 
 
-@pytest.fixture(scope="session")
-def obama(tmp_path_factory):
-    out = tmp_path_factory.mktemp("obama") / "ds"
-    assert main([str(VIDEO / "obama_30s_30fps_silent.mp4"), "--audio", str(VIDEO / "obama_30s.wav"),
-                 "--out", str(out), "--size", "128", "--max-seconds", "3", "--quiet"]) == 0
-    return out
-
-
 def test_documented_outputs_and_shapes(hdtf):
     ds = load_dataset(hdtf)
     t, s = ds.n_frames, ds.size

@@ -113,12 +113,18 @@ class Lpips(nn.Module):
         return total
 
 
+def project_points(points: torch.Tensor, pose: torch.Tensor, fx: float, fy: float, cx: float,
+                   cy: float) -> torch.Tensor:
+    """points [..., P, 3] head coordinates, pose [..., 4, 4] head->camera -> pixels [..., P, 2]."""
+    pose = pose.to(points.dtype)
+    cam = torch.einsum("...ij,...pj->...pi", pose[..., :3, :3], points) + pose[..., None, :3, 3]
+    return torch.stack([fx * cam[..., 0] / cam[..., 2] + cx, fy * cam[..., 1] / cam[..., 2] + cy], -1)
+
+
 def lip_landmark_loss(lip_vertices_head: torch.Tensor, pose: torch.Tensor, fx: float, fy: float, cx: float,
                       cy: float, landmarks: torch.Tensor, size: int) -> torch.Tensor:
-    """Deformed lip vertices [L, 3] (head coordinates) projected with the frame's camera (pose
-    [4, 4] head->camera, intrinsics) against detected 2D lip landmarks [L, 2] in pixels:
-    mean point distance divided by the image size (so the weight holds at any resolution)."""
-    pose = pose.to(lip_vertices_head.dtype)
-    cam = lip_vertices_head @ pose[:3, :3].T + pose[:3, 3]
-    uv = torch.stack([fx * cam[:, 0] / cam[:, 2] + cx, fy * cam[:, 1] / cam[:, 2] + cy], -1)
+    """Deformed lip vertices [..., L, 3] (head coordinates) projected with the frames' cameras
+    (pose [..., 4, 4] head->camera, intrinsics) against detected 2D lip landmarks [..., L, 2] in
+    pixels: mean point distance divided by the image size (so the weight holds at any resolution)."""
+    uv = project_points(lip_vertices_head, pose, fx, fy, cx, cy)
     return (uv - landmarks.to(uv.dtype)).norm(dim=-1).mean() / size

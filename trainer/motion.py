@@ -85,7 +85,8 @@ class MotionGenerator(nn.Module):
     (audio context h_t, phoneme embedding e_t, LFM, decoder -> D_lip on the lip/jaw vertices)."""
 
     def __init__(self, cfg: MotionConfig, audio_dim: int, vocab_size: int, num_vertices: int,
-                 lip_vertices: torch.Tensor, expression_basis: torch.Tensor):
+                 lip_vertices: torch.Tensor, expression_basis: torch.Tensor,
+                 feature_mean: torch.Tensor | None = None, feature_std: torch.Tensor | None = None):
         super().__init__()
         self.cfg = cfg
         k = expression_basis.shape[0]
@@ -93,6 +94,11 @@ class MotionGenerator(nn.Module):
         self.num_vertices = num_vertices
         self.register_buffer("lip_vertices", lip_vertices.long().clone())  # [L]
         self.register_buffer("expression_basis", expression_basis.float().clone())  # [K, V, 3]
+        # Training-set feature statistics: part of the model, so the ONNX export normalises too.
+        mean = torch.zeros(audio_dim) if feature_mean is None else feature_mean.float()
+        std = torch.ones(audio_dim) if feature_std is None else feature_std.float()
+        self.register_buffer("feature_mean", mean.clone())  # [F]
+        self.register_buffer("feature_std", std.clone())  # [F]
         # Expression stream.
         self.exp_encoder = TemporalEncoder(audio_dim + 1, cfg.expression_hidden, (1, 2, 4, 8))
         self.exp_head = nn.Linear(cfg.expression_hidden, k)
@@ -111,6 +117,7 @@ class MotionGenerator(nn.Module):
         """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],
         exp_weights [B,T,K], d_lip [B,T,L,3], d_exp [B,T,V,3]."""
         b, t, _ = audio.shape
+        audio = (audio - self.feature_mean) / self.feature_std
         exp_in = torch.cat([audio, blink[..., None].to(audio.dtype)], -1)
         exp_weights = self.exp_head(self.exp_encoder(exp_in))
         d_exp = torch.einsum("btk,kvc->btvc", exp_weights, self.expression_basis)

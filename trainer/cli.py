@@ -1,0 +1,61 @@
+"""`pdgs-train DATASET --out RUN [--preset quick|paper] [--fusion gated|concat|none]`: train an
+avatar on a dataset from pdgs-prepare (docs/training.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import PdgsError
+from .config import PRESETS, with_overrides
+from .motion import FUSIONS
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pdgs-train", description=__doc__.splitlines()[0])
+    ap.add_argument("dataset", help="a dataset folder written by pdgs-prepare")
+    ap.add_argument("--out", required=True, help="the run folder: checkpoint.pt, metrics.jsonl, preview/")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="quick",
+                    help="quick: this CPU, reduced resolution and steps; paper: 512x512, 30k + 100k steps")
+    ap.add_argument("--fusion", choices=FUSIONS, help="articulation-stream fusion (default gated, the LFM)")
+    ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
+    ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    ap.add_argument("--lpips-weights", nargs="+", metavar="FILE",
+                    help="AlexNet + LPIPS linear weights (torchvision / lpips files); default: D-SSIM")
+    ap.add_argument("--canonical-steps", type=int, help="override the preset's Stage 1 steps")
+    ap.add_argument("--joint-steps", type=int, help="override the preset's Stage 2 steps")
+    ap.add_argument("--resolution", type=int, help="override the training resolution")
+    ap.add_argument("--seed", type=int, help="random seed (default 0)")
+    ap.add_argument("--no-compile", action="store_true", help="do not torch.compile the rasterizer")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
+
+        from .train import Trainer
+
+        cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
+                             joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
+                             compile=False if args.no_compile else None, **{"motion.fusion": args.fusion})
+        if args.lpips_weights:
+            cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
+        trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
+                          resume=args.resume, progress=not args.quiet)
+        last = trainer.run()
+    except PdgsError as exc:
+        print(f"pdgs-train: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pdgs-train: interrupted; resume with --resume", file=sys.stderr)
+        return 130
+    print(f"pdgs-train: done: step {last.get('step')}, {last.get('gaussians')} Gaussians, "
+          f"train PSNR {last.get('psnr', float('nan')):.2f} dB -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,118 @@
+"""Training configuration: one frozen dataclass per subsystem, composed, with named presets.
+Field comments are the documentation (docs/training.md); unknown keys are errors."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from .densify import DensifyConfig
+from .motion import MotionConfig
+
+
+@dataclass(frozen=True)
+class SeedConfig:
+    face_per_triangle: int = 6  # Gaussians sampled on each proxy-mesh triangle
+    mouth_points: int = 600  # Gaussians inside the mouth (teeth, tongue), bound to the lip ring
+    rigid_points: int = 4000  # random Gaussians around the head (hair, ears), rigid with the head
+    static_points: int = 3000  # random Gaussians over the torso and neck, fixed in camera space
+    sh_degree: int = 1  # spherical harmonics degree of the colours
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    ssim_weight: float = 0.2  # lambda of (1 - lambda) L1 + lambda D-SSIM (the 3DGS image loss)
+    lpips_weight: float = 0.0  # weight of LPIPS when --lpips-weights is given (replaces nothing)
+    landmark_weight: float = 0.5  # lip landmark loss: mean lip reprojection error / image size
+    mesh_weight: float = 1.0  # tracked-mesh loss: mean |D_total - tracked residual| in cm
+    alpha_weight: float = 0.05  # L1 of rendered opacity against the person mask (no floaters)
+    motion_batch: int = 16  # frames per step for the landmark and mesh losses (no rendering)
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    lr_means: float = 1.6e-4  # times the scene extent, decayed 100x over the run (3DGS)
+    lr_scales: float = 5e-3
+    lr_quats: float = 1e-3
+    lr_opacity: float = 5e-2
+    lr_sh: float = 2.5e-3  # degree 0; the higher degrees use a twentieth
+    lr_motion: float = 1e-3  # AdamW on the motion generator
+    joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    preset: str = "quick"
+    resolution: int = 256  # rendered and compared frame size (the dataset's frames are resized)
+    canonical_steps: int = 2000  # Stage 1: the canonical avatar with the tracked face motion
+    joint_steps: int = 2000  # Stage 2: the motion generator trained jointly with the Gaussians
+    window: int = 16  # frames of context on each side of a frame fed to the motion generator
+    seed: int = 0
+    compile: bool = True  # torch.compile the rasterizer's per-chunk kernels (CPU: about 1.4x)
+    log_every: int = 10  # steps between metrics lines
+    preview_every: int = 250  # steps between preview images
+    checkpoint_every: int = 250  # steps between checkpoints
+    seeding: SeedConfig = field(default_factory=SeedConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    densify: DensifyConfig = field(default_factory=lambda: DensifyConfig(
+        start=300, stop=1800, interval=100, opacity_reset_interval=0, budget=30_000))
+    motion: MotionConfig = field(default_factory=MotionConfig)
+
+    @property
+    def total_steps(self) -> int:
+        return self.canonical_steps + self.joint_steps
+
+
+PRESETS = {
+    # This 2-core CPU: a 30 s clip in well under an hour.
+    "quick": TrainConfig(),
+    # The paper: 512x512, 30k canonical + 100k joint iterations, on a GPU.
+    "paper": TrainConfig(
+        preset="paper", resolution=512, canonical_steps=30_000, joint_steps=100_000, compile=False,
+        preview_every=2000, checkpoint_every=2000,
+        seeding=SeedConfig(face_per_triangle=16, mouth_points=3000, rigid_points=20_000,
+                           static_points=10_000, sh_degree=3),
+        densify=DensifyConfig(start=500, stop=15_000, interval=100, opacity_reset_interval=3000,
+                              budget=100_000)),
+}
+
+
+def to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict) -> TrainConfig:
+    """Inverse of to_dict; unknown keys are errors."""
+    sub = {"seeding": SeedConfig, "loss": LossConfig, "optim": OptimConfig, "densify": DensifyConfig,
+           "motion": MotionConfig}
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = set(d) - known
+    if unknown:
+        raise ValueError(f"unknown training config keys: {', '.join(sorted(unknown))}")
+    kwargs = {}
+    for k, v in d.items():
+        if k in sub:
+            fields = {f.name for f in dataclasses.fields(sub[k])}
+            bad = set(v) - fields
+            if bad:
+                raise ValueError(f"unknown {k} config keys: {', '.join(sorted(bad))}")
+            v = sub[k](**v)
+        kwargs[k] = v
+    return TrainConfig(**kwargs)
+
+
+def with_overrides(cfg: TrainConfig, **changes) -> TrainConfig:
+    """Replace top-level fields and `motion.fusion` style dotted keys."""
+    top, nested = {}, {}
+    for k, v in changes.items():
+        if v is None:
+            continue
+        if "." in k:
+            head, tail = k.split(".", 1)
+            nested.setdefault(head, {})[tail] = v
+        else:
+            top[k] = v
+    for head, fields in nested.items():
+        top[head] = dataclasses.replace(getattr(cfg, head), **fields)
+    return dataclasses.replace(cfg, **top)

@@ -1,0 +1,261 @@
+"""The PD-GS training loop: Stage 1 fits the canonical avatar with the tracked face motion and
+adaptive densification; Stage 2 trains the dual-stream motion generator jointly with the
+Gaussians from audio and phonemes. Resumable, deterministic for a seed."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..atomic import atomic_write_text
+from ..errors import PdgsError
+from ..phonemes import VOCAB_SIZE
+from .avatar import Avatar
+from .checkpoint import FILENAME, load_checkpoint, save_checkpoint
+from .config import TrainConfig, from_dict, to_dict
+from .data import TrainingData
+from .densify import Densifier
+from .losses import Lpips, dssim, l1, lip_landmark_loss
+from .motion import MotionGenerator
+from .prepare.dataset import load_dataset
+from .preview import comparison_strip, plot_losses, write_png
+from .render import rasterize, render
+from .seed import seed_avatar
+
+_LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
+            "sh_dc": "lr_sh", "sh_rest": "lr_sh"}
+
+
+def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
+    mse = float((a - b).square().mean())
+    return float("inf") if mse == 0 else -10.0 * math.log10(mse)
+
+
+class Trainer:
+    """One training run in `out_dir` (checkpoint.pt, metrics.jsonl, preview/, loss.png)."""
+
+    def __init__(self, dataset: str | Path, out_dir: str | Path, cfg: TrainConfig, device: str | None = None,
+                 lpips_weights: list[str] | None = None, resume: bool = False, progress: bool = True):
+        self.out = Path(out_dir)
+        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        self.progress = progress
+        ckpt = None
+        if resume:
+            if not (self.out / FILENAME).exists():
+                raise PdgsError(f"{self.out}: --resume given but there is no {FILENAME} to resume from")
+            ckpt = load_checkpoint(self.out / FILENAME, map_location=self.device)
+            cfg = from_dict(ckpt["config"])
+            dataset = ckpt["dataset"]
+        self.cfg = cfg
+        self.ds = load_dataset(dataset)
+        self.data = TrainingData(self.ds, min(cfg.resolution, self.ds.size), self.device)
+        self.lpips = Lpips.load(lpips_weights).to(self.device) if lpips_weights else None
+        self.perceptual = "lpips" if self.lpips is not None else "d-ssim"
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        if ckpt is None:
+            avatar, self.seed_info = seed_avatar(self.ds, cfg.seeding, self.rng)
+            self.avatar = avatar.to(self.device)
+            self.step = 0
+        else:
+            self.avatar = Avatar(**{k: v.to(self.device) for k, v in ckpt["avatar"].items()})
+            self.seed_info = ckpt["seed_info"]
+            self.step = ckpt["step"]
+        self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
+        mean, std = self.data.feature_stats()
+        self.motion_args = {
+            "audio_dim": int(self.data.audio.shape[1]), "vocab_size": VOCAB_SIZE,
+            "num_vertices": int(self.data.neutral.shape[0]), "lip_vertices": self.data.articulation_ids.cpu(),
+            "expression_basis": self.data.basis.cpu(), "feature_mean": mean.cpu(), "feature_std": std.cpu()}
+        self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)
+        self.gopt = torch.optim.Adam(
+            [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in Avatar.PARAMS], eps=1e-15)
+        self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion)
+        self.densifier = Densifier(cfg.densify, self.extent, len(self.avatar), self.device)
+        self.history: list[dict] = []
+        if ckpt is not None:
+            self.motion.load_state_dict(ckpt["motion"])
+            self.gopt.load_state_dict(ckpt["gopt"])
+            self.mopt.load_state_dict(ckpt["mopt"])
+            self.densifier.load_state_dict({k: v.to(self.device) for k, v in ckpt["densifier"].items()})
+            self.rng.bit_generator.state = ckpt["rng"]["numpy"]
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            self.history = self._read_history(self.step)
+        rasterize.use_compiled_kernels(cfg.compile)
+
+    # -- bookkeeping -------------------------------------------------------------------------
+    def _extent(self) -> float:
+        with torch.no_grad():
+            t = int(self.data.train_ids[0])
+            pts = self.avatar.posed(self.data.poses[t])["means"]
+            return float((pts - pts.mean(0)).norm(dim=-1).quantile(0.95))
+
+    def _read_history(self, upto: int) -> list[dict]:
+        path = self.out / "metrics.jsonl"
+        if not path.exists():
+            return []
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        rows = [r for r in rows if r["step"] <= upto]
+        atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
+        return rows
+
+    def _set_learning_rates(self) -> None:
+        cfg, o = self.cfg, self.cfg.optim
+        frac = self.step / max(1, cfg.total_steps)
+        scale = o.joint_gaussian_lr_scale if self.step >= cfg.canonical_steps else 1.0
+        for group in self.gopt.param_groups:
+            lr = getattr(o, _LR_KEYS[group["name"]])
+            if group["name"] == "means":
+                lr = lr * self.extent * (0.01 ** frac)
+            elif group["name"] == "sh_rest":
+                lr = lr / 20.0
+            group["lr"] = lr * scale
+
+    def state(self) -> dict:
+        a = self.avatar
+        return {
+            "step": self.step, "config": to_dict(self.cfg), "dataset": str(self.ds.root.resolve()),
+            "dataset_info": {"n_frames": self.ds.n_frames, "size": self.ds.size, "fps": self.ds.fps,
+                             "intrinsics": self.ds.manifest["intrinsics"], "feature": self.ds.manifest["feature"],
+                             "split": self.ds.split},
+            "resolution": self.data.res, "extent": self.extent, "perceptual": self.perceptual, "seed_info": self.seed_info,
+            "avatar": {"means": a.means.detach(), "log_scales": a.log_scales.detach(), "quats": a.quats.detach(),
+                       "opacity_raw": a.opacity_raw.detach(), "sh": a.sh.detach(), "group": a.group,
+                       "bind_vertices": a.bind_vertices, "bind_weights": a.bind_weights},
+            "motion": self.motion.state_dict(), "motion_args": self.motion_args,
+            "motion_config": to_dict(self.cfg.motion),
+            "gopt": self.gopt.state_dict(), "mopt": self.mopt.state_dict(),
+            "densifier": self.densifier.state_dict(),
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+        }
+
+    # -- the model's frames ------------------------------------------------------------------
+    def render_frame(self, t: int, deform: torch.Tensor | None):
+        """-> (composited image [R, R, 3], render output) of frame t with mesh motion `deform`."""
+        posed = self.avatar.posed(self.data.poses[t], deform)
+        bg = torch.zeros(3, device=self.device)
+        out = render(**posed, camera=self.data.camera, background=bg)
+        img = out.image + (1.0 - out.alpha)[..., None] * self.data.plate
+        return img, out
+
+    def predicted_motion(self, frames: np.ndarray, lo: int, hi: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Motion generator on windows around `frames`, inputs clamped to [lo, hi):
+        -> deform [B, V, 3], gate [B]."""
+        w = self.cfg.window
+        audio, ph, blink = self.data.windows(frames, w, lo, hi)
+        deform, gate = self.motion(audio, ph, blink)
+        return deform[:, w], gate[:, w]
+
+    # -- one step ----------------------------------------------------------------------------
+    def train_step(self) -> dict:
+        cfg, lc, d = self.cfg, self.cfg.loss, self.data
+        joint = self.step >= cfg.canonical_steps
+        self._set_learning_rates()
+        t = int(self.rng.choice(d.train_ids))
+        logs = {}
+        extra = torch.zeros((), device=self.device)
+        if joint:
+            batch = np.concatenate([[t], self.rng.choice(d.train_ids, lc.motion_batch - 1)])
+            lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
+            deform_b, _ = self.predicted_motion(batch, lo, hi)
+            deform = deform_b[0]
+            idx = torch.as_tensor(batch, device=self.device)
+            lips = d.neutral[d.lip_ids] + deform_b[:, d.lip_ids]
+            cam = d.camera
+            lm = lip_landmark_loss(lips, d.poses[idx], cam.fx, cam.fy, cam.cx, cam.cy, d.lips[idx], d.res)
+            mesh = (deform_b - d.residuals[idx]).norm(dim=-1).mean() * 100.0
+            extra = lc.landmark_weight * lm + lc.mesh_weight * mesh
+            logs.update(landmark=lm.item(), mesh=mesh.item())
+        else:
+            deform = d.residuals[t]
+        img, out = self.render_frame(t, deform)
+        gt = d.frame(t)
+        image = (1 - lc.ssim_weight) * l1(img, gt) + lc.ssim_weight * dssim(img, gt)
+        if self.lpips is not None and lc.lpips_weight > 0:
+            image = image + lc.lpips_weight * self.lpips(img, gt)
+        alpha = l1(out.alpha, d.person_mask(t))
+        loss = image + lc.alpha_weight * alpha + extra
+        self.gopt.zero_grad(set_to_none=True)
+        self.mopt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.step <= cfg.densify.stop and out.means2d.grad is not None:
+            self.densifier.accumulate(out.means2d.grad, out.radii, d.res, d.res)
+        self.gopt.step()
+        if joint:
+            self.mopt.step()
+        self.step += 1
+        done = self.densifier.maybe_step(self.step, self.avatar, self.gopt)
+        logs.update(step=self.step, stage=2 if joint else 1, loss=loss.item(), image=image.item(),
+                    alpha=alpha.item(), psnr=psnr(img.detach(), gt), gaussians=len(self.avatar))
+        if done:
+            logs["densify"] = done
+        return logs
+
+    # -- outputs -----------------------------------------------------------------------------
+    @torch.no_grad()
+    def preview(self) -> float:
+        """Write preview/step_N.png (a train and a test frame) and loss.png; -> test-frame PSNR."""
+        d = self.data
+        tr, te = int(d.train_ids[len(d.train_ids) // 2]), int(d.test_ids[len(d.test_ids) // 2])
+        rows = []
+        test_psnr = 0.0
+        for t, ids in ((tr, d.train_ids), (te, d.test_ids)):
+            if self.step > self.cfg.canonical_steps:
+                deform = self.predicted_motion(np.array([t]), int(ids[0]), int(ids[-1]) + 1)[0][0]
+            else:
+                deform = d.residuals[t]
+            img, _ = self.render_frame(t, deform)
+            rows.append((d.frame(t).cpu().numpy(), img.clamp(0, 1).cpu().numpy()))
+            test_psnr = psnr(img.clamp(0, 1), d.frame(t))
+        strip = comparison_strip(rows)
+        write_png(self.out / "preview" / f"step_{self.step:06d}.png", strip)
+        write_png(self.out / "preview" / "latest.png", strip)
+        plot_losses(self.history, self.out / "loss.png")
+        return test_psnr
+
+    def save(self) -> None:
+        save_checkpoint(self.out / FILENAME, self.state())
+
+    def run(self, max_steps: int | None = None) -> dict:
+        """Train to the configured total (or `max_steps` more steps); -> the last log row."""
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        self.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.out / "config.json", json.dumps(
+            {"config": to_dict(cfg), "perceptual": self.perceptual, "device": str(self.device)}, indent=2))
+        if self.perceptual == "d-ssim":
+            print("pdgs-train: perceptual term: D-SSIM (no --lpips-weights given)", file=sys.stderr)
+        end = cfg.total_steps if max_steps is None else min(cfg.total_steps, self.step + max_steps)
+        bar = tqdm(total=cfg.total_steps, initial=self.step, disable=not self.progress, file=sys.stderr,
+                   desc="train", dynamic_ncols=True)
+        last = {}
+        log = open(self.out / "metrics.jsonl", "a")
+        start = time.perf_counter()
+        try:
+            while self.step < end:
+                row = self.train_step()
+                bar.update(1)
+                bar.set_postfix(stage=row["stage"], loss=f"{row['loss']:.4f}", psnr=f"{row['psnr']:.2f}",
+                                n=row["gaussians"])
+                if self.step % cfg.preview_every == 0 or self.step == cfg.total_steps:
+                    row["test_psnr"] = self.preview()
+                if self.step % cfg.log_every == 0 or "test_psnr" in row or "densify" in row or self.step == end:
+                    row["seconds"] = time.perf_counter() - start
+                    self.history.append(row)
+                    log.write(json.dumps(row) + "\n")
+                    log.flush()
+                if self.step % cfg.checkpoint_every == 0 or self.step == end:
+                    self.save()
+                last = row
+        finally:
+            log.close()
+            bar.close()
+        plot_losses(self.history, self.out / "loss.png")
+        return last
