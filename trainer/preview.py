@@ -52,7 +52,7 @@ def plot_losses(history: list[dict], path: str | os.PathLike) -> None:
     axes[1].plot(steps, [h.get("psnr", np.nan) for h in history], lw=1, color="tab:green", label="train PSNR")
     test = [(h["step"], h["test_psnr"]) for h in history if "test_psnr" in h]
     if test:
-        axes[1].plot(*zip(*test), "o-", color="tab:red", label="test frame PSNR")
+        axes[1].plot(*zip(*test, strict=True), "o-", color="tab:red", label="test frame PSNR")
     axes[1].set_xlabel("step")
     axes[1].set_ylabel("dB")
     axes[1].legend(fontsize=8)
