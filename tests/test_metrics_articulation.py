@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from pdgs.metrics.articulation import bilabial_token_ids, closure_error, mouth_opening, opening_correlation
 from pdgs.metrics.landmarks import MP_LIPS, lips_column
 from pdgs.metrics.result import NotComputed

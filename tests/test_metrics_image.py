@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from pdgs.metrics.image import crop, face_crop_box, psnr, ssim
 
 

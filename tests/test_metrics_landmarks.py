@@ -5,7 +5,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
 from pdgs.errors import PdgsError
 from pdgs.metrics import landmarks as lm
 from pdgs.metrics.landmarks import MP_LIPS, DlibMouth, MediapipeLips, dlib_unavailable, lmd

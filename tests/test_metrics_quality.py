@@ -9,7 +9,6 @@ import os
 import cv2
 import numpy as np
 import pytest
-
 from pdgs.errors import PdgsError
 from pdgs.metrics import niqe as niqe_mod
 from pdgs.metrics.niqe import (
