@@ -1,4 +1,4 @@
-"""The WGSL renderer against known answers and a numpy port of the reference rules."""
+"""The WGSL renderer against known answers and the torch reference renderer."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from pdgs.camera import Camera, look_at
 from pdgs.gaussians import GaussianCloud, rgb_to_sh_dc
 from pdgs.player.gpu.context import adapter_available
 from pdgs.scenes import head_camera, random_cloud, synthetic_head
-from test_gpu_reference import composite_pixel, project
-from test_gpu_reference import render as reference_render
+from torch_reference import reference_render
 
 pytestmark = pytest.mark.skipif(not adapter_available(),
                                 reason="no wgpu adapter (install mesa-vulkan-drivers)")
@@ -89,7 +88,7 @@ def test_one_gaussian_is_the_ellipse_computed_by_hand(renderer):
 
 
 @pytest.mark.parametrize("degree", [0, 1, 2, 3])
-def test_random_cloud_matches_numpy_reference(renderer, degree):
+def test_random_cloud_matches_torch_reference(renderer, degree):
     cloud = random_cloud(400, sh_degree=degree, seed=10 + degree)
     w2c = look_at([0.6, -0.4, -0.2], [0.0, 0.1, 3.0])
     cam = Camera(56, 40, 50.0, 46.0, 28.3, 19.6, w2c, (0.2, 0.1, 0.05))
@@ -102,7 +101,7 @@ def test_random_cloud_matches_numpy_reference(renderer, degree):
     assert np.abs(res.alpha - alpha).max() < 1e-2
 
 
-def test_head_matches_numpy_reference(renderer):
+def test_head_matches_torch_reference(renderer):
     cloud = synthetic_head(2000, seed=1)
     cam = head_camera(48, background=(0.0, 0.3, 0.0))
     renderer.set_scene(cloud)
@@ -153,12 +152,9 @@ def test_tile_with_more_than_65535_gaussians(renderer):
     renderer.set_scene(cloud)
     res = renderer.render(cam)
     assert renderer.last_stats.num_intersections == 70_000  # one tile's list, past the loop limit
-    p = project(cloud, cam, np.float32)
-    order = np.lexsort((np.arange(len(cloud)), p["depth"]))
-    for x, y in [(0, 0), (7, 9), (15, 15), (3, 12)]:
-        rgb, t = composite_pixel(p, order, x, y, cam.background, np.float64)
-        np.testing.assert_allclose(res.image[y, x], rgb, atol=1e-5)
-        np.testing.assert_allclose(res.alpha[y, x], 1 - t, atol=1e-5)
+    img, alpha = reference_render(cloud, cam)
+    np.testing.assert_allclose(res.image, img, atol=1e-5)
+    np.testing.assert_allclose(res.alpha, alpha, atol=1e-5)
     # Gaussians past entry 65,535 of the list change the image: the walk did not stop early.
     assert res.alpha.min() > 0.5
 

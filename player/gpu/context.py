@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import os
+import tempfile
 
 from pdgs.errors import PdgsError
 
@@ -12,9 +14,20 @@ NO_ADAPTER_MESSAGE = (
 )
 
 
+def _quiet_headless_runtime_dir() -> None:
+    """Headless machines often lack XDG_RUNTIME_DIR, and the Vulkan loader then prints an error
+    line per start; give it a private folder instead."""
+    if os.environ.get("XDG_RUNTIME_DIR"):
+        return
+    path = os.path.join(tempfile.gettempdir(), f"pdgs-runtime-{os.getuid()}")
+    os.makedirs(path, mode=0o700, exist_ok=True)
+    os.environ["XDG_RUNTIME_DIR"] = path
+
+
 @functools.cache
 def get_adapter():
     """The high-performance adapter, or PdgsError when the machine has none."""
+    _quiet_headless_runtime_dir()
     import wgpu  # imported here so that importing the player stays light
 
     try:
