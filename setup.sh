@@ -30,5 +30,11 @@ $PIP install "torch==2.13.0"
 # mediapipe without its dependencies: a plain install downgrades numpy and overwrites the
 # headless opencv with a GUI one (see docs/install.md).
 $PIP install --no-deps "mediapipe==0.10.21"
-$PIP install ".[train,dev]"
+# A regular install, so the tests run against the installed package (shaders included);
+# PDGS_EDITABLE=1 installs in development mode instead.
+if [ "${PDGS_EDITABLE:-0}" = 1 ]; then
+  $PIP install -e ".[train,dev]"
+else
+  $PIP install ".[train,dev]"
+fi
 echo "setup: done; environment in $VENV" >&2
