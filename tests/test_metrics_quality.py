@@ -62,7 +62,8 @@ def test_brisque_sharp_better_than_degraded(shared_data):
 def test_brisque_missing_package_reason(monkeypatch):
     from pdgs.metrics import quality
 
-    monkeypatch.setattr(quality.importlib.util, "find_spec", lambda name: None)
+    real = quality.importlib.util.find_spec
+    monkeypatch.setattr(quality.importlib.util, "find_spec", lambda name: None if name == "brisque" else real(name))
     r = brisque(np.zeros((8, 8, 3), np.uint8))
     assert isinstance(r, NotComputed) and r.reason == "install brisque==0.2.0"
 
