@@ -98,13 +98,17 @@ def run_decode(ctx: Context) -> dict:
         audio = load_audio(ctx.audio if ctx.audio is not None else ctx.video, cfg.SAMPLE_RATE)
         if cfg.max_seconds is not None:
             audio = audio[: int(round(cfg.max_seconds * cfg.SAMPLE_RATE))]
-        video_s, audio_s = n / cfg.FPS, audio.size / cfg.SAMPLE_RATE
+        # The source's own duration: resampling to 25 fps rounds the frame count up by up to a frame.
+        video_s = info.duration if info.duration > 0 else n / cfg.FPS
+        if cfg.max_seconds is not None:
+            video_s = min(video_s, cfg.max_seconds)
+        audio_s = audio.size / cfg.SAMPLE_RATE
         # one frame of the source plus one of the output: what frame-rate resampling can shift
         tol = 1.0 / cfg.FPS + 1.0 / info.fps
         if abs(video_s - audio_s) > tol:
             src = ctx.audio or ctx.video
-            raise PdgsError(f"audio ({src}: {audio_s:.2f} s) and video ({ctx.video}: {video_s:.2f} s at"
-                            f" {cfg.FPS} fps) differ by {abs(video_s - audio_s):.2f} s, more than a frame")
+            raise PdgsError(f"audio ({src}: {audio_s:.2f} s) and video ({ctx.video}: {video_s:.2f} s)"
+                            f" differ by {abs(video_s - audio_s):.2f} s, more than a frame")
         spf = cfg.SAMPLE_RATE // cfg.FPS
         fitted = np.zeros(n * spf, np.float32)
         fitted[: min(audio.size, fitted.size)] = audio[: fitted.size]
