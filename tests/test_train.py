@@ -7,6 +7,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 import torch
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.cli import main
@@ -97,3 +98,20 @@ def test_bad_datasets_are_one_line_errors(obama, tmp_path, capsys):
     assert "no train or no test frames" in capsys.readouterr().err
     assert main([str(tmp_path / "o"), "--out", str(tmp_path / "o2"), "--resume"]) == 2
     assert "no checkpoint.pt" in capsys.readouterr().err
+
+
+def test_stage2_variants_start_from_one_stage1_checkpoint(obama, tmp_path):
+    base = Trainer(obama, tmp_path / "gated", tiny(canonical=4, joint=2), progress=False)
+    base.run()
+    stage1 = tmp_path / "gated" / "checkpoint_stage1.pt"
+    assert stage1.is_file()
+    other = Trainer(obama, tmp_path / "none", tiny(canonical=4, joint=2, fusion="none"), progress=False,
+                    init_from=stage1)
+    assert other.step == 4 and other.motion.cfg.fusion == "none"
+    ref = torch.load(stage1, weights_only=False)["avatar"]["means"]
+    torch.testing.assert_close(other.avatar.means.detach(), ref, rtol=0, atol=0)
+    other.run()
+    assert other.step == 6
+    with pytest.raises(Exception, match="past Stage 1"):
+        Trainer(obama, tmp_path / "x", tiny(canonical=4, joint=2), progress=False,
+                init_from=tmp_path / "gated" / "checkpoint.pt")

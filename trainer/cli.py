@@ -20,6 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fusion", choices=FUSIONS, help="articulation-stream fusion (default gated, the LFM)")
     ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    ap.add_argument("--init-from", metavar="CKPT",
+                    help="start Stage 2 from this Stage 1 checkpoint (RUN/checkpoint_stage1.pt): the ablation")
     ap.add_argument("--lpips-weights", nargs="+", metavar="FILE",
                     help="AlexNet + LPIPS linear weights (torchvision / lpips files); default: D-SSIM")
     ap.add_argument("--canonical-steps", type=int, help="override the preset's Stage 1 steps")
@@ -44,7 +46,7 @@ def main(argv=None) -> int:
         if args.lpips_weights:
             cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
         trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
-                          resume=args.resume, progress=not args.quiet)
+                          resume=args.resume, progress=not args.quiet, init_from=args.init_from)
         last = trainer.run()
     except PdgsError as exc:
         print(f"pdgs-train: error: {exc}", file=sys.stderr)

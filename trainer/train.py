@@ -28,6 +28,7 @@ from .preview import comparison_strip, plot_losses, write_png
 from .render import rasterize, render
 from .seed import seed_avatar
 
+STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
             "sh_dc": "lr_sh", "sh_rest": "lr_sh"}
 
@@ -41,7 +42,10 @@ class Trainer:
     """One training run in `out_dir` (checkpoint.pt, metrics.jsonl, preview/, loss.png)."""
 
     def __init__(self, dataset: str | Path, out_dir: str | Path, cfg: TrainConfig, device: str | None = None,
-                 lpips_weights: list[str] | None = None, resume: bool = False, progress: bool = True):
+                 lpips_weights: list[str] | None = None, resume: bool = False, progress: bool = True,
+                 init_from: str | Path | None = None):
+        """init_from: a Stage 1 checkpoint (e.g. RUN/checkpoint_stage1.pt) to start Stage 2 from,
+        with a fresh motion generator of this config's fusion: the ablation's shared canonical avatar."""
         self.out = Path(out_dir)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.progress = progress
@@ -52,6 +56,13 @@ class Trainer:
             ckpt = load_checkpoint(self.out / FILENAME, map_location=self.device)
             cfg = from_dict(ckpt["config"])
             dataset = ckpt["dataset"]
+        elif init_from is not None:
+            ckpt = load_checkpoint(init_from, map_location=self.device)
+            if ckpt["step"] > from_dict(ckpt["config"]).canonical_steps:
+                raise PdgsError(f"{init_from}: step {ckpt['step']} is past Stage 1; "
+                                "--init-from takes a Stage 1 checkpoint")
+            ckpt.pop("motion")
+            ckpt.pop("mopt")
         self.cfg = cfg
         self.ds = load_dataset(dataset)
         self.data = TrainingData(self.ds, min(cfg.resolution, self.ds.size), self.device)
@@ -73,19 +84,24 @@ class Trainer:
             "audio_dim": int(self.data.audio.shape[1]), "vocab_size": VOCAB_SIZE,
             "num_vertices": int(self.data.neutral.shape[0]), "lip_vertices": self.data.articulation_ids.cpu(),
             "expression_basis": self.data.basis.cpu(), "feature_mean": mean.cpu(), "feature_std": std.cpu()}
-        self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)
+        with torch.random.fork_rng():  # the same initial weights whatever Stage 1 consumed
+            torch.manual_seed(cfg.seed + 1)
+            self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)
         self.gopt = torch.optim.Adam(
             [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in Avatar.PARAMS], eps=1e-15)
         self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion)
         self.densifier = Densifier(cfg.densify, self.extent, len(self.avatar), self.device)
         self.history: list[dict] = []
         if ckpt is not None:
-            self.motion.load_state_dict(ckpt["motion"])
+            if "motion" in ckpt:
+                self.motion.load_state_dict(ckpt["motion"])
+                self.mopt.load_state_dict(ckpt["mopt"])
             self.gopt.load_state_dict(ckpt["gopt"])
-            self.mopt.load_state_dict(ckpt["mopt"])
             self.densifier.load_state_dict({k: v.to(self.device) for k, v in ckpt["densifier"].items()})
             self.rng.bit_generator.state = ckpt["rng"]["numpy"]
             torch.set_rng_state(ckpt["rng"]["torch"])
+            if init_from is not None:
+                self._copy_history(Path(init_from).parent / "metrics.jsonl", self.step)
             self.history = self._read_history(self.step)
         rasterize.use_compiled_kernels(cfg.compile)
 
@@ -95,6 +111,11 @@ class Trainer:
             t = int(self.data.train_ids[0])
             pts = self.avatar.posed(self.data.poses[t])["means"]
             return float((pts - pts.mean(0)).norm(dim=-1).quantile(0.95))
+
+    def _copy_history(self, source: Path, upto: int) -> None:
+        if source.exists():
+            self.out.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.out / "metrics.jsonl", source.read_text())
 
     def _read_history(self, upto: int) -> list[dict]:
         path = self.out / "metrics.jsonl"
@@ -124,7 +145,8 @@ class Trainer:
             "dataset_info": {"n_frames": self.ds.n_frames, "size": self.ds.size, "fps": self.ds.fps,
                              "intrinsics": self.ds.manifest["intrinsics"], "feature": self.ds.manifest["feature"],
                              "split": self.ds.split},
-            "resolution": self.data.res, "extent": self.extent, "perceptual": self.perceptual, "seed_info": self.seed_info,
+            "resolution": self.data.res, "extent": self.extent, "perceptual": self.perceptual,
+            "seed_info": self.seed_info,
             "avatar": {"means": a.means.detach(), "log_scales": a.log_scales.detach(), "quats": a.quats.detach(),
                        "opacity_raw": a.opacity_raw.detach(), "sh": a.sh.detach(), "group": a.group,
                        "bind_vertices": a.bind_vertices, "bind_weights": a.bind_weights},
@@ -253,6 +275,8 @@ class Trainer:
                     log.flush()
                 if self.step % cfg.checkpoint_every == 0 or self.step == end:
                     self.save()
+                if self.step == cfg.canonical_steps:  # kept: Stage 2 variants start from it
+                    save_checkpoint(self.out / STAGE1_FILENAME, self.state())
                 last = row
         finally:
             log.close()
