@@ -37,8 +37,8 @@ $PIP install --no-deps "mediapipe==0.10.21"
 # A regular install, so the tests run against the installed package (shaders included);
 # PDGS_EDITABLE=1 installs in development mode instead.
 if [ "${PDGS_EDITABLE:-0}" = 1 ]; then
-  $PIP install -e ".[train,dev]"
+  $PIP install -e ".[train,eval,dev]"
 else
-  $PIP install ".[train,dev]"
+  $PIP install ".[train,eval,dev]"
 fi
 echo "setup: done; environment in $VENV" >&2
