@@ -10,7 +10,6 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
-
 from pdgs.ply import read_ply
 from pdgs.trainer.export import export_bundle, load_run, main
 from pdgs.trainer.prepare.dataset import load_dataset
