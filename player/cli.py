@@ -1,19 +1,38 @@
 """`pdgs-play`: the player's command line.
 
+    pdgs-play BUNDLE --audio SPEECH.wav --out OUT.mp4            make an avatar bundle speak
+    pdgs-play BUNDLE --audio SPEECH.wav --frames DIR | --window  ... to PNGs, or live with sound
     pdgs-play SCENE.ply --camera CAMERA.json --out FRAME.png     render any 3DGS PLY headless
     pdgs-play SCENE.ply --orbit N --out DIR_OR.mp4               a turntable around it
+
+`pdgs-play BUNDLE --help` lists the bundle mode's options.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from . import render_cli
+from . import play, render_cli
+
+
+def _bundle_mode(argv: list[str]) -> bool:
+    """A positional that is a bundle folder, or --audio given: bundle mode; otherwise a PLY scene."""
+    from .bundle import is_bundle
+
+    if any(a == "--audio" or a.startswith("--audio=") for a in argv):
+        return True
+    return any(not a.startswith("-") and is_bundle(a) for a in argv)
 
 
 def main(argv=None) -> int:
+    import sys
+
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="pdgs-play", description=__doc__.splitlines()[0],
                                      epilog=__doc__.split("\n", 2)[2], formatter_class=argparse.RawTextHelpFormatter)
+    if _bundle_mode(argv):
+        play.add_arguments(parser)
+        return play.run(parser.parse_args(argv))
     render_cli.add_arguments(parser)
     return render_cli.run(parser.parse_args(argv))
 

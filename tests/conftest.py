@@ -34,3 +34,24 @@ def obama(tmp_path_factory, shared_data):
     assert main([str(video / "obama_30s_30fps_silent.mp4"), "--audio", str(video / "obama_30s.wav"),
                  "--out", str(out), "--size", "128", "--max-seconds", "3", "--quiet"]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_bundle(obama, tmp_path_factory):
+    """A tiny trained run (4 + 4 steps at 64 px) and its exported bundle, shared by the player's
+    tests: -> (run folder, bundle folder). The motion heads are nudged off their zero start so
+    that the deformation is visible to comparisons."""
+    import torch
+    from pdgs.trainer.export import export_bundle
+    from pdgs.trainer.train import Trainer
+    from test_train import tiny
+
+    root = tmp_path_factory.mktemp("tiny_bundle")
+    trainer = Trainer(obama, root / "run", tiny(canonical=4, joint=4), progress=False)
+    trainer.run()
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in trainer.motion.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=gen))
+    trainer.save()
+    return root / "run", export_bundle(root / "run", root / "bundle")

@@ -59,8 +59,24 @@ PASS_PARAMS_DTYPE = np.dtype([
     ("pad0", np.uint32),
 ])
 
+# struct HeadPose (uniform, the deform stage's per-frame pose)
+HEAD_POSE_DTYPE = np.dtype([
+    ("rot_row0", _f4),    # R row 0 | t x
+    ("rot_row1", _f4),
+    ("rot_row2", _f4),
+    ("quat", _f4),        # q(R): w, x, y, z
+    ("counts", _u4),      # N, V, 0, 0
+])
+
+# struct GaussianBinding (storage, [N])
+GAUSSIAN_BINDING_DTYPE = np.dtype([
+    ("vertices", _u4),    # v0, v1, v2 | group
+    ("weights", _f4),     # w0, w1, w2, 0
+])
+
 # WGSL struct name -> dtype, for the layout test.
-STRUCTS = {"Camera": CAMERA_DTYPE, "Projected": PROJECTED_DTYPE, "PassParams": PASS_PARAMS_DTYPE}
+STRUCTS = {"Camera": CAMERA_DTYPE, "Projected": PROJECTED_DTYPE, "PassParams": PASS_PARAMS_DTYPE,
+           "HeadPose": HEAD_POSE_DTYPE, "GaussianBinding": GAUSSIAN_BINDING_DTYPE}
 
 
 def camera_record(camera, num_gaussians: int, sh_degree: int) -> np.ndarray:

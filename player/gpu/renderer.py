@@ -5,6 +5,7 @@ one readback per frame, with buffers kept and grown across frames."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,14 +92,35 @@ class GpuRenderer:
         # Sort (tile, s) key-value pairs even where packed (tile << bits | s) keys fit (tests).
         self.force_pairs = False
         self.strips = RASTER_STRIPS
+        # Passes recorded before `project` in the frame's encoder, e.g. a deformation (add_pre_pass).
+        self._pre_passes: list[tuple[str, Callable]] = []
         self._query_set = None
-        if self.timing:
-            self._query_set = self.device.create_query_set(type=wgpu.QueryType.timestamp,
-                                                           count=2 * len(STAGES))
+        self._make_query_set()
         self._camera_buffer = self.device.create_buffer(
             label="camera", size=256, usage=wgpu.BufferUsage.UNIFORM | wgpu.BufferUsage.COPY_DST)
         self.set_scene(GaussianCloud(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0),
                                      np.zeros((0, 1, 3))))
+
+    # -- stages ----------------------------------------------------------------------------
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The frame's compute passes in order: the pre-passes, then STAGES."""
+        return tuple(name for name, _ in self._pre_passes) + STAGES
+
+    def add_pre_pass(self, name: str, record: Callable) -> None:
+        """Record `record(compute_pass)` in a compute pass of its own before `project`, in the same
+        command encoder and submit as the frame (timed as stage `name` when timing is on). It runs
+        again if the frame is re-rendered, so it must only depend on state set before render()."""
+        if name in self.stages or name == "total":
+            raise ValueError(f"a stage named {name!r} already exists")
+        self._pre_passes.append((name, record))
+        self._make_query_set()
+
+    def _make_query_set(self) -> None:
+        if self.timing:
+            self._query_set = self.device.create_query_set(type=self._wgpu.QueryType.timestamp,
+                                                           count=2 * len(self.stages))
 
     # -- buffers ---------------------------------------------------------------------------
 
@@ -210,7 +232,7 @@ class GpuRenderer:
     def _pass(self, encoder, stage: str):
         if not self.timing:
             return encoder.begin_compute_pass(label=stage)
-        i = STAGES.index(stage)
+        i = self.stages.index(stage)
         return encoder.begin_compute_pass(label=stage, timestamp_writes={
             "query_set": self._query_set, "beginning_of_pass_write_index": 2 * i,
             "end_of_pass_write_index": 2 * i + 1})
@@ -236,10 +258,11 @@ class GpuRenderer:
         state = self._buffer("pixel_state", 16 * width * height)
         image = self._buffer("image", 16 * width * height)
         u = wgpu.BufferUsage
-        readback_bytes = 16 * width * height + 16 + 16 * len(STAGES)
+        stages = self.stages
+        readback_bytes = 16 * width * height + 16 + 16 * len(stages)
         staging = self._buffer("staging", readback_bytes, usage=u.MAP_READ | u.COPY_DST)
         if self.timing:
-            resolve = self._buffer("timestamps", 16 * len(STAGES), usage=u.QUERY_RESOLVE | u.COPY_SRC)
+            resolve = self._buffer("timestamps", 16 * len(stages), usage=u.QUERY_RESOLVE | u.COPY_SRC)
         splat_tex = self._textures["splat_tex"]
         list_tex = self._textures["list_tex"]
         counters = b["counters"]
@@ -257,6 +280,11 @@ class GpuRenderer:
         arena.reset()
         groups = -(-n // WORKGROUP)
         enc = dev.create_command_encoder()
+
+        for name, record in self._pre_passes:
+            cp = self._pass(enc, name)
+            record(cp)
+            cp.end()
 
         cp = self._pass(enc, "project")
         run_kernel(cp, binds, k_project, groups, camera=cam, means=b["means"],
@@ -333,8 +361,8 @@ class GpuRenderer:
         enc.copy_buffer_to_buffer(image, 0, staging, 0, image_bytes)
         enc.copy_buffer_to_buffer(counters, 0, staging, image_bytes, 16)
         if self.timing:
-            enc.resolve_query_set(self._query_set, 0, 2 * len(STAGES), resolve, 0)
-            enc.copy_buffer_to_buffer(resolve, 0, staging, image_bytes + 16, 16 * len(STAGES))
+            enc.resolve_query_set(self._query_set, 0, 2 * len(stages), resolve, 0)
+            enc.copy_buffer_to_buffer(resolve, 0, staging, image_bytes + 16, 16 * len(stages))
         arena.upload(dev.queue)
         dev.queue.submit([enc.finish()])
 
@@ -346,8 +374,8 @@ class GpuRenderer:
             counters_host = data[image_bytes:image_bytes + 16].view(np.uint32).copy()
             timings = None
             if self.timing:
-                ts = data[image_bytes + 16:readback_bytes].view(np.uint64).reshape(len(STAGES), 2)
-                timings = {s: float(e - b_) / 1e6 for s, (b_, e) in zip(STAGES, ts, strict=True)}
+                ts = data[image_bytes + 16:readback_bytes].view(np.uint64).reshape(len(stages), 2)
+                timings = {s: float(e - b_) / 1e6 for s, (b_, e) in zip(stages, ts, strict=True)}
                 timings["total"] = float(ts[-1, 1] - ts[0, 0]) / 1e6
         finally:
             staging.unmap()

@@ -56,3 +56,18 @@ struct PassParams {
 fn linear_workgroup(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wid.y * nwg.x + wid.x;
 }
+
+// The head pose of one frame for the deform stage (uniform): head -> camera [R | t] and q(R).
+struct HeadPose {
+    rot_row0: vec4<f32>,  // R row 0 | t x
+    rot_row1: vec4<f32>,  // R row 1 | t y
+    rot_row2: vec4<f32>,  // R row 2 | t z
+    quat: vec4<f32>,      // q(R): w, x, y, z
+    counts: vec4<u32>,    // num_gaussians N, num_vertices V, 0, 0
+}
+
+// How one Gaussian follows the head ([N], storage, gaussian order; docs/bundle-format.md).
+struct GaussianBinding {
+    vertices: vec4<u32>,  // bind vertices v0, v1, v2 | group (0 static, 1 rigid head, 2 face)
+    weights: vec4<f32>,   // bind weights w0, w1, w2, 0
+}

@@ -1,0 +1,199 @@
+"""Reading an avatar bundle (docs/bundle-format.md): the manifest, every file checked against
+its size and sha256, the Gaussians, binding, tracks and plate, and the deform stage's canonical
+head-space values, computed once at load."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pdgs.camera import Camera
+from pdgs.errors import FormatError, PdgsError
+from pdgs.gaussians import GaussianCloud
+
+from .posing import canonical_head_space
+
+FORMAT_VERSION = 1
+KIND = "pdgs-bundle"
+FILES = ("avatar.ply", "binding.npz", "motion.onnx", "tracks.npz", "background.png")
+MANIFEST = "bundle.json"
+
+
+@dataclass
+class Bundle:
+    """A loaded bundle. N Gaussians, V mesh vertices, T_track tracked frames, plate H x W."""
+
+    root: Path
+    manifest: dict
+    cloud: GaussianCloud           # at the reference pose, camera space
+    group: np.ndarray              # [N] uint8: 0 static, 1 rigid head, 2 face
+    bind_vertices: np.ndarray      # [N, 3] int32
+    bind_weights: np.ndarray       # [N, 3] float32
+    canonical_means: np.ndarray    # [N, 3] float32: head space for groups 1-2, camera space for 0
+    canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
+    head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
+    blink: np.ndarray              # [T_track] float32 in [0, 1]
+    train_frames: tuple[int, int]  # [first, end) of the training split within the tracks
+    reference_pose: np.ndarray     # [4, 4] float64
+    background: np.ndarray         # [H, W, 3] float32 in [0, 1]
+    camera: Camera                 # identity extrinsics, black background
+
+    @property
+    def fps(self) -> float:
+        return float(self.manifest["fps"])
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.manifest["num_vertices"])
+
+    @property
+    def motion_path(self) -> Path:
+        return self.root / "motion.onnx"
+
+    @property
+    def receptive_field(self) -> int:
+        return int(self.manifest["motion"].get("receptive_field", 31))
+
+
+def is_bundle(path: str | Path) -> bool:
+    p = Path(path)
+    return p.is_dir() and (p / MANIFEST).is_file()
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(root: Path) -> dict:
+    path = root / MANIFEST
+    if not root.is_dir():
+        raise PdgsError(f"{root}: bundle folder not found")
+    if not path.is_file():
+        raise FormatError(f"{root}: no {MANIFEST} (not a bundle, or its export did not finish)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FormatError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(manifest, dict) or manifest.get("kind") != KIND:
+        raise FormatError(f"{path}: kind is not {KIND!r}")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise FormatError(f"{path}: format_version {manifest.get('format_version')!r} is not supported "
+                          f"(this player reads {FORMAT_VERSION})")
+    for key in ("fps", "camera", "reference_pose", "num_gaussians", "num_vertices", "motion", "files"):
+        if key not in manifest:
+            raise FormatError(f"{path}: missing {key!r}")
+    from pdgs.features import FEATURE_VERSION
+
+    # The motion model was trained on one feature definition: another one would play garbage.
+    got = (manifest.get("features") or {}).get("feature_version")
+    if got != FEATURE_VERSION:
+        raise FormatError(f"{path}: features version {got!r}, this player computes {FEATURE_VERSION}")
+    return manifest
+
+
+def verify_files(root: Path, manifest: dict) -> None:
+    """Every file the format needs exists with the manifest's size and sha256 (one line naming it)."""
+    files = manifest["files"]
+    for name in FILES:
+        path = root / name
+        entry = files.get(name)
+        if not isinstance(entry, dict):
+            raise FormatError(f"{root / MANIFEST}: {name} is not listed in 'files'")
+        if not path.is_file():
+            raise FormatError(f"{path}: missing bundle file")
+        size = path.stat().st_size
+        if size != entry.get("bytes"):
+            raise FormatError(f"{path}: {size} bytes, the manifest says {entry.get('bytes')} (altered or truncated)")
+        if _sha256(path) != entry.get("sha256"):
+            raise FormatError(f"{path}: sha256 differs from the manifest (altered file)")
+
+
+def _npz(path: Path, keys: dict[str, tuple]) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in keys if k in z}
+    except (OSError, ValueError) as exc:
+        raise FormatError(f"{path}: unreadable npz ({exc})") from None
+    for key, shape in keys.items():
+        if key not in out:
+            raise FormatError(f"{path}: no array {key!r}")
+        a = out[key]
+        if a.ndim != len(shape) or any(s is not None and a.shape[i] != s for i, s in enumerate(shape)):
+            raise FormatError(f"{path}: {key} has shape {a.shape}, expected {shape}")
+    return out
+
+
+def _camera(manifest: dict) -> Camera:
+    c = manifest["camera"]
+    try:
+        return Camera(int(c["width"]), int(c["height"]), float(c["fx"]), float(c["fy"]), float(c["cx"]),
+                      float(c["cy"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FormatError(f"bundle camera is invalid ({exc})") from None
+
+
+def _read_png(path: Path, width: int, height: int) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FormatError(f"{path}: unreadable PNG")
+    if img.shape[:2] != (height, width):
+        raise FormatError(f"{path}: {img.shape[1]}x{img.shape[0]}, the camera is {width}x{height}")
+    return img[..., ::-1].astype(np.float32) / 255.0
+
+
+def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
+    """Load and check a bundle folder; FormatError (one line naming the file) when anything is off."""
+    from pdgs.ply import read_ply
+
+    root = Path(path)
+    manifest = read_manifest(root)
+    if verify:
+        verify_files(root, manifest)
+    n, v = int(manifest["num_gaussians"]), int(manifest["num_vertices"])
+    fps = manifest["fps"]
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
+        raise FormatError(f"{root / MANIFEST}: fps must be a positive number, got {fps!r}")
+    ply = root / "avatar.ply"
+    try:
+        cloud = read_ply(ply)
+    except FormatError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise FormatError(f"{ply}: unreadable PLY ({exc})") from None
+    if len(cloud) != n:
+        raise FormatError(f"{ply}: {len(cloud)} Gaussians, the manifest says {n}")
+    binding = _npz(root / "binding.npz", {"group": (n,), "bind_vertices": (n, 3), "bind_weights": (n, 3)})
+    group = binding["group"].astype(np.uint8)
+    verts = binding["bind_vertices"].astype(np.int64)
+    if np.any(group > 2):
+        raise FormatError(f"{root / 'binding.npz'}: group values must be 0, 1 or 2")
+    face = group == 2
+    if np.any(face) and (verts[face].min() < 0 or verts[face].max() >= v):
+        raise FormatError(f"{root / 'binding.npz'}: bind_vertices outside [0, {v})")
+    tracks = _npz(root / "tracks.npz", {"head_pose": (None, 4, 4), "blink": (None,), "train_frames": (2,)})
+    head_pose = tracks["head_pose"].astype(np.float32)
+    blink = tracks["blink"].astype(np.float32)
+    first, end = (int(x) for x in tracks["train_frames"])
+    if len(blink) != len(head_pose) or not (0 <= first < end <= len(head_pose)):
+        raise FormatError(f"{root / 'tracks.npz'}: inconsistent tracks (train_frames {first}..{end} of "
+                          f"{len(head_pose)} poses, {len(blink)} blinks)")
+    reference = np.asarray(manifest["reference_pose"], np.float64)
+    if reference.shape != (4, 4) or not np.all(np.isfinite(reference)):
+        raise FormatError(f"{root / MANIFEST}: reference_pose must be a finite 4x4 matrix")
+    camera = _camera(manifest)
+    background = _read_png(root / "background.png", camera.width, camera.height)
+    canon_means, canon_quats = canonical_head_space(cloud.means, cloud.quats, group, reference)
+    return Bundle(root=root, manifest=manifest, cloud=cloud, group=group,
+                  bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
+                  canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
+                  train_frames=(first, end), reference_pose=reference, background=background, camera=camera)

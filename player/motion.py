@@ -1,0 +1,86 @@
+"""Per-frame motion for playback: the bundle's ONNX motion generator on onnxruntime (CPU), run in
+blocks with context so memory stays flat on long speech, and the looped pose and blink tracks."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from pdgs.errors import FormatError
+
+BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call
+
+
+class MotionModel:
+    """motion.onnx: (audio [1, T, F], phonemes [1, T], blink [1, T]) -> (deform [1, T, V, 3], gate [1, T])."""
+
+    def __init__(self, path: str | os.PathLike, receptive_field: int = 31, threads: int | None = None):
+        import onnxruntime as ort
+        from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
+
+        # onnxruntime's load errors derive from Exception directly, not from RuntimeError
+        load_errors = (RuntimeError, ort_state.Fail, ort_state.InvalidProtobuf, ort_state.NoSuchFile,
+                       ort_state.InvalidGraph)
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+        opts.log_severity_level = 3  # warnings about unused initialisers are not the user's business
+        try:
+            self.session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+        except load_errors as exc:
+            raise FormatError(f"{path}: onnxruntime cannot load the model ({str(exc).splitlines()[0]})") from None
+        names = {i.name for i in self.session.get_inputs()}
+        if names != {"audio", "phonemes", "blink"}:
+            raise FormatError(f"{path}: inputs {sorted(names)}, expected audio, phonemes, blink")
+        audio_input = next(i for i in self.session.get_inputs() if i.name == "audio")
+        self.feature_dim = audio_input.shape[2]  # an int, or a name if the model left it free
+        # Frames of context each side of a block: the receptive field's half, plus one for safety.
+        self.context = receptive_field // 2 + 1
+
+    def run(self, features: np.ndarray, tokens: np.ndarray, blink: np.ndarray,
+            block: int = BLOCK_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+        """features [T, 4, 81] (or [T, F]), tokens [T], blink [T] -> deform [T, V, 3], gate [T] float32.
+
+        Blocks of `block` frames each see `context` frames more on both sides and keep their centre,
+        which equals one run over the whole sequence (the model is convolutional in time)."""
+        t = len(features)
+        audio = np.ascontiguousarray(np.asarray(features, np.float32).reshape(t, -1))
+        if isinstance(self.feature_dim, int) and audio.shape[1] != self.feature_dim:
+            raise FormatError(f"the motion model takes {self.feature_dim} features per frame, got {audio.shape[1]}")
+        if len(tokens) != t or len(blink) != t:
+            raise ValueError(f"features, tokens and blink must have the same length, got {t}, {len(tokens)}, "
+                             f"{len(blink)}")
+        tokens = np.asarray(tokens, np.int64)
+        blink = np.asarray(blink, np.float32)
+        deforms, gates = [], []
+        for start in range(0, max(t, 1), block):
+            end = min(t, start + block)
+            lo, hi = max(0, start - self.context), min(t, end + self.context)
+            d, g = self.session.run(["deform", "gate"], {"audio": audio[None, lo:hi], "phonemes": tokens[None, lo:hi],
+                                                         "blink": blink[None, lo:hi]})
+            deforms.append(d[0, start - lo:end - lo])
+            gates.append(g[0, start - lo:end - lo])
+        return np.concatenate(deforms).astype(np.float32), np.concatenate(gates).astype(np.float32)
+
+
+def ping_pong(t: int, first: int, end: int) -> np.ndarray:
+    """Track indices for t frames looping [first, end) back and forth: first, ..., end-1, end-2, ...,
+    first+1, first, ... (no jump and no repeated frame at the turns). -> [t] int64."""
+    n = end - first
+    k = np.arange(t)
+    if n <= 1:
+        return np.full(t, first, np.int64)
+    period = 2 * (n - 1)
+    k = k % period
+    return (first + np.where(k < n, k, period - k)).astype(np.int64)
+
+
+def playback_tracks(bundle, t: int, pose_mode: str = "loop") -> tuple[np.ndarray, np.ndarray]:
+    """Head poses [t, 4, 4] float64 and blink [t] float32 for t frames: "loop" plays the training
+    tracks back and forth; "still" holds the reference pose with open eyes (blink 0)."""
+    if pose_mode == "still":
+        return np.repeat(bundle.reference_pose[None], t, 0), np.zeros(t, np.float32)
+    if pose_mode != "loop":
+        raise ValueError(f"pose mode must be 'loop' or 'still', got {pose_mode!r}")
+    idx = ping_pong(t, *bundle.train_frames)
+    return bundle.head_pose[idx].astype(np.float64), bundle.blink[idx].astype(np.float32)

@@ -1,0 +1,213 @@
+"""`pdgs-play BUNDLE --audio speech.wav`: make a bundle's avatar speak. Speech -> features and
+phonemes -> ONNX motion -> per frame: GPU deform + render in one submit -> composite over the
+plate -> an mp4, a folder of PNGs or a real-time window."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+from pdgs.errors import FormatError, PdgsError
+
+from .bundle import Bundle, load_bundle
+
+FEATURE_FPS = 25  # compute_features' frames are 40 ms
+
+
+class BundlePlayer:
+    """The per-frame GPU path of a bundle: frame(D [V, 3], pose [4, 4]) -> image [H, W, 3] float32."""
+
+    def __init__(self, bundle: Bundle, timing: bool = False, device=None):
+        from .gpu.deform import GpuDeformer
+        from .gpu.renderer import GpuRenderer
+
+        self.bundle = bundle
+        self.renderer = GpuRenderer(device, timing=timing)
+        self.renderer.set_scene(bundle.cloud)
+        self.deformer = GpuDeformer(self.renderer, bundle.canonical_means, bundle.canonical_quats, bundle.group,
+                                    bundle.bind_vertices, bundle.bind_weights, bundle.num_vertices)
+        self.camera = bundle.camera
+        self.background = bundle.background  # [H, W, 3]
+        self.gpu_ms: dict[str, list[float]] = defaultdict(list)
+
+    def render(self, deform: np.ndarray | None, pose: np.ndarray):
+        """Deform and render in one submit -> RenderResult (image over black, alpha)."""
+        self.deformer.set_frame(deform, pose)
+        result = self.renderer.render(self.camera)
+        for k, v in (result.timings_ms or {}).items():
+            self.gpu_ms[k].append(v)
+        return result
+
+    def composite(self, result) -> np.ndarray:
+        """rgb + (1 - alpha) * plate -> [H, W, 3] float32 in [0, 1]."""
+        return np.clip(result.image + (1.0 - result.alpha)[..., None] * self.background, 0.0, 1.0)
+
+    def frame(self, deform: np.ndarray | None, pose: np.ndarray) -> np.ndarray:
+        return self.composite(self.render(deform, pose))
+
+
+@dataclass
+class Performance:
+    """What a playback did: frame count and wall seconds per stage (and GPU ms per frame)."""
+
+    frames: int = 0
+    wall_s: dict[str, float] = field(default_factory=dict)
+    gpu_ms: dict[str, float] = field(default_factory=dict)  # mean per frame, from timestamps
+    total_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.wall_s[stage] = self.wall_s.get(stage, 0.0) + seconds
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.total_s if self.total_s > 0 else 0.0
+
+    def table(self) -> str:
+        """A plain-text table: stage, total ms, ms per frame."""
+        n = max(self.frames, 1)
+        rows = [("stage", "total ms", "ms/frame")]
+        for k, v in self.wall_s.items():
+            rows.append((k, f"{1000 * v:.1f}", f"{1000 * v / n:.2f}"))
+        for k, v in self.gpu_ms.items():
+            rows.append((f"  gpu {k}", f"{v * n:.1f}", f"{v:.2f}"))
+        rows.append(("total", f"{1000 * self.total_s:.1f}", f"{1000 * self.total_s / n:.2f}"))
+        lines = [f"{a:<18} {b:>10} {c:>9}" for a, b, c in rows]
+        lines.append(f"{self.frames} frames, {self.fps:.2f} frames/s end to end")
+        return "\n".join(lines)
+
+
+def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
+    """-> deform [T, V, 3], poses [T, 4, 4], gate [T] for the speech's T frames."""
+    from .motion import MotionModel, playback_tracks
+
+    t0 = time.perf_counter()
+    poses, blink = playback_tracks(bundle, speech.num_frames, pose_mode)
+    model = MotionModel(bundle.motion_path, bundle.receptive_field)
+    deform, gate = model.run(speech.features, speech.tokens, blink)
+    if deform.shape[1:] != (bundle.num_vertices, 3):
+        raise FormatError(f"{bundle.motion_path}: deform has {deform.shape[1:]} per frame, the manifest says "
+                          f"[{bundle.num_vertices}, 3]")
+    perf.add("motion", time.perf_counter() - t0)
+    return deform, poses, gate
+
+
+def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_mode: str = "loop",
+         timing: bool = False, log=sys.stderr) -> Performance:
+    """Play speech through a bundle into `output` (an object with write(frame), or "window").
+
+    output: an output.Mp4Output/FramesOutput factory `make(bundle) -> sink`, or the string "window"."""
+    from .speech import prepare_speech
+
+    start = time.perf_counter()
+    perf = Performance()
+    bundle = load_bundle(bundle_path)
+    if abs(bundle.fps - FEATURE_FPS) > 1e-9:
+        raise FormatError(f"{bundle.root}: fps {bundle.fps:g}; this player plays {FEATURE_FPS} fps bundles")
+    perf.add("load", time.perf_counter() - start)
+    speech = prepare_speech(audio_path, transcript, textgrid)
+    for k, v in speech.timings_s.items():
+        perf.add(k, v)
+    for w in speech.phoneme_info.get("warnings", []):
+        print(f"pdgs-play: warning: {w}", file=log)
+    perf.extra["phonemes_source"] = speech.phoneme_info.get("source")
+    deform, poses, _ = prepare_motion(bundle, speech, pose_mode, perf)
+    t0 = time.perf_counter()
+    player = BundlePlayer(bundle, timing=timing)
+    perf.add("gpu setup", time.perf_counter() - t0)
+    T = speech.num_frames
+
+    def render_frame(t: int) -> np.ndarray:
+        t0 = time.perf_counter()
+        result = player.render(deform[t], poses[t])
+        t1 = time.perf_counter()
+        frame = player.composite(result)
+        perf.add("render", t1 - t0)
+        perf.add("composite", time.perf_counter() - t1)
+        return frame
+
+    if output == "window":
+        from .window import play_window
+
+        stats = play_window(render_frame, T, bundle.camera.width, bundle.camera.height, speech.audio,
+                            FEATURE_FPS, title=f"pdgs-play {bundle.manifest.get('name', '')}", log=log,
+                            device=player.renderer.device)
+        perf.frames = stats["shown"]
+        perf.extra.update(stats)
+    else:
+        sink = output(bundle)
+        try:
+            for t in range(T):
+                frame = render_frame(t)
+                t0 = time.perf_counter()
+                sink.write(frame)
+                perf.add("encode", time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            sink.close()
+            perf.add("encode", time.perf_counter() - t0)
+        except BaseException:
+            sink.abort()
+            raise
+        perf.frames = T
+    perf.total_s = time.perf_counter() - start
+    perf.gpu_ms = {k: float(np.mean(v)) for k, v in player.gpu_ms.items()}
+    return perf
+
+
+# -- command line -------------------------------------------------------------------------------
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bundle", help="avatar bundle folder (pdgs-export output, docs/bundle-format.md)")
+    parser.add_argument("--audio", required=True, help="speech to say: WAV, FLAC or any file ffmpeg reads")
+    text = parser.add_mutually_exclusive_group()
+    text.add_argument("--transcript", help="what is said, a text file: phonemes by forced alignment "
+                      "(default: by speech recognition)")
+    text.add_argument("--textgrid", help="Praat TextGrid with a phone tier: phonemes as given")
+    out = parser.add_mutually_exclusive_group(required=True)
+    out.add_argument("--out", help="write an mp4 (H.264 + the speech as AAC), 25 fps")
+    out.add_argument("--frames", metavar="DIR", help="write one PNG per 40 ms frame into DIR")
+    out.add_argument("--window", action="store_true", help="play in a window, in real time, with sound")
+    parser.add_argument("--pose", choices=("loop", "still"), default="loop",
+                        help="head motion: the training track back and forth (loop), or the reference pose (still)")
+    parser.add_argument("--profile", action="store_true", help="print the time per stage on stderr")
+
+
+def _output(args):
+    from .output import FramesOutput, Mp4Output
+
+    if args.window:
+        return "window"
+    if args.frames:
+        return lambda bundle: FramesOutput(args.frames)
+    return lambda bundle: Mp4Output(args.out, bundle.camera.width, bundle.camera.height, FEATURE_FPS, args.audio)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Play as the parsed arguments say; 0 on success, 2 with one line on stderr on failure."""
+    try:
+        perf = play(args.bundle, args.audio, _output(args), args.transcript, args.textgrid, args.pose,
+                    timing=args.profile)
+    except PdgsError as exc:
+        print(f"pdgs-play: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"pdgs-play: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pdgs-play: interrupted", file=sys.stderr)
+        return 130
+    if args.profile:
+        print(perf.table(), file=sys.stderr)
+    if not args.window:
+        print(args.out or args.frames)
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="pdgs-play", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))

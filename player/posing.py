@@ -1,0 +1,76 @@
+"""The bundle's posing math on the CPU (numpy): quaternions of rotations, head-space canonical
+values from the reference pose, and a reference of the GPU deform stage for tests.
+
+Quaternions are (w, x, y, z); poses are 4x4 head -> camera [R | t; 0 0 0 1].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STATIC, RIGID, FACE = 0, 1, 2
+
+
+def quat_from_rotmat(r: np.ndarray) -> np.ndarray:
+    """r [3, 3] rotation -> [4] unit quaternion (w, x, y, z), w >= 0 (Shepperd's method, float64:
+    the same rule as the trainer's rotmat_to_quat)."""
+    m = np.asarray(r, np.float64)
+    xx, yy, zz = m[0, 0], m[1, 1], m[2, 2]
+    a, b, c = m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]
+    d, e, f = m[0, 1] + m[1, 0], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1]
+    diag = np.array([1 + xx + yy + zz, 1 + xx - yy - zz, 1 - xx + yy - zz, 1 - xx - yy + zz])
+    cands = np.array([[diag[0], a, b, c], [a, diag[1], d, e], [b, d, diag[2], f], [c, e, f, diag[3]]])
+    q = cands[int(np.argmax(diag))]
+    q = q / np.linalg.norm(q)
+    return q * np.sign(q[0]) if q[0] != 0 else q
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of [..., 4] quaternions (broadcasting)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b), -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return np.asarray(q) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def canonical_head_space(means: np.ndarray, quats: np.ndarray, group: np.ndarray,
+                         reference_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-space values at the reference pose -> the deform stage's canonical values.
+
+    means [N, 3], quats [N, 4], group [N] -> (means [N, 3], quats [N, 4]) float32: groups 1-2 become
+    head space, x_h = R_ref^T (x - t_ref), q_h = conj(q(R_ref)) * q; group 0 stays as it is.
+    Computed in float64 so that posing at the reference pose gives the PLY back to float32 rounding.
+    """
+    ref = np.asarray(reference_pose, np.float64)
+    rot, trans = ref[:3, :3], ref[:3, 3]
+    moving = (np.asarray(group) != STATIC)[:, None]
+    x = np.asarray(means, np.float64)
+    q = np.asarray(quats, np.float64)
+    x_h = (x - trans) @ rot  # row-vector form of R^T (x - t)
+    q_h = quat_multiply(quat_conjugate(quat_from_rotmat(rot)), q)
+    return (np.where(moving, x_h, x).astype(np.float32), np.where(moving, q_h, q).astype(np.float32))
+
+
+def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind_vertices: np.ndarray,
+                   bind_weights: np.ndarray, deform: np.ndarray | None, pose: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The deform stage in numpy (the GPU stage's reference): canonical means [N, 3] and quats
+    [N, 4] as canonical_head_space returns them, group [N], bind_vertices [N, 3] int,
+    bind_weights [N, 3], deform D [V, 3] or None, pose [4, 4] -> posed means [N, 3], quats [N, 4]."""
+    pose = np.asarray(pose, np.float64)
+    rot, trans = pose[:3, :3], pose[:3, 3]
+    x = np.asarray(means, np.float64)
+    group = np.asarray(group)
+    if deform is not None:
+        offset = (np.asarray(deform, np.float64)[bind_vertices] * bind_weights[..., None]).sum(1)
+        x = x + offset * (group == FACE)[:, None]
+    moving = (group != STATIC)[:, None]
+    posed = np.where(moving, x @ rot.T + trans, x)
+    q = np.where(moving, quat_multiply(quat_from_rotmat(rot), quats), quats)
+    return posed.astype(np.float32), q.astype(np.float32)
