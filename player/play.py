@@ -77,6 +77,9 @@ class Performance:
             rows.append((f"  gpu {k}", f"{v * n:.1f}", f"{v:.2f}"))
         rows.append(("total", f"{1000 * self.total_s:.1f}", f"{1000 * self.total_s / n:.2f}"))
         lines = [f"{a:<18} {b:>10} {c:>9}" for a, b, c in rows]
+        if "shown" in self.extra:
+            lines.append(f"window: {self.extra['shown']} frames shown, {self.extra['skipped']} skipped to keep "
+                         f"sync (the window stage includes their render and composite)")
         lines.append(f"{self.frames} frames, {self.fps:.2f} frames/s end to end")
         return "\n".join(lines)
 
@@ -105,6 +108,10 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
 
     start = time.perf_counter()
     perf = Performance()
+    if output == "window":
+        from .window import check_display
+
+        check_display()  # before any work: a missing display is the user's first thing to know
     bundle = load_bundle(bundle_path)
     if abs(bundle.fps - FEATURE_FPS) > 1e-9:
         raise FormatError(f"{bundle.root}: fps {bundle.fps:g}; this player plays {FEATURE_FPS} fps bundles")
@@ -136,6 +143,7 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
         stats = play_window(render_frame, T, bundle.camera.width, bundle.camera.height, speech.audio,
                             FEATURE_FPS, title=f"pdgs-play {bundle.manifest.get('name', '')}", log=log,
                             device=player.renderer.device)
+        perf.add("window", stats["seconds"])
         perf.frames = stats["shown"]
         perf.extra.update(stats)
     else:

@@ -46,8 +46,11 @@ class _Clock:
             self._sd.stop()
 
 
-def _has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+def check_display() -> None:
+    """PdgsError (one line) when there is no display to open a window on."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise PdgsError("--window needs a display (DISPLAY is not set): use --out or --frames, "
+                        "or run under xvfb-run")
 
 
 def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, width: int, height: int,
@@ -55,9 +58,7 @@ def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, widt
                 rate: int = 16000) -> dict:
     """Show frames 0..num_frames-1 of render_frame(t) -> [H, W, 3] float in real time.
     -> {"shown", "skipped", "seconds"}."""
-    if not _has_display():
-        raise PdgsError("--window needs a display (DISPLAY is not set): use --out or --frames, "
-                        "or run under xvfb-run")
+    check_display()
     try:
         import wgpu
         from rendercanvas.glfw import RenderCanvas, loop
