@@ -151,7 +151,7 @@ def test_niqe_official_params(shared_data):
 def test_learned_metrics_report_reasons():
     assert lpips_not_computed_reason() == "not computed: LPIPS needs AlexNet weights (give --lpips-weights)"
     s = syncnet_not_computed()
-    assert isinstance(s, NotComputed) and "--syncnet-weights FILE" in s.reason
+    assert isinstance(s, NotComputed) and "syncnet_v2 weights" in s.reason
     assert str(NotComputed(lpips_not_computed_reason())) == \
         "not computed (LPIPS needs AlexNet weights (give --lpips-weights))"
 

@@ -65,4 +65,4 @@ def lpips_not_computed_reason() -> str:
 
 def syncnet_not_computed() -> NotComputed:
     """LSE-C / LSE-D need the syncnet_v2 weights, which no package ships; no stand-in is reported."""
-    return NotComputed("SyncNet LSE-C/LSE-D need the syncnet_v2 weights (give --syncnet-weights FILE)")
+    return NotComputed("SyncNet LSE-C/LSE-D need the syncnet_v2 weights, which no installable package ships")

@@ -35,6 +35,15 @@ DESCRIPTIONS = {
     "sync_dist": ("Sync LSE-D (rendered)", "lower", "SyncNet distance"),
     "sync_conf_real": ("Sync LSE-C (real)", "higher", "the real video's own score"),
     "frames": ("Frames evaluated", "", ""),
+    "resolution": ("Render size (px)", "", "frames are compared at this size"),
+    "opening_mae": ("Mouth opening error (px)", "lower", "mean abs inner-lip gap error over all test frames"),
+    "static_lmd_mediapipe": ("No-motion LMD mediapipe (px)", "lower", "the canonical avatar alone, real poses"),
+    "static_closure_error": ("No-motion closure error (px)", "lower", "the canonical avatar alone"),
+    "static_opening_corr": ("No-motion opening correlation", "higher", "the canonical avatar alone"),
+    "static_opening_mae": ("No-motion opening error (px)", "lower", "the canonical avatar alone"),
+    "render_fps_torch_cpu": ("Torch CPU render FPS", "higher", "the trainer's renderer on this machine's CPU"),
+    "player_fps": ("Player FPS", "higher", "pdgs-play end to end on the present adapter"),
+    "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
 }
 
 

@@ -1,0 +1,51 @@
+"""pdgs-eval end to end on a tiny trained run: the report's files exist and parse, the no-motion
+baseline is measured beside the avatar, and --compare makes one table."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from pdgs.metrics.report import read_metrics
+from pdgs.trainer.evaluate import main
+from pdgs.trainer.train import Trainer
+from test_train import tiny
+
+
+@pytest.fixture(scope="module")
+def two_runs(obama, tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    for fusion in ("gated", "none"):
+        Trainer(obama, root / fusion, tiny(canonical=3, joint=3, fusion=fusion), progress=False).run()
+    return root
+
+
+def test_report_files(two_runs, obama, tmp_path):
+    out = tmp_path / "report"
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(out)]) == 0
+    for name in ("metrics.json", "report.md", "side_by_side.mp4", "gate.png"):
+        assert (out / name).is_file(), name
+    metrics, compare = read_metrics(out / "metrics.json")
+    assert compare is None and metrics["frames"] == 7
+    for key in ("psnr_full", "psnr_face", "ssim_full", "ssim_face", "lmd_mediapipe", "static_opening_mae",
+                "model_bytes"):
+        assert isinstance(metrics[key], (int, float)), key
+    assert 5 < metrics["psnr_full"] < 60
+    assert "not_computed" in json.loads((out / "metrics.json").read_text())["metrics"]["sync_conf"]
+    assert "PSNR full frame" in (out / "report.md").read_text()
+
+
+def test_compare_table(two_runs, obama, tmp_path):
+    out = tmp_path / "ablation"
+    assert main([str(obama), "--compare", str(two_runs / "gated"), str(two_runs / "none"), "--out", str(out),
+                 "--no-video"]) == 0
+    _, compare = read_metrics(out / "metrics.json")
+    assert set(compare) == {"gated", "none"}
+    table = (out / "report.md").read_text()
+    assert "| gated |" in table and "| none |" in table
+    assert (out / "gated" / "gate.png").is_file()
+
+
+def test_errors(obama, tmp_path, capsys):
+    assert main([str(tmp_path / "missing"), str(obama), "--out", str(tmp_path / "r")]) == 2
+    assert "pdgs-eval: error:" in capsys.readouterr().err

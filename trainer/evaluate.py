@@ -1,0 +1,214 @@
+"""`pdgs-eval RUN_OR_BUNDLE DATASET --out REPORT`: the paper's measurements on the dataset's test
+split, rendered with that split's real head poses and blinks and driven by its audio (the field's
+protocol, docs/metrics.md), plus a no-motion baseline (the canonical avatar alone) for the mouth.
+`--compare A B C` puts several avatars of one dataset in one table (the fusion ablation)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PdgsError
+from ..metrics import articulation, image, landmarks, quality
+from ..metrics.gate_plot import plot_gate
+from ..metrics.report import side_by_side_writer, write_report
+from ..metrics.result import NotComputed
+from .prepare.dataset import load_dataset
+
+
+@dataclass
+class Rendered:
+    """A test split rendered: frames [T, R, R, 3] uint8 with motion and without (static), the mean
+    gate per frame [T], and the render resolution."""
+
+    frames: np.ndarray
+    static: np.ndarray
+    gate: np.ndarray
+    resolution: int
+    render_seconds: float
+
+
+def _resize(img: np.ndarray, size: int) -> np.ndarray:
+    import cv2
+
+    return img if img.shape[0] == size else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+
+
+def render_checkpoint(run: Path, ds, ids: np.ndarray) -> Rendered:
+    """Frames of `ids` (one contiguous segment) from a training checkpoint, with the torch renderer."""
+    import torch
+
+    from .export import load_run
+    from .render import render as torch_render
+
+    state, avatar, motion = load_run(run)
+    res = int(state["resolution"])
+    cam = ds.camera(0).with_size(res, res)
+    from ..camera import Camera
+
+    cam = Camera(res, res, cam.fx, cam.fy, cam.cx, cam.cy)
+    plate = torch.as_tensor(_resize(ds.background(), res) / 255.0, dtype=torch.float32)
+    audio = torch.as_tensor(np.asarray(ds.features)[ids].reshape(1, len(ids), -1), dtype=torch.float32)
+    phon = torch.as_tensor(np.asarray(ds.phone_tokens)[ids][None], dtype=torch.int64)
+    blink = torch.as_tensor(np.asarray(ds.blink)[ids][None], dtype=torch.float32)
+    frames, static = [], []
+    start = time.perf_counter()
+    with torch.no_grad():
+        deform, gate = motion(audio, phon, blink)
+        for i, t in enumerate(ids):
+            pose = torch.as_tensor(np.asarray(ds.head_pose[t]), dtype=torch.float32)
+            for d, out in ((deform[0, i], frames), (None, static)):
+                r = torch_render(**avatar.posed(pose, d), camera=cam, background=torch.zeros(3))
+                img = r.image + (1 - r.alpha)[..., None] * plate
+                out.append(np.clip(np.rint(img.numpy() * 255), 0, 255).astype(np.uint8))
+    return Rendered(np.stack(frames), np.stack(static), gate[0].numpy(), res, time.perf_counter() - start)
+
+
+def _mean(values) -> float | NotComputed:
+    """Mean of per-frame scores; the first frame's NotComputed when none could be scored."""
+    scored = [v for v in values if not isinstance(v, NotComputed)]
+    if scored:
+        return float(np.mean(scored))
+    return next((v for v in values if isinstance(v, NotComputed)), NotComputed("no frame"))
+
+
+def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weights=None, niqe_params=None,
+            video: bool = True) -> dict:
+    """All metrics of one avatar on the test frames `ids`; writes the video and the gate plot."""
+    res = rendered.resolution
+    real = np.stack([_resize(ds.frame(t), res) for t in ids])
+    scale = res / ds.size
+    lm = np.asarray(ds.landmarks)[ids, :468, :2] * scale + (scale - 1) / 2
+    box = image.face_crop_box(lm, (res, res))
+    m: dict = {"frames": len(ids), "resolution": res}
+    m["psnr_full"] = float(np.mean([image.psnr(a, b) for a, b in zip(rendered.frames, real, strict=True)]))
+    m["ssim_full"] = float(np.mean([image.ssim(a, b) for a, b in zip(rendered.frames, real, strict=True)]))
+    m["psnr_face"] = float(np.mean([image.psnr(image.crop(a, box), image.crop(b, box))
+                                    for a, b in zip(rendered.frames, real, strict=True)]))
+    m["ssim_face"] = float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box))
+                                    for a, b in zip(rendered.frames, real, strict=True)]))
+    with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
+        real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
+    m["lmd_mediapipe"] = landmarks.lmd(ren_lips.points, real_lips.points)
+    tokens = np.asarray(ds.phone_tokens)[ids]
+    real_open = articulation.mouth_opening(real_lips.points)
+    for name, track in (("", ren_lips), ("static_", sta_lips)):
+        opening = articulation.mouth_opening(track.points)
+        m[f"{name}closure_error"] = articulation.closure_error(opening, real_open, tokens)
+        m[f"{name}opening_corr"] = articulation.opening_correlation(opening, real_open)
+        m[f"{name}opening_mae"] = float(np.nanmean(np.abs(opening - real_open)))
+    m["static_lmd_mediapipe"] = landmarks.lmd(sta_lips.points, real_lips.points)
+    if landmarks.dlib_unavailable() is None:
+        with landmarks.DlibMouth() as d1, landmarks.DlibMouth() as d2:
+            m["lmd_dlib"] = landmarks.lmd(d2.track(rendered.frames).points, d1.track(real).points)
+    else:
+        m["lmd_dlib"] = landmarks.dlib_unavailable()
+    step = max(1, len(ids) // 10)  # BRISQUE and NIQE on 10 frames: they are slow and stable
+    m["brisque"] = _mean([quality.brisque(f) for f in rendered.frames[::step]])
+    m["brisque_real"] = _mean([quality.brisque(f) for f in real[::step]])
+    m["niqe"] = _mean([quality.niqe(f, niqe_params) for f in rendered.frames[::step]])
+    m["niqe_real"] = _mean([quality.niqe(f, niqe_params) for f in real[::step]])
+    m["lpips"] = _lpips(rendered.frames, real, lpips_weights)
+    m["sync_conf"] = quality.syncnet_not_computed()
+    m["render_fps_torch_cpu"] = 2 * len(ids) / rendered.render_seconds
+    fps = 25.0
+    start = ids[0] / fps
+    intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
+                 for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
+    plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
+              title="Mean LFM gate activation on the test split")
+    if video:
+        audio = ds.audio()[int(ids[0]) * 640:(int(ids[-1]) + 1) * 640]
+        with tempfile.TemporaryDirectory() as tmp:
+            from ..features import write_wav16
+
+            wav = Path(tmp) / "test.wav"
+            write_wav16(wav, audio)
+            with side_by_side_writer(out_dir / "side_by_side.mp4", fps, wav) as w:
+                for a, b in zip(real, rendered.frames, strict=True):
+                    w.write(a, b)
+    return m
+
+
+def _lpips(frames, real, weights):
+    if not weights:
+        return NotComputed(quality.lpips_not_computed_reason())
+    import torch
+
+    from .losses import Lpips
+
+    model = Lpips.load(weights)
+    def t(img):
+        return torch.as_tensor(img / 255.0, dtype=torch.float32)
+
+    with torch.no_grad():
+        return float(np.mean([float(model(t(a), t(b))) for a, b in zip(frames, real, strict=True)]))
+
+
+def bundle_bytes(run: Path) -> int:
+    """Size in bytes of the player bundle that `pdgs-export` makes of `run`."""
+    from .export import export_bundle
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = export_bundle(run, Path(tmp) / "bundle")
+        return sum(p.stat().st_size for p in path.iterdir())
+
+
+def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niqe_params=None,
+             video=True) -> dict:
+    ds = load_dataset(ds_path)
+    ids = np.asarray(ds.test_ids)
+    if len(ids) == 0:
+        raise PdgsError(f"{ds_path}: the test split is empty")
+    if (Path(target) / "bundle.json").exists():
+        raise PdgsError(f"{target}: evaluating a bundle needs the player's bundle renderer; give the run folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rendered = render_checkpoint(Path(target), ds, ids)
+    m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
+    m["model_bytes"] = bundle_bytes(Path(target))
+    return m
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pdgs-eval", description=__doc__.splitlines()[0])
+    ap.add_argument("target", nargs="?", help="a pdgs-train run folder (or its checkpoint.pt)")
+    ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
+    ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png")
+    ap.add_argument("--compare", nargs="+", metavar="RUN", help="several runs of this dataset in one table")
+    ap.add_argument("--lpips-weights", nargs="+", metavar="FILE", help="AlexNet + LPIPS linear weights")
+    ap.add_argument("--niqe-params", metavar="FILE", help="NIQE pristine parameters (.npz or MATLAB .mat)")
+    ap.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
+    args = ap.parse_args(argv)
+    try:
+        out = Path(args.out)
+        targets = args.compare or ([args.target] if args.target else [])
+        if not targets:
+            raise PdgsError("give a run folder, or --compare RUN RUN ...")
+        results = {}
+        for target in targets:
+            name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
+            sub = out / name if len(targets) > 1 else out
+            print(f"pdgs-eval: measuring {target}", file=sys.stderr)
+            results[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights, args.niqe_params,
+                                     not args.no_video)
+            if len(targets) > 1:
+                write_report(sub, results[name], title=f"PD-GS evaluation: {name}")
+        if len(targets) > 1:
+            write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation")
+        else:
+            write_report(out, results[next(iter(results))], title=f"PD-GS evaluation: {next(iter(results))}")
+    except PdgsError as exc:
+        print(f"pdgs-eval: error: {exc}", file=sys.stderr)
+        return 2
+    print(out / "report.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
