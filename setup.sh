@@ -25,6 +25,16 @@ if ! have_vulkan_icd; then
   fi
 fi
 
+# Xvfb (the window tests draw into a virtual screen) and PortAudio (sound beside --window).
+missing=""
+command -v xvfb-run >/dev/null 2>&1 || missing="$missing xvfb"
+ldconfig -p 2>/dev/null | grep -q libportaudio.so.2 || missing="$missing libportaudio2"
+if [ -n "$missing" ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+  echo "setup: installing$missing" >&2
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+fi
+
 if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
