@@ -28,7 +28,7 @@ def test_report_files(two_runs, obama, tmp_path):
     metrics, compare = read_metrics(out / "metrics.json")
     assert compare is None and metrics["frames"] == 7
     for key in ("psnr_full", "psnr_face", "ssim_full", "ssim_face", "lmd_mediapipe", "static_opening_mae",
-                "model_bytes"):
+                "model_bytes", "player_fps"):
         assert isinstance(metrics[key], (int, float)), key
     assert 5 < metrics["psnr_full"] < 60
     assert "not_computed" in json.loads((out / "metrics.json").read_text())["metrics"]["sync_conf"]
@@ -44,6 +44,17 @@ def test_compare_table(two_runs, obama, tmp_path):
     table = (out / "report.md").read_text()
     assert "| gated |" in table and "| none |" in table
     assert (out / "gated" / "gate.png").is_file()
+
+
+def test_a_bundle_measures_like_its_run(two_runs, obama, tmp_path):
+    from pdgs.trainer.export import export_bundle
+
+    bundle = export_bundle(two_runs / "gated", tmp_path / "bundle")
+    assert main([str(bundle), str(obama), "--out", str(tmp_path / "b"), "--no-video"]) == 0
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(tmp_path / "r"), "--no-video"]) == 0
+    from_bundle, _ = read_metrics(tmp_path / "b" / "metrics.json")
+    from_run, _ = read_metrics(tmp_path / "r" / "metrics.json")
+    assert from_bundle["psnr_full"] == pytest.approx(from_run["psnr_full"], abs=1e-6)
 
 
 def test_errors(obama, tmp_path, capsys):

@@ -40,34 +40,28 @@ def _resize(img: np.ndarray, size: int) -> np.ndarray:
     return img if img.shape[0] == size else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
 
 
-def render_checkpoint(run: Path, ds, ids: np.ndarray) -> Rendered:
-    """Frames of `ids` (one contiguous segment) from a training checkpoint, with the torch renderer."""
-    import torch
+def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
+    """Frames of `ids` (one contiguous segment) through the player (torch-free): the motion model on
+    the segment's features, phonemes and blinks, the segment's real head poses."""
+    from ..player.bundle import load_bundle
+    from ..player.motion import MotionModel
+    from ..player.play import BundlePlayer
 
-    from .export import load_run
-    from .render import render as torch_render
+    bundle = load_bundle(bundle_path)
+    player = BundlePlayer(bundle)
+    deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(
+        np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids])
+    poses = np.asarray(ds.head_pose, np.float32)[ids]
+    player.frame(deform[0], poses[0])  # compiles the pipelines: not part of the frame rate
 
-    state, avatar, motion = load_run(run)
-    res = int(state["resolution"])
-    cam = ds.camera(0).with_size(res, res)
-    from ..camera import Camera
+    def u8(img):
+        return np.clip(np.rint(img * 255), 0, 255).astype(np.uint8)
 
-    cam = Camera(res, res, cam.fx, cam.fy, cam.cx, cam.cy)
-    plate = torch.as_tensor(_resize(ds.background(), res) / 255.0, dtype=torch.float32)
-    audio = torch.as_tensor(np.asarray(ds.features)[ids].reshape(1, len(ids), -1), dtype=torch.float32)
-    phon = torch.as_tensor(np.asarray(ds.phone_tokens)[ids][None], dtype=torch.int64)
-    blink = torch.as_tensor(np.asarray(ds.blink)[ids][None], dtype=torch.float32)
-    frames, static = [], []
     start = time.perf_counter()
-    with torch.no_grad():
-        deform, gate = motion(audio, phon, blink)
-        for i, t in enumerate(ids):
-            pose = torch.as_tensor(np.asarray(ds.head_pose[t]), dtype=torch.float32)
-            for d, out in ((deform[0, i], frames), (None, static)):
-                r = torch_render(**avatar.posed(pose, d), camera=cam, background=torch.zeros(3))
-                img = r.image + (1 - r.alpha)[..., None] * plate
-                out.append(np.clip(np.rint(img.numpy() * 255), 0, 255).astype(np.uint8))
-    return Rendered(np.stack(frames), np.stack(static), gate[0].numpy(), res, time.perf_counter() - start)
+    frames = [u8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
+    seconds = time.perf_counter() - start
+    static = [u8(player.frame(None, p)) for p in poses]
+    return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds)
 
 
 def _mean(values) -> float | NotComputed:
@@ -116,7 +110,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     m["niqe_real"] = _mean([quality.niqe(f, niqe_params) for f in real[::step]])
     m["lpips"] = _lpips(rendered.frames, real, lpips_weights)
     m["sync_conf"] = quality.syncnet_not_computed()
-    m["render_fps_torch_cpu"] = 2 * len(ids) / rendered.render_seconds
+    m["player_fps"] = len(ids) / rendered.render_seconds
     fps = 25.0
     start = ids[0] / fps
     intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
@@ -151,33 +145,28 @@ def _lpips(frames, real, weights):
         return float(np.mean([float(model(t(a), t(b))) for a, b in zip(frames, real, strict=True)]))
 
 
-def bundle_bytes(run: Path) -> int:
-    """Size in bytes of the player bundle that `pdgs-export` makes of `run`."""
-    from .export import export_bundle
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = export_bundle(run, Path(tmp) / "bundle")
-        return sum(p.stat().st_size for p in path.iterdir())
-
-
 def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niqe_params=None,
              video=True) -> dict:
+    """Measure a bundle, or a run (exported to a temporary bundle first): what the player shows."""
+    from ..player.bundle import is_bundle
+    from .export import export_bundle
+
     ds = load_dataset(ds_path)
     ids = np.asarray(ds.test_ids)
     if len(ids) == 0:
         raise PdgsError(f"{ds_path}: the test split is empty")
-    if (Path(target) / "bundle.json").exists():
-        raise PdgsError(f"{target}: evaluating a bundle needs the player's bundle renderer; give the run folder")
     out_dir.mkdir(parents=True, exist_ok=True)
-    rendered = render_checkpoint(Path(target), ds, ids)
-    m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
-    m["model_bytes"] = bundle_bytes(Path(target))
+    with tempfile.TemporaryDirectory() as tmp:
+        bundle = Path(target) if is_bundle(target) else export_bundle(target, Path(tmp) / "bundle")
+        rendered = render_bundle(bundle, ds, ids)
+        m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
+        m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
     return m
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pdgs-eval", description=__doc__.splitlines()[0])
-    ap.add_argument("target", nargs="?", help="a pdgs-train run folder (or its checkpoint.pt)")
+    ap.add_argument("target", nargs="?", help="a bundle (pdgs-export) or a pdgs-train run folder")
     ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
     ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png")
     ap.add_argument("--compare", nargs="+", metavar="RUN", help="several runs of this dataset in one table")

@@ -42,7 +42,10 @@ class _OnnxMotion(torch.nn.Module):
         self.motion = motion
 
     def forward(self, audio, phonemes, blink):
-        return self.motion(audio, phonemes, blink)
+        deform, gate = self.motion(audio, phonemes, blink)
+        # The audio-only variant ignores the phonemes; the exporter would drop the unused input,
+        # and every bundle must take the same three inputs.
+        return deform, gate + 0.0 * phonemes.to(gate.dtype)
 
 
 def load_run(ckpt_path) -> tuple[dict, Avatar, MotionGenerator]:

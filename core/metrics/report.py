@@ -41,8 +41,7 @@ DESCRIPTIONS = {
     "static_closure_error": ("No-motion closure error (px)", "lower", "the canonical avatar alone"),
     "static_opening_corr": ("No-motion opening correlation", "higher", "the canonical avatar alone"),
     "static_opening_mae": ("No-motion opening error (px)", "lower", "the canonical avatar alone"),
-    "render_fps_torch_cpu": ("Torch CPU render FPS", "higher", "the trainer's renderer on this machine's CPU"),
-    "player_fps": ("Player FPS", "higher", "pdgs-play end to end on the present adapter"),
+    "player_fps": ("Player FPS", "higher", "the player's deform + render + composite per frame on the present adapter"),
     "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
 }
 
