@@ -4,7 +4,6 @@ head-space values, computed once at load."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 from pdgs.camera import Camera
+from pdgs.checksum import sha256_file
 from pdgs.errors import FormatError, PdgsError
 from pdgs.gaussians import GaussianCloud
 
@@ -64,14 +64,6 @@ def is_bundle(path: str | Path) -> bool:
     return p.is_dir() and (p / MANIFEST).is_file()
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def read_manifest(root: Path) -> dict:
     path = root / MANIFEST
     if not root.is_dir():
@@ -112,7 +104,7 @@ def verify_files(root: Path, manifest: dict) -> None:
         size = path.stat().st_size
         if size != entry.get("bytes"):
             raise FormatError(f"{path}: {size} bytes, the manifest says {entry.get('bytes')} (altered or truncated)")
-        if _sha256(path) != entry.get("sha256"):
+        if sha256_file(path) != entry.get("sha256"):
             raise FormatError(f"{path}: sha256 differs from the manifest (altered file)")
 
 

@@ -11,7 +11,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
-from pdgs.errors import FormatError, PdgsError
+from pdgs.errors import FormatError, exit_code_of
 
 from .bundle import Bundle, load_bundle
 
@@ -196,23 +196,20 @@ def _output(args):
 
 def run(args: argparse.Namespace) -> int:
     """Play as the parsed arguments say; 0 on success, 2 with one line on stderr on failure."""
-    try:
+
+    def go():
         perf = play(args.bundle, args.audio, _output(args), args.transcript, args.textgrid, args.pose,
                     timing=args.profile)
-    except PdgsError as exc:
-        print(f"pdgs-play: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"pdgs-play: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        if args.profile:
+            print(perf.table(), file=sys.stderr)
+        if not args.window:
+            print(args.out or args.frames)
+
+    try:
+        return exit_code_of("pdgs-play", go)
     except KeyboardInterrupt:
         print("pdgs-play: interrupted", file=sys.stderr)
         return 130
-    if args.profile:
-        print(perf.table(), file=sys.stderr)
-    if not args.window:
-        print(args.out or args.frames)
-    return 0
 
 
 def main(argv=None) -> int:

@@ -12,7 +12,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from pdgs.errors import PdgsError
+from pdgs.errors import PdgsError, exit_code_of
 
 ORBIT_FPS = 25
 
@@ -130,15 +130,7 @@ def _write_mp4(path: Path, frames, width: int, height: int) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Render as the parsed arguments say; 0 on success, 2 with one line on stderr on failure."""
-    try:
-        _run(args)
-    except PdgsError as exc:
-        print(f"pdgs-play: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"pdgs-play: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_code_of("pdgs-play", _run, args)
 
 
 def _run(args: argparse.Namespace) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
 from pdgs.trainer.render import cloud_tensors, render
 
 

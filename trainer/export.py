@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import json
 import os
 import shutil
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..checksum import sha256_file
 from ..errors import PdgsError
 from ..features import feature_info
 from ..gaussians import GaussianCloud
@@ -73,14 +73,6 @@ def canonical_cloud(avatar: Avatar, reference_pose: torch.Tensor) -> GaussianClo
     return GaussianCloud(p["means"], p["log_scales"], p["quats"], p["opacity_raw"], p["sh"])
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     """Write the bundle folder; returns its path."""
     state, avatar, motion = load_run(ckpt_path)
@@ -112,7 +104,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
             else ds.background()
         write_png(tmp / "background.png", plate)
         export_onnx(motion, tmp / "motion.onnx")
-        files = {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in sorted(tmp.iterdir())}
+        files = {p.name: {"bytes": p.stat().st_size, "sha256": sha256_file(p)} for p in sorted(tmp.iterdir())}
         manifest = {
             "format_version": FORMAT_VERSION, "kind": "pdgs-bundle", "name": name,
             "created": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),

@@ -16,15 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pdgs.atomic import atomic_write_text
+from pdgs.checksum import sha256_file
 
 
 def file_digest(path: Path) -> str:
     """sha256 of a file's content (streamed: no whole-file read)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return sha256_file(path)
 
 
 def digest(obj) -> str:
