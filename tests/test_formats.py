@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from pdgs.camera import Camera, load_camera, look_at, save_camera
 from pdgs.errors import FormatError
 from pdgs.ply import ply_bytes, read_ply, write_ply

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from pdgs.camera import Camera, look_at
 from pdgs.gaussians import GaussianCloud
 from pdgs.player.gpu.context import adapter_available
