@@ -60,3 +60,14 @@ def test_a_bundle_measures_like_its_run(two_runs, obama, tmp_path):
 def test_errors(obama, tmp_path, capsys):
     assert main([str(tmp_path / "missing"), str(obama), "--out", str(tmp_path / "r")]) == 2
     assert "pdgs-eval: error:" in capsys.readouterr().err
+
+
+def test_new_speech_articulation_is_measured_or_says_why(tiny_bundle, shared_data):
+    from pdgs.metrics.result import NotComputed
+    from pdgs.trainer.evaluate import novel_speech_articulation
+
+    speech = shared_data / "speech" / "lj001_0002.flac"
+    m = novel_speech_articulation(tiny_bundle[1], speech, speech.with_suffix(".txt"))
+    assert set(m) == {"novel_bilabial_gap", "novel_vowel_gap", "novel_gap_ratio"}
+    for v in m.values():  # a 64 px avatar after 8 steps may show no face to mediapipe: then it says so
+        assert isinstance(v, NotComputed) or v >= 0

@@ -145,8 +145,41 @@ def _lpips(frames, real, weights):
         return float(np.mean([float(model(t(a), t(b))) for a, b in zip(frames, real, strict=True)]))
 
 
+OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
+
+
+def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path | None) -> dict:
+    """Articulation on speech the avatar never heard (no real video to compare with): the rendered
+    inner-lip gap, over the outer-eye-corner distance, on /p b m/ frames against open-vowel frames.
+    Closed lips on bilabials give a small `bilabial_gap` and a small ratio."""
+    from ..phonemes import phone_to_id
+    from ..player.bundle import load_bundle
+    from ..player.motion import MotionModel, playback_tracks
+    from ..player.play import BundlePlayer
+    from ..player.speech import prepare_speech
+
+    bundle = load_bundle(bundle_path)
+    sp = prepare_speech(speech, transcript)
+    t = len(sp.features)
+    poses, blink = playback_tracks(bundle, t, "still")
+    deform, _ = MotionModel(bundle.motion_path, bundle.receptive_field).run(sp.features, sp.tokens, blink)
+    player = BundlePlayer(bundle)
+    frames = [np.clip(np.rint(player.frame(d, p) * 255), 0, 255).astype(np.uint8)
+              for d, p in zip(deform, poses, strict=True)]
+    with landmarks.MediapipeLips() as tracker:
+        gap = tracker.track(frames).gap_norm
+    bil = np.isin(sp.tokens, articulation.bilabial_token_ids()) & np.isfinite(gap)
+    vow = np.isin(sp.tokens, [phone_to_id(v) for v in OPEN_VOWELS]) & np.isfinite(gap)
+    if not bil.any() or not vow.any():
+        reason = NotComputed("the speech has no bilabial or no open-vowel frame")
+        return {"novel_bilabial_gap": reason, "novel_vowel_gap": reason, "novel_gap_ratio": reason}
+    b, v = float(gap[bil].mean()), float(gap[vow].mean())
+    ratio = b / v if v > 0 else NotComputed("the open vowels show no opening")
+    return {"novel_bilabial_gap": b, "novel_vowel_gap": v, "novel_gap_ratio": ratio}
+
+
 def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niqe_params=None,
-             video=True) -> dict:
+             video=True, speech: Path | None = None, transcript: Path | None = None) -> dict:
     """Measure a bundle, or a run (exported to a temporary bundle first): what the player shows."""
     from ..player.bundle import is_bundle
     from .export import export_bundle
@@ -161,6 +194,8 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
         rendered = render_bundle(bundle, ds, ids)
         m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
         m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
+        if speech is not None:
+            m.update(novel_speech_articulation(Path(bundle), speech, transcript))
     return m
 
 
@@ -173,6 +208,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lpips-weights", nargs="+", metavar="FILE", help="AlexNet + LPIPS linear weights")
     ap.add_argument("--niqe-params", metavar="FILE", help="NIQE pristine parameters (.npz or MATLAB .mat)")
     ap.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
+    ap.add_argument("--speech", type=Path, help="also drive the avatar with this new speech and measure its lips")
+    ap.add_argument("--transcript", type=Path, help="the transcript of --speech (forced alignment)")
     args = ap.parse_args(argv)
     try:
         out = Path(args.out)
@@ -185,7 +222,7 @@ def main(argv=None) -> int:
             sub = out / name if len(targets) > 1 else out
             print(f"pdgs-eval: measuring {target}", file=sys.stderr)
             results[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights, args.niqe_params,
-                                     not args.no_video)
+                                     not args.no_video, args.speech, args.transcript)
             if len(targets) > 1:
                 write_report(sub, results[name], title=f"PD-GS evaluation: {name}")
         if len(targets) > 1:

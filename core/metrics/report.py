@@ -42,6 +42,9 @@ DESCRIPTIONS = {
     "static_opening_corr": ("No-motion opening correlation", "higher", "the canonical avatar alone"),
     "static_opening_mae": ("No-motion opening error (px)", "lower", "the canonical avatar alone"),
     "player_fps": ("Player FPS", "higher", "the player's deform + render + composite per frame on the present adapter"),
+    "novel_bilabial_gap": ("New speech: lip gap on /p b m/", "lower", "rendered inner-lip gap / eye distance"),
+    "novel_vowel_gap": ("New speech: lip gap on open vowels", "", "rendered inner-lip gap / eye distance"),
+    "novel_gap_ratio": ("New speech: /p b m/ gap / vowel gap", "lower", "closure on bilabials relative to vowels"),
     "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
 }
 
