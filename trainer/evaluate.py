@@ -32,6 +32,7 @@ class Rendered:
     gate: np.ndarray
     resolution: int
     render_seconds: float
+    fusion: str = "gated"
 
 
 def _resize(img: np.ndarray, size: int) -> np.ndarray:
@@ -61,7 +62,8 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     frames = [u8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
     seconds = time.perf_counter() - start
     static = [u8(player.frame(None, p)) for p in poses]
-    return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds)
+    return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
+                    bundle.manifest["motion"]["fusion"])
 
 
 def _mean(values) -> float | NotComputed:
@@ -115,8 +117,9 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     start = ids[0] / fps
     intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
                  for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
-    plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
-              title="Mean LFM gate activation on the test split")
+    if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
+        plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
+                  title="Mean LFM gate activation on the test split")
     if video:
         audio = ds.audio()[int(ids[0]) * 640:(int(ids[-1]) + 1) * 640]
         with tempfile.TemporaryDirectory() as tmp:
@@ -148,7 +151,20 @@ def _lpips(frames, real, weights):
 OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
 
 
-def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path | None) -> dict:
+def _token_runs(tokens: np.ndarray, fps: float = 25.0) -> list[tuple[float, float, str]]:
+    """Per-frame tokens -> (start s, end s, label) intervals of equal tokens."""
+    from ..phonemes import id_to_phone
+
+    runs, start = [], 0
+    for i in range(1, len(tokens) + 1):
+        if i == len(tokens) or tokens[i] != tokens[start]:
+            runs.append((start / fps, i / fps, id_to_phone(int(tokens[start]))))
+            start = i
+    return runs
+
+
+def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path | None,
+                              gate_png: Path | None = None) -> dict:
     """Articulation on speech the avatar never heard (no real video to compare with): the rendered
     inner-lip gap, over the outer-eye-corner distance, on /p b m/ frames against open-vowel frames.
     Closed lips on bilabials give a small `bilabial_gap` and a small ratio."""
@@ -162,7 +178,10 @@ def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path 
     sp = prepare_speech(speech, transcript)
     t = len(sp.features)
     poses, blink = playback_tracks(bundle, t, "still")
-    deform, _ = MotionModel(bundle.motion_path, bundle.receptive_field).run(sp.features, sp.tokens, blink)
+    deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(sp.features, sp.tokens, blink)
+    if gate_png is not None and bundle.manifest["motion"]["fusion"] == "gated":
+        plot_gate((np.arange(t) + 0.5) / 25.0, gate, _token_runs(sp.tokens), gate_png,
+                  title=f"Mean LFM gate activation on {Path(speech).name}")
     player = BundlePlayer(bundle)
     frames = [np.clip(np.rint(player.frame(d, p) * 255), 0, 255).astype(np.uint8)
               for d, p in zip(deform, poses, strict=True)]
@@ -195,7 +214,7 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
         m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
         m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
         if speech is not None:
-            m.update(novel_speech_articulation(Path(bundle), speech, transcript))
+            m.update(novel_speech_articulation(Path(bundle), speech, transcript, out_dir / "gate_speech.png"))
     return m
 
 
