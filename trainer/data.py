@@ -13,7 +13,8 @@ from ..errors import PdgsError
 from .prepare.dataset import Dataset
 
 
-def _resize(img: np.ndarray, size: int) -> np.ndarray:
+def resize_square(img: np.ndarray, size: int) -> np.ndarray:
+    """A square image [S, S, ...] at size x size (area filter); itself when already that size."""
     if img.shape[0] == size:
         return img
     return cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
@@ -48,7 +49,7 @@ class TrainingData:
         self.blink = t(ds.blink)
         self.articulation_ids = t(ds.articulation_ids, torch.int64)
         self.basis = t(ds.basis)
-        self.plate = t(_resize(ds.background(), self.res) / 255.0)
+        self.plate = t(resize_square(ds.background(), self.res) / 255.0)
         self.train_ids = np.asarray(ds.train_ids)
         self.test_ids = np.asarray(ds.test_ids)
         self._frames: dict[int, np.ndarray] = {}
@@ -57,13 +58,13 @@ class TrainingData:
     def frame(self, t: int) -> torch.Tensor:
         """[R, R, 3] float in [0, 1]."""
         if t not in self._frames:
-            self._frames[t] = _resize(self.ds.frame(t), self.res)
+            self._frames[t] = resize_square(self.ds.frame(t), self.res)
         return torch.as_tensor(self._frames[t], device=self.device).float() / 255.0
 
     def person_mask(self, t: int) -> torch.Tensor:
         """[R, R] float in [0, 1]."""
         if t not in self._masks:
-            self._masks[t] = _resize(self.ds.mask("person", t), self.res)
+            self._masks[t] = resize_square(self.ds.mask("person", t), self.res)
         return torch.as_tensor(self._masks[t], device=self.device).float() / 255.0
 
     def windows(self, centres: np.ndarray, radius: int, lo: int, hi: int):

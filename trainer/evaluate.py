@@ -19,6 +19,7 @@ from ..metrics import articulation, image, landmarks, quality
 from ..metrics.gate_plot import plot_gate
 from ..metrics.report import side_by_side_writer, write_report
 from ..metrics.result import NotComputed
+from .data import resize_square
 from .prepare.dataset import load_dataset
 
 
@@ -33,12 +34,6 @@ class Rendered:
     resolution: int
     render_seconds: float
     fusion: str = "gated"
-
-
-def _resize(img: np.ndarray, size: int) -> np.ndarray:
-    import cv2
-
-    return img if img.shape[0] == size else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
 
 
 def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
@@ -78,7 +73,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
             video: bool = True) -> dict:
     """All metrics of one avatar on the test frames `ids`; writes the video and the gate plot."""
     res = rendered.resolution
-    real = np.stack([_resize(ds.frame(t), res) for t in ids])
+    real = np.stack([resize_square(ds.frame(t), res) for t in ids])
     scale = res / ds.size
     lm = np.asarray(ds.landmarks)[ids, :468, :2] * scale + (scale - 1) / 2
     box = image.face_crop_box(lm, (res, res))

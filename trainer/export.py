@@ -25,6 +25,7 @@ from ..ply import write_ply
 from .avatar import Avatar
 from .checkpoint import load_checkpoint
 from .config import from_dict
+from .data import resize_square
 from .motion import MotionConfig, MotionGenerator
 from .prepare.dataset import load_dataset
 from .preview import write_png
@@ -98,11 +99,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
         train = ds.train_ids
         np.savez(tmp / "tracks.npz", head_pose=poses, blink=np.asarray(ds.blink, np.float32),
                  train_frames=np.array([train[0], train[-1] + 1], np.int64))
-        import cv2
-
-        plate = cv2.resize(ds.background(), (res, res), interpolation=cv2.INTER_AREA) if ds.size != res \
-            else ds.background()
-        write_png(tmp / "background.png", plate)
+        write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
         files = {p.name: {"bytes": p.stat().st_size, "sha256": sha256_file(p)} for p in sorted(tmp.iterdir())}
         manifest = {
