@@ -61,6 +61,8 @@ class Trainer:
             if ckpt["step"] > from_dict(ckpt["config"]).canonical_steps:
                 raise PdgsError(f"{init_from}: step {ckpt['step']} is past Stage 1; "
                                 "--init-from takes a Stage 1 checkpoint")
+            if Path(ckpt["dataset"]).resolve() != Path(dataset).resolve():
+                raise PdgsError(f"{init_from} was trained on {ckpt['dataset']}, not on {dataset}")
             ckpt.pop("motion")
             ckpt.pop("mopt")
         self.cfg = cfg
@@ -101,7 +103,7 @@ class Trainer:
             self.rng.bit_generator.state = ckpt["rng"]["numpy"]
             torch.set_rng_state(ckpt["rng"]["torch"])
             if init_from is not None:
-                self._copy_history(Path(init_from).parent / "metrics.jsonl", self.step)
+                self._copy_history(Path(init_from).parent / "metrics.jsonl")
             self.history = self._read_history(self.step)
         rasterize.use_compiled_kernels(cfg.compile)
 
@@ -112,7 +114,8 @@ class Trainer:
             pts = self.avatar.posed(self.data.poses[t])["means"]
             return float((pts - pts.mean(0)).norm(dim=-1).quantile(0.95))
 
-    def _copy_history(self, source: Path, upto: int) -> None:
+    def _copy_history(self, source: Path) -> None:
+        """Start this run's log from the source run's (cut back to this step by _read_history)."""
         if source.exists():
             self.out.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.out / "metrics.jsonl", source.read_text())
