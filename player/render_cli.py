@@ -6,13 +6,13 @@ from __future__ import annotations
 import argparse
 import math
 import struct
-import subprocess
 import sys
 import zlib
 from pathlib import Path
 
 import numpy as np
 from pdgs.errors import PdgsError, exit_code_of
+from pdgs.pixels import to_rgb8
 
 ORBIT_FPS = 25
 
@@ -29,11 +29,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--background", metavar="R,G,B",
                         help="background colour in [0, 1], e.g. 1,1,1 (default: the camera's, else black)")
     parser.add_argument("--profile", action="store_true", help="print per-pass GPU times (ms) on stderr")
-
-
-def to_rgb8(image: np.ndarray) -> np.ndarray:
-    """[H, W, 3] float in [0, 1] -> uint8, rounded to nearest."""
-    return np.clip(np.rint(image * 255), 0, 255).astype(np.uint8)
 
 
 def png_bytes(rgb8: np.ndarray) -> bytes:
@@ -109,23 +104,11 @@ def _print_profile(timings: list[dict[str, float]]) -> None:
 
 
 def _write_mp4(path: Path, frames, width: int, height: int) -> None:
-    import imageio_ffmpeg
-    from pdgs.atomic import atomic_path
+    from pdgs.mp4 import Mp4Writer
 
-    with atomic_path(path, suffix=".mp4") as tmp:
-        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error",
-               "-f", "rawvideo", "-pix_fmt", "rgb24",
-               "-s", f"{width}x{height}", "-r", str(ORBIT_FPS), "-i", "-",
-               "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p", str(tmp)]
-        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE)
-        try:
-            for frame in frames:
-                proc.stdin.write(to_rgb8(frame).tobytes())
-        finally:
-            proc.stdin.close()
-            code = proc.wait()
-        if code != 0:
-            raise PdgsError(f"ffmpeg failed (exit {code}) writing {path}")
+    with Mp4Writer(path, width, height, ORBIT_FPS) as video:
+        for frame in frames:
+            video.write(frame)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 from pdgs.errors import PdgsError
+from pdgs.pixels import to_rgb8
 
 
 class _Clock:
@@ -80,7 +81,7 @@ def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, widt
     pixels = np.full((height, width, 4), 255, np.uint8)
 
     def show(t: int) -> None:
-        rgb = np.clip(np.rint(render_frame(t) * 255), 0, 255).astype(np.uint8)
+        rgb = to_rgb8(render_frame(t))
         pixels[..., :3] = rgb[..., ::-1] if bgra else rgb
 
     # Frame 0 before the sound starts: the first render also compiles the pipelines.

@@ -19,6 +19,7 @@ from ..metrics import articulation, image, landmarks, quality
 from ..metrics.gate_plot import plot_gate
 from ..metrics.report import side_by_side_writer, write_report
 from ..metrics.result import NotComputed
+from ..pixels import to_rgb8
 from .data import resize_square
 from .prepare.dataset import load_dataset
 
@@ -50,13 +51,10 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     poses = np.asarray(ds.head_pose, np.float32)[ids]
     player.frame(deform[0], poses[0])  # compiles the pipelines: not part of the frame rate
 
-    def u8(img):
-        return np.clip(np.rint(img * 255), 0, 255).astype(np.uint8)
-
     start = time.perf_counter()
-    frames = [u8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
+    frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
     seconds = time.perf_counter() - start
-    static = [u8(player.frame(None, p)) for p in poses]
+    static = [to_rgb8(player.frame(None, p)) for p in poses]
     return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
                     bundle.manifest["motion"]["fusion"])
 
@@ -178,8 +176,7 @@ def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path 
         plot_gate((np.arange(t) + 0.5) / 25.0, gate, _token_runs(sp.tokens), gate_png,
                   title=f"Mean LFM gate activation on {Path(speech).name}")
     player = BundlePlayer(bundle)
-    frames = [np.clip(np.rint(player.frame(d, p) * 255), 0, 255).astype(np.uint8)
-              for d, p in zip(deform, poses, strict=True)]
+    frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
     with landmarks.MediapipeLips() as tracker:
         gap = tracker.track(frames).gap_norm
     bil = np.isin(sp.tokens, articulation.bilabial_token_ids()) & np.isfinite(gap)

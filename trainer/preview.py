@@ -7,10 +7,7 @@ import os
 import numpy as np
 
 from ..atomic import atomic_path
-
-
-def to_uint8(img: np.ndarray) -> np.ndarray:
-    return np.clip(np.rint(np.asarray(img) * 255.0), 0, 255).astype(np.uint8)
+from ..pixels import to_rgb8
 
 
 def write_png(path: str | os.PathLike, rgb_uint8: np.ndarray) -> None:
@@ -28,7 +25,7 @@ def comparison_strip(rows: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     for real, rendered in rows:
         diff = np.clip(4.0 * np.abs(real - rendered), 0, 1)
         out.append(np.concatenate([real, rendered, diff], 1))
-    return to_uint8(np.concatenate(out, 0))
+    return to_rgb8(np.concatenate(out, 0))
 
 
 def plot_losses(history: list[dict], path: str | os.PathLike) -> None:
