@@ -4,4 +4,5 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 bash setup.sh
-exec .venv/bin/python -m pytest -q "$@"
+# -P: the source folder pdgs/ must not shadow the installed package.
+exec .venv/bin/python -P -m pytest -q "$@"

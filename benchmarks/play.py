@@ -26,6 +26,7 @@ DEFAULT_AUDIO = Path(__file__).resolve().parents[2] / "shared" / "data" / "speec
 
 def scaled(bundle, scale: int):
     import cv2
+
     from pdgs.camera import Camera
 
     if scale == 1:

@@ -17,6 +17,7 @@ import sys
 import time
 
 import torch
+
 from pdgs.scenes import head_camera, synthetic_head
 from pdgs.trainer.render import cloud_tensors, render
 from pdgs.trainer.render import rasterize as torch_raster

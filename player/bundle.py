@@ -10,12 +10,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.camera import Camera
 from pdgs.checksum import sha256_file
 from pdgs.errors import FormatError, PdgsError
 from pdgs.gaussians import GaussianCloud
-
-from .posing import canonical_head_space
+from pdgs.player.posing import canonical_head_space
 
 FORMAT_VERSION = 1
 KIND = "pdgs-bundle"

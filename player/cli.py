@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import argparse
 
-from . import play, render_cli
+from pdgs.player import play, render_cli
 
 
 def _bundle_mode(argv: list[str]) -> bool:
     """A positional that is a bundle folder, or --audio given: bundle mode; otherwise a PLY scene."""
-    from .bundle import is_bundle
+    from pdgs.player.bundle import is_bundle
 
     if any(a == "--audio" or a.startswith("--audio=") for a in argv):
         return True

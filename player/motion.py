@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
 from pdgs.errors import FormatError
 
 BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call

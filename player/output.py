@@ -7,11 +7,11 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.errors import PdgsError
 from pdgs.mp4 import Mp4Writer
 from pdgs.pixels import to_rgb8
-
-from .render_cli import png_bytes
+from pdgs.player.render_cli import png_bytes
 
 
 class Mp4Output(Mp4Writer):

@@ -11,9 +11,9 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
-from pdgs.errors import FormatError, exit_code_of
 
-from .bundle import Bundle, load_bundle
+from pdgs.errors import FormatError, exit_code_of
+from pdgs.player.bundle import Bundle, load_bundle
 
 FEATURE_FPS = 25  # compute_features' frames are 40 ms
 
@@ -22,8 +22,8 @@ class BundlePlayer:
     """The per-frame GPU path of a bundle: frame(D [V, 3], pose [4, 4]) -> image [H, W, 3] float32."""
 
     def __init__(self, bundle: Bundle, timing: bool = False, device=None):
-        from .gpu.deform import GpuDeformer
-        from .gpu.renderer import GpuRenderer
+        from pdgs.player.gpu.deform import GpuDeformer
+        from pdgs.player.gpu.renderer import GpuRenderer
 
         self.bundle = bundle
         self.renderer = GpuRenderer(device, timing=timing)
@@ -86,7 +86,7 @@ class Performance:
 
 def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
     """-> deform [T, V, 3], poses [T, 4, 4], gate [T] for the speech's T frames."""
-    from .motion import MotionModel, playback_tracks
+    from pdgs.player.motion import MotionModel, playback_tracks
 
     t0 = time.perf_counter()
     poses, blink = playback_tracks(bundle, speech.num_frames, pose_mode)
@@ -104,12 +104,12 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
     """Play speech through a bundle into `output` (an object with write(frame), or "window").
 
     output: an output.Mp4Output/FramesOutput factory `make(bundle) -> sink`, or the string "window"."""
-    from .speech import prepare_speech
+    from pdgs.player.speech import prepare_speech
 
     start = time.perf_counter()
     perf = Performance()
     if output == "window":
-        from .window import check_display
+        from pdgs.player.window import check_display
 
         check_display()  # before any work: a missing display is the user's first thing to know
     bundle = load_bundle(bundle_path)
@@ -138,7 +138,7 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
         return frame
 
     if output == "window":
-        from .window import play_window
+        from pdgs.player.window import play_window
 
         stats = play_window(render_frame, T, bundle.camera.width, bundle.camera.height, speech.audio,
                             FEATURE_FPS, title=f"pdgs-play {bundle.manifest.get('name', '')}", log=log,
@@ -185,7 +185,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _output(args):
-    from .output import FramesOutput, Mp4Output
+    from pdgs.player.output import FramesOutput, Mp4Output
 
     if args.window:
         return "window"

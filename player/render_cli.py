@@ -11,6 +11,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.pixels import to_rgb8
 
@@ -118,9 +119,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> None:
     from pdgs.camera import Camera, load_camera
+    from pdgs.player.gpu.renderer import GpuRenderer
     from pdgs.ply import read_ply
-
-    from .gpu.renderer import GpuRenderer
 
     if args.orbit is None and not args.camera:
         raise PdgsError("give --camera CAMERA.json, or --orbit N for a turntable")

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.errors import PdgsError
 
 SAMPLE_RATE = 16000

@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
 from pdgs.errors import PdgsError
 from pdgs.pixels import to_rgb8
 
@@ -65,7 +66,7 @@ def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, widt
         from rendercanvas.glfw import RenderCanvas, loop
     except ImportError as exc:
         raise PdgsError(f"--window needs rendercanvas and glfw ({exc}): pip install rendercanvas glfw") from None
-    from .gpu.context import get_adapter, get_device
+    from pdgs.player.gpu.context import get_adapter, get_device
 
     device = device or get_device()
     try:

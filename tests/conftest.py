@@ -2,17 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def shared_data_dir() -> Path:
-    env = os.environ.get("PDGS_SHARED_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "data"
+from media import shared_data_dir
 
 
 @pytest.fixture(scope="session")
@@ -42,9 +36,11 @@ def tiny_bundle(obama, tmp_path_factory):
     tests: -> (run folder, bundle folder). The motion heads are nudged off their zero start so
     that the deformation is visible to comparisons."""
     import torch
+
     from pdgs.trainer.export import export_bundle
     from pdgs.trainer.train import Trainer
-    from test_train import tiny
+
+    from tiny_config import tiny
 
     root = tmp_path_factory.mktemp("tiny_bundle")
     trainer = Trainer(obama, root / "run", tiny(canonical=4, joint=4), progress=False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+
 from pdgs.trainer.render import cloud_tensors, render
 
 

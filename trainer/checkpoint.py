@@ -8,8 +8,8 @@ from pathlib import Path
 
 import torch
 
-from ..atomic import atomic_path
-from ..errors import PdgsError
+from pdgs.atomic import atomic_path
+from pdgs.errors import PdgsError
 
 KIND = "pdgs-checkpoint"
 VERSION = 1

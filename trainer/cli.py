@@ -6,9 +6,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import PdgsError
-from .config import PRESETS, with_overrides
-from .motion import FUSIONS
+from pdgs.errors import PdgsError
+from pdgs.trainer.config import PRESETS, with_overrides
+from pdgs.trainer.motion import FUSIONS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     try:
         import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
 
-        from .train import Trainer
+        from pdgs.trainer.train import Trainer
 
         cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
                              joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from .densify import DensifyConfig
-from .motion import MotionConfig
+from pdgs.trainer.densify import DensifyConfig
+from pdgs.trainer.motion import MotionConfig
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import torch
 
-from ..camera import Camera
-from ..errors import PdgsError
-from .prepare.dataset import Dataset
+from pdgs.camera import Camera
+from pdgs.errors import PdgsError
+from pdgs.trainer.prepare.dataset import Dataset
 
 
 def resize_square(img: np.ndarray, size: int) -> np.ndarray:

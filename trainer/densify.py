@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .avatar import Avatar
-from .render.project import quat_to_rotmat
+from pdgs.trainer.avatar import Avatar
+from pdgs.trainer.render.project import quat_to_rotmat
 
 
 @dataclass(frozen=True)

@@ -16,19 +16,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..checksum import sha256_file
-from ..errors import PdgsError
-from ..features import feature_info
-from ..gaussians import GaussianCloud
-from ..phonemes import PHONES, VOCAB_VERSION
-from ..ply import write_ply
-from .avatar import Avatar
-from .checkpoint import load_checkpoint
-from .config import from_dict
-from .data import resize_square
-from .motion import MotionConfig, MotionGenerator
-from .prepare.dataset import load_dataset
-from .preview import write_png
+from pdgs.checksum import sha256_file
+from pdgs.errors import PdgsError
+from pdgs.features import feature_info
+from pdgs.gaussians import GaussianCloud
+from pdgs.phonemes import PHONES, VOCAB_VERSION
+from pdgs.ply import write_ply
+from pdgs.trainer.avatar import Avatar
+from pdgs.trainer.checkpoint import load_checkpoint
+from pdgs.trainer.config import from_dict
+from pdgs.trainer.data import resize_square
+from pdgs.trainer.motion import MotionConfig, MotionGenerator
+from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.preview import write_png
 
 FORMAT_VERSION = 1
 OPSET = 17

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..errors import PdgsError
+from pdgs.errors import PdgsError
 
 
 def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

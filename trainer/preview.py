@@ -6,8 +6,8 @@ import os
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..pixels import to_rgb8
+from pdgs.atomic import atomic_path
+from pdgs.pixels import to_rgb8
 
 
 def write_png(path: str | os.PathLike, rgb_uint8: np.ndarray) -> None:

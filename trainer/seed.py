@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..gaussians import rgb_to_sh_dc, sh_coeff_count
-from .avatar import FACE, RIGID, STATIC, Avatar
-from .config import SeedConfig
+from pdgs.gaussians import rgb_to_sh_dc, sh_coeff_count
+from pdgs.trainer.avatar import FACE, RIGID, STATIC, Avatar
+from pdgs.trainer.config import SeedConfig
 
 # mediapipe's inner-lip ring (upper lip left to right, then lower lip right to left).
 INNER_LIP = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 317, 14, 87, 178, 88, 95)

@@ -13,20 +13,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..atomic import atomic_write_text
-from ..errors import PdgsError
-from ..phonemes import VOCAB_SIZE
-from .avatar import Avatar
-from .checkpoint import FILENAME, load_checkpoint, save_checkpoint
-from .config import TrainConfig, from_dict, to_dict
-from .data import TrainingData
-from .densify import Densifier
-from .losses import Lpips, dssim, l1, lip_landmark_loss
-from .motion import MotionGenerator
-from .prepare.dataset import load_dataset
-from .preview import comparison_strip, plot_losses, write_png
-from .render import rasterize, render
-from .seed import seed_avatar
+from pdgs.atomic import atomic_write_text
+from pdgs.errors import PdgsError
+from pdgs.phonemes import VOCAB_SIZE
+from pdgs.trainer.avatar import Avatar
+from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
+from pdgs.trainer.config import TrainConfig, from_dict, to_dict
+from pdgs.trainer.data import TrainingData
+from pdgs.trainer.densify import Densifier
+from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss
+from pdgs.trainer.motion import MotionGenerator
+from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.preview import comparison_strip, plot_losses, write_png
+from pdgs.trainer.render import rasterize, render
+from pdgs.trainer.seed import seed_avatar
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..posing import quat_from_rotmat
-from .encoding import run_kernel
-from .layouts import GAUSSIAN_BINDING_DTYPE, HEAD_POSE_DTYPE
-from .shaders import kernel
+from pdgs.player.gpu.encoding import run_kernel
+from pdgs.player.gpu.layouts import GAUSSIAN_BINDING_DTYPE, HEAD_POSE_DTYPE
+from pdgs.player.gpu.shaders import kernel
+from pdgs.player.posing import quat_from_rotmat
 
 WORKGROUP = 64
 

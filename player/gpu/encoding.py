@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .layouts import PARAMS_STRIDE, PASS_PARAMS_DTYPE
+from pdgs.player.gpu.layouts import PARAMS_STRIDE, PASS_PARAMS_DTYPE
 
 MAX_WORKGROUPS_X = 65535
 

@@ -9,12 +9,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from pdgs.errors import PdgsError
 from pdgs.gaussians import GaussianCloud
-
-from .context import get_device, has_timestamps
-from .encoding import BindGroups, ParamsArena, run_kernel
-from .layouts import (
+from pdgs.player.gpu.context import get_device, has_timestamps
+from pdgs.player.gpu.encoding import BindGroups, ParamsArena, run_kernel
+from pdgs.player.gpu.layouts import (
     LIST_ROW,
     NUM_COUNTERS,
     PROJECTED_DTYPE,
@@ -24,9 +24,9 @@ from .layouts import (
     TILE_SIZE,
     camera_record,
 )
-from .scan import PrefixScan
-from .shaders import kernel
-from .sort import RadixSort
+from pdgs.player.gpu.scan import PrefixScan
+from pdgs.player.gpu.shaders import kernel
+from pdgs.player.gpu.sort import RadixSort
 
 STAGES = ("project", "compact", "depth_sort", "gather", "emit", "tile_sort", "tile_ranges", "rasterize")
 # Entries of one tile's list per rasterizer dispatch: under lavapipe's 65,535 loop iterations.

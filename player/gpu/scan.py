@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from .encoding import BindGroups, ParamsArena, run_kernel
-from .layouts import NO_SLOT
-from .shaders import kernel
+from pdgs.player.gpu.encoding import BindGroups, ParamsArena, run_kernel
+from pdgs.player.gpu.layouts import NO_SLOT
+from pdgs.player.gpu.shaders import kernel
 
 
 class PrefixScan:

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .encoding import BindGroups, ParamsArena, run_kernel
-from .layouts import NO_SLOT, NUM_COUNTERS
-from .scan import PrefixScan
-from .shaders import kernel
+from pdgs.player.gpu.encoding import BindGroups, ParamsArena, run_kernel
+from pdgs.player.gpu.layouts import NO_SLOT, NUM_COUNTERS
+from pdgs.player.gpu.scan import PrefixScan
+from pdgs.player.gpu.shaders import kernel
 
 RADIX_BITS = 4
 
@@ -63,7 +63,7 @@ def sort_pairs(keys: np.ndarray, values: np.ndarray | None = None, bits: int = 3
     """Stable sort of u32 `keys` [n] on their low `bits` bits, carrying `values` [n] (host helper)."""
     import wgpu
 
-    from .context import get_device
+    from pdgs.player.gpu.context import get_device
 
     device = device or get_device()
     keys = np.ascontiguousarray(keys, np.uint32)

@@ -6,12 +6,11 @@ import argparse
 import sys
 
 from pdgs.errors import PdgsError
-
-from .config import PrepareConfig
+from pdgs.trainer.prepare.config import PrepareConfig
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .pipeline import STAGE_NAMES
+    from pdgs.trainer.prepare.pipeline import STAGE_NAMES
     p = argparse.ArgumentParser(prog="pdgs-prepare", description=__doc__.split(":")[1].strip().capitalize()
                                 + " Format: docs/dataset-format.md.")
     p.add_argument("video", help="the video of one person speaking (any format ffmpeg reads)")
@@ -35,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from .pipeline import prepare
+    from pdgs.trainer.prepare.pipeline import prepare
     try:
         cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, fov_deg=args.fov,
                             max_gap=args.max_gap, n_basis=args.basis)

@@ -9,6 +9,7 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.camera import Camera
 from pdgs.errors import FormatError
 

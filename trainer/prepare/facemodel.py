@@ -8,8 +8,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .topology import CHIN, EYE_OUTER, EYELIDS, FOREHEAD, N_MESH, NOMINAL_EYE_DISTANCE_M, RIGID_IDS
-from .track import gaussian_smooth
+from pdgs.trainer.prepare.topology import CHIN, EYE_OUTER, EYELIDS, FOREHEAD, N_MESH, NOMINAL_EYE_DISTANCE_M, RIGID_IDS
+from pdgs.trainer.prepare.track import gaussian_smooth
 
 
 def focal_for_fov(size: int, fov_deg: float) -> float:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .topology import INNER_LIP_RING, N_MESH
+from pdgs.trainer.prepare.topology import INNER_LIP_RING, N_MESH
 
 
 class PersonSegmenter:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.errors import PdgsError
 from pdgs.features.audio import ffmpeg_exe
 

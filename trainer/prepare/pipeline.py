@@ -11,16 +11,16 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
 from pdgs.atomic import atomic_path, atomic_write_text
 from pdgs.errors import PdgsError
 from pdgs.features import compute_features, feature_info, load_audio, write_wav16
-from tqdm import tqdm
-
-from . import facemodel, media, topology
-from .config import PrepareConfig
-from .dataset import FORMAT_VERSION
-from .stages import Stage, StageRunner, atomic_dir, file_digest
-from .track import FaceTracker, fill_gaps, gaussian_smooth
+from pdgs.trainer.prepare import facemodel, media, topology
+from pdgs.trainer.prepare.config import PrepareConfig
+from pdgs.trainer.prepare.dataset import FORMAT_VERSION
+from pdgs.trainer.prepare.stages import Stage, StageRunner, atomic_dir, file_digest
+from pdgs.trainer.prepare.track import FaceTracker, fill_gaps, gaussian_smooth
 
 
 @dataclass
@@ -201,7 +201,7 @@ def run_face(ctx: Context) -> dict:
 
 
 def run_masks(ctx: Context) -> dict:
-    from .masks import PersonSegmenter, background_plate, face_mask, mouth_mask
+    from pdgs.trainer.prepare.masks import PersonSegmenter, background_plate, face_mask, mouth_mask
     cfg = ctx.cfg
     n = ctx.n_frames()
     lm = np.load(ctx.out / "track" / "landmarks.npy", mmap_mode="r")
@@ -256,6 +256,7 @@ def run_features(ctx: Context) -> dict:
 
 def run_phonemes(ctx: Context) -> dict:
     import soundfile
+
     from pdgs.phonemes import (
         PHONES,
         VOCAB_VERSION,
@@ -300,7 +301,7 @@ def run_split(ctx: Context) -> dict:
 
 
 def run_preview(ctx: Context) -> dict:
-    from .preview import phoneme_plot, preview_image
+    from pdgs.trainer.prepare.preview import phoneme_plot, preview_image
     preview_image(ctx.out, ctx.out / "preview" / "preview.png")
     phoneme_plot(ctx.out, ctx.out / "preview" / "phonemes.png")
     return {}

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
 from pdgs.atomic import atomic_path
 
 
@@ -19,7 +20,7 @@ def _plt():
 def preview_image(root: Path, out: Path) -> None:
     from matplotlib.collections import LineCollection
 
-    from .dataset import Dataset
+    from pdgs.trainer.prepare.dataset import Dataset
     plt = _plt()
     ds = Dataset.__new__(Dataset)  # the manifest is written last: read the parts directly
     ds.root = Path(root)

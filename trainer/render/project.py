@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import torch
 
-from ...camera import Camera
-from .sh import eval_sh
+from pdgs.camera import Camera
+from pdgs.trainer.render.sh import eval_sh
 
 TILE = 16
 NEAR = 0.2

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .tiles import SUB, SUB_PIXELS
+from pdgs.trainer.render.tiles import SUB, SUB_PIXELS
 
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99

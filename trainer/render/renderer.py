@@ -7,11 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ...camera import Camera
-from ...gaussians import GaussianCloud
-from .project import project
-from .rasterize import RasterizeFunction
-from .tiles import intersect, plan_chunks
+from pdgs.camera import Camera
+from pdgs.gaussians import GaussianCloud
+from pdgs.trainer.render.project import project
+from pdgs.trainer.render.rasterize import RasterizeFunction
+from pdgs.trainer.render.tiles import intersect, plan_chunks
 
 
 @dataclass

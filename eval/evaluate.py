@@ -1,0 +1,251 @@
+"""`pdgs-eval RUN_OR_BUNDLE DATASET --out REPORT`: the paper's measurements on the dataset's test
+split, rendered with that split's real head poses and blinks and driven by its audio (the field's
+protocol, docs/metrics.md), plus a no-motion baseline (the canonical avatar alone) for the mouth.
+`--compare A B C` puts several avatars of one dataset in one table (the fusion ablation)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pdgs.errors import PdgsError
+from pdgs.eval.metrics import articulation, image, landmarks, quality
+from pdgs.eval.metrics.gate_plot import plot_gate
+from pdgs.eval.metrics.report import side_by_side_writer, write_report
+from pdgs.eval.metrics.result import NotComputed
+from pdgs.pixels import to_rgb8
+from pdgs.trainer.data import resize_square
+from pdgs.trainer.prepare.dataset import load_dataset
+
+
+@dataclass
+class Rendered:
+    """A test split rendered: frames [T, R, R, 3] uint8 with motion and without (static), the mean
+    gate per frame [T], and the render resolution."""
+
+    frames: np.ndarray
+    static: np.ndarray
+    gate: np.ndarray
+    resolution: int
+    render_seconds: float
+    fusion: str = "gated"
+
+
+def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
+    """Frames of `ids` (one contiguous segment) through the player (torch-free): the motion model on
+    the segment's features, phonemes and blinks, the segment's real head poses."""
+    from pdgs.player.bundle import load_bundle
+    from pdgs.player.motion import MotionModel
+    from pdgs.player.play import BundlePlayer
+
+    bundle = load_bundle(bundle_path)
+    player = BundlePlayer(bundle)
+    deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(
+        np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids])
+    poses = np.asarray(ds.head_pose, np.float32)[ids]
+    player.frame(deform[0], poses[0])  # compiles the pipelines: not part of the frame rate
+
+    start = time.perf_counter()
+    frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
+    seconds = time.perf_counter() - start
+    static = [to_rgb8(player.frame(None, p)) for p in poses]
+    return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
+                    bundle.manifest["motion"]["fusion"])
+
+
+def _mean(values) -> float | NotComputed:
+    """Mean of per-frame scores; the first frame's NotComputed when none could be scored."""
+    scored = [v for v in values if not isinstance(v, NotComputed)]
+    if scored:
+        return float(np.mean(scored))
+    return next((v for v in values if isinstance(v, NotComputed)), NotComputed("no frame"))
+
+
+def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weights=None, niqe_params=None,
+            video: bool = True) -> dict:
+    """All metrics of one avatar on the test frames `ids`; writes the video and the gate plot."""
+    res = rendered.resolution
+    real = np.stack([resize_square(ds.frame(t), res) for t in ids])
+    scale = res / ds.size
+    lm = np.asarray(ds.landmarks)[ids, :468, :2] * scale + (scale - 1) / 2
+    box = image.face_crop_box(lm, (res, res))
+    m: dict = {"frames": len(ids), "resolution": res}
+    m["psnr_full"] = float(np.mean([image.psnr(a, b) for a, b in zip(rendered.frames, real, strict=True)]))
+    m["ssim_full"] = float(np.mean([image.ssim(a, b) for a, b in zip(rendered.frames, real, strict=True)]))
+    m["psnr_face"] = float(np.mean([image.psnr(image.crop(a, box), image.crop(b, box))
+                                    for a, b in zip(rendered.frames, real, strict=True)]))
+    m["ssim_face"] = float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box))
+                                    for a, b in zip(rendered.frames, real, strict=True)]))
+    with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
+        real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
+    m["lmd_mediapipe"] = landmarks.lmd(ren_lips.points, real_lips.points)
+    tokens = np.asarray(ds.phone_tokens)[ids]
+    real_open = articulation.mouth_opening(real_lips.points)
+    for name, track in (("", ren_lips), ("static_", sta_lips)):
+        opening = articulation.mouth_opening(track.points)
+        m[f"{name}closure_error"] = articulation.closure_error(opening, real_open, tokens)
+        m[f"{name}opening_corr"] = articulation.opening_correlation(opening, real_open)
+        m[f"{name}opening_mae"] = float(np.nanmean(np.abs(opening - real_open)))
+    m["static_lmd_mediapipe"] = landmarks.lmd(sta_lips.points, real_lips.points)
+    if landmarks.dlib_unavailable() is None:
+        with landmarks.DlibMouth() as d1, landmarks.DlibMouth() as d2:
+            m["lmd_dlib"] = landmarks.lmd(d2.track(rendered.frames).points, d1.track(real).points)
+    else:
+        m["lmd_dlib"] = landmarks.dlib_unavailable()
+    step = max(1, len(ids) // 10)  # BRISQUE and NIQE on 10 frames: they are slow and stable
+    m["brisque"] = _mean([quality.brisque(f) for f in rendered.frames[::step]])
+    m["brisque_real"] = _mean([quality.brisque(f) for f in real[::step]])
+    m["niqe"] = _mean([quality.niqe(f, niqe_params) for f in rendered.frames[::step]])
+    m["niqe_real"] = _mean([quality.niqe(f, niqe_params) for f in real[::step]])
+    m["lpips"] = _lpips(rendered.frames, real, lpips_weights)
+    m["sync_conf"] = quality.syncnet_not_computed()
+    m["player_fps"] = len(ids) / rendered.render_seconds
+    fps = 25.0
+    start = ids[0] / fps
+    intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
+                 for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
+    if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
+        plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
+                  title="Mean LFM gate activation on the test split")
+    if video:
+        audio = ds.audio()[int(ids[0]) * 640:(int(ids[-1]) + 1) * 640]
+        with tempfile.TemporaryDirectory() as tmp:
+            from pdgs.features import write_wav16
+
+            wav = Path(tmp) / "test.wav"
+            write_wav16(wav, audio)
+            with side_by_side_writer(out_dir / "side_by_side.mp4", fps, wav) as w:
+                for a, b in zip(real, rendered.frames, strict=True):
+                    w.write(a, b)
+    return m
+
+
+def _lpips(frames, real, weights):
+    if not weights:
+        return NotComputed(quality.lpips_not_computed_reason())
+    import torch
+
+    from pdgs.trainer.losses import Lpips
+
+    model = Lpips.load(weights)
+    def t(img):
+        return torch.as_tensor(img / 255.0, dtype=torch.float32)
+
+    with torch.no_grad():
+        return float(np.mean([float(model(t(a), t(b))) for a, b in zip(frames, real, strict=True)]))
+
+
+OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
+
+
+def _token_runs(tokens: np.ndarray, fps: float = 25.0) -> list[tuple[float, float, str]]:
+    """Per-frame tokens -> (start s, end s, label) intervals of equal tokens."""
+    from pdgs.phonemes import id_to_phone
+
+    runs, start = [], 0
+    for i in range(1, len(tokens) + 1):
+        if i == len(tokens) or tokens[i] != tokens[start]:
+            runs.append((start / fps, i / fps, id_to_phone(int(tokens[start]))))
+            start = i
+    return runs
+
+
+def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path | None,
+                              gate_png: Path | None = None) -> dict:
+    """Articulation on speech the avatar never heard (no real video to compare with): the rendered
+    inner-lip gap, over the outer-eye-corner distance, on /p b m/ frames against open-vowel frames.
+    Closed lips on bilabials give a small `bilabial_gap` and a small ratio."""
+    from pdgs.phonemes import phone_to_id
+    from pdgs.player.bundle import load_bundle
+    from pdgs.player.motion import MotionModel, playback_tracks
+    from pdgs.player.play import BundlePlayer
+    from pdgs.player.speech import prepare_speech
+
+    bundle = load_bundle(bundle_path)
+    sp = prepare_speech(speech, transcript)
+    t = len(sp.features)
+    poses, blink = playback_tracks(bundle, t, "still")
+    deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(sp.features, sp.tokens, blink)
+    if gate_png is not None and bundle.manifest["motion"]["fusion"] == "gated":
+        plot_gate((np.arange(t) + 0.5) / 25.0, gate, _token_runs(sp.tokens), gate_png,
+                  title=f"Mean LFM gate activation on {Path(speech).name}")
+    player = BundlePlayer(bundle)
+    frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
+    with landmarks.MediapipeLips() as tracker:
+        gap = tracker.track(frames).gap_norm
+    bil = np.isin(sp.tokens, articulation.bilabial_token_ids()) & np.isfinite(gap)
+    vow = np.isin(sp.tokens, [phone_to_id(v) for v in OPEN_VOWELS]) & np.isfinite(gap)
+    if not bil.any() or not vow.any():
+        reason = NotComputed("the speech has no bilabial or no open-vowel frame")
+        return {"novel_bilabial_gap": reason, "novel_vowel_gap": reason, "novel_gap_ratio": reason}
+    b, v = float(gap[bil].mean()), float(gap[vow].mean())
+    ratio = b / v if v > 0 else NotComputed("the open vowels show no opening")
+    return {"novel_bilabial_gap": b, "novel_vowel_gap": v, "novel_gap_ratio": ratio}
+
+
+def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niqe_params=None,
+             video=True, speech: Path | None = None, transcript: Path | None = None) -> dict:
+    """Measure a bundle, or a run (exported to a temporary bundle first): what the player shows."""
+    from pdgs.player.bundle import is_bundle
+    from pdgs.trainer.export import export_bundle
+
+    ds = load_dataset(ds_path)
+    ids = np.asarray(ds.test_ids)
+    if len(ids) == 0:
+        raise PdgsError(f"{ds_path}: the test split is empty")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        bundle = Path(target) if is_bundle(target) else export_bundle(target, Path(tmp) / "bundle")
+        rendered = render_bundle(bundle, ds, ids)
+        m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
+        m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
+        if speech is not None:
+            m.update(novel_speech_articulation(Path(bundle), speech, transcript, out_dir / "gate_speech.png"))
+    return m
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pdgs-eval", description=__doc__.splitlines()[0])
+    ap.add_argument("target", nargs="?", help="a bundle (pdgs-export) or a pdgs-train run folder")
+    ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
+    ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png")
+    ap.add_argument("--compare", nargs="+", metavar="RUN", help="several runs of this dataset in one table")
+    ap.add_argument("--lpips-weights", nargs="+", metavar="FILE", help="AlexNet + LPIPS linear weights")
+    ap.add_argument("--niqe-params", metavar="FILE", help="NIQE pristine parameters (.npz or MATLAB .mat)")
+    ap.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
+    ap.add_argument("--speech", type=Path, help="also drive the avatar with this new speech and measure its lips")
+    ap.add_argument("--transcript", type=Path, help="the transcript of --speech (forced alignment)")
+    args = ap.parse_args(argv)
+    try:
+        out = Path(args.out)
+        targets = args.compare or ([args.target] if args.target else [])
+        if not targets:
+            raise PdgsError("give a run folder, or --compare RUN RUN ...")
+        results = {}
+        for target in targets:
+            name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
+            sub = out / name if len(targets) > 1 else out
+            print(f"pdgs-eval: measuring {target}", file=sys.stderr)
+            results[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights, args.niqe_params,
+                                     not args.no_video, args.speech, args.transcript)
+            if len(targets) > 1:
+                write_report(sub, results[name], title=f"PD-GS evaluation: {name}")
+        if len(targets) > 1:
+            write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation")
+        else:
+            write_report(out, results[next(iter(results))], title=f"PD-GS evaluation: {next(iter(results))}")
+    except PdgsError as exc:
+        print(f"pdgs-eval: error: {exc}", file=sys.stderr)
+        return 2
+    print(out / "report.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,123 @@
+"""The evaluation report: metrics.json (machine-readable) and report.md (a table that says what each
+number is: full-frame vs face-crop PSNR above all), an ablation table comparing several avatars, and
+the side-by-side review video writer."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from pdgs.atomic import atomic_write_text
+from pdgs.eval.metrics.result import MetricValue, NotComputed, format_metric, from_json, to_json
+from pdgs.eval.metrics.video import SideBySideWriter, side_by_side, side_by_side_writer
+
+__all__ = ["DESCRIPTIONS", "SideBySideWriter", "read_metrics", "side_by_side", "side_by_side_writer",
+           "write_report"]
+REPORT_VERSION = 1
+
+# What the standard keys mean; a key not listed here is reported under its own name.
+DESCRIPTIONS = {
+    "psnr_full": ("PSNR full frame (dB)", "higher", "10 log10(1/MSE) over the whole composited frame"),
+    "psnr_face": ("PSNR face crop (dB)", "higher", "same, on the square face crop around the real landmarks"),
+    "ssim_full": ("SSIM full frame", "higher", "Gaussian 11x11, sigma 1.5, mean over channels"),
+    "ssim_face": ("SSIM face crop", "higher", "same, on the face crop"),
+    "lpips": ("LPIPS (AlexNet)", "lower", "inputs in [-1, 1], user-supplied weights"),
+    "lmd_dlib": ("LMD dlib 48-67 (px)", "lower", "the field's LMD: centred 68-point mouth"),
+    "lmd_mediapipe": ("LMD mediapipe lips (px)", "lower", "centred, on mediapipe's 40 lip points"),
+    "closure_error": ("Closure error /p b m/ (px)", "lower", "mean abs gap error on bilabial frames"),
+    "opening_corr": ("Mouth opening correlation", "higher", "Pearson r of inner-lip gaps, rendered vs real"),
+    "brisque": ("BRISQUE (rendered)", "lower", "no-reference, LIVE-trained SVR"),
+    "brisque_real": ("BRISQUE (real)", "lower", "the real frames' own score, for scale"),
+    "niqe": ("NIQE (rendered)", "lower", "no-reference, pristine MVG distance"),
+    "niqe_real": ("NIQE (real)", "lower", "the real frames' own score, for scale"),
+    "sync_conf": ("Sync LSE-C (rendered)", "higher", "SyncNet confidence"),
+    "sync_dist": ("Sync LSE-D (rendered)", "lower", "SyncNet distance"),
+    "sync_conf_real": ("Sync LSE-C (real)", "higher", "the real video's own score"),
+    "frames": ("Frames evaluated", "", ""),
+    "resolution": ("Render size (px)", "", "frames are compared at this size"),
+    "opening_mae": ("Mouth opening error (px)", "lower", "mean abs inner-lip gap error over all test frames"),
+    "static_lmd_mediapipe": ("No-motion LMD mediapipe (px)", "lower", "the canonical avatar alone, real poses"),
+    "static_closure_error": ("No-motion closure error (px)", "lower", "the canonical avatar alone"),
+    "static_opening_corr": ("No-motion opening correlation", "higher", "the canonical avatar alone"),
+    "static_opening_mae": ("No-motion opening error (px)", "lower", "the canonical avatar alone"),
+    "player_fps": ("Player FPS", "higher", "the player's deform + render + composite per frame on the present adapter"),
+    "novel_bilabial_gap": ("New speech: lip gap on /p b m/", "lower", "rendered inner-lip gap / eye distance"),
+    "novel_vowel_gap": ("New speech: lip gap on open vowels", "", "rendered inner-lip gap / eye distance"),
+    "novel_gap_ratio": ("New speech: /p b m/ gap / vowel gap", "lower", "closure on bilabials relative to vowels"),
+    "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
+}
+
+
+def _label(key: str) -> str:
+    return DESCRIPTIONS.get(key, (key, "", ""))[0]
+
+
+def _esc(text: str) -> str:
+    return text.replace("|", "\\|")  # a pipe inside a reason must not split the table cell
+
+
+def _cell(value) -> str:
+    return _esc(format_metric(value))
+
+
+def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | int | str],
+                 compare: dict[str, dict[str, MetricValue | int | str]] | None = None,
+                 title: str = "PD-GS evaluation") -> tuple[Path, Path]:
+    """Write out_dir/metrics.json and out_dir/report.md (both atomically); returns their paths.
+
+    metrics: metric key -> float | NotComputed (| int | str for counts and notes); standard keys in
+    DESCRIPTIONS. compare: avatar name -> such a dict, for the ablation table (rows avatars, columns
+    the union of their keys in first-seen order)."""
+    out = Path(out_dir)
+    doc = {"report_version": REPORT_VERSION, "metrics": {k: to_json(v) for k, v in metrics.items()}}
+    if compare:
+        doc["compare"] = {name: {k: to_json(v) for k, v in m.items()} for name, m in compare.items()}
+    json_path, md_path = out / "metrics.json", out / "report.md"
+    atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+
+    lines = [f"# {title}", "",
+             "PSNR full frame is over the whole composited frame; PSNR face crop is over the square box "
+             "around the real frame's face landmarks (see docs/metrics.md).", "",
+             "| metric | value | better | definition |", "|---|---|---|---|"]
+    for k, v in metrics.items():
+        label, better, definition = DESCRIPTIONS.get(k, (k, "", ""))
+        lines.append(f"| {_esc(label)} | {_cell(v)} | {better} | {_esc(definition)} |")
+    not_computed = [k for k, v in metrics.items() if isinstance(v, NotComputed)]
+    if not_computed:
+        lines += ["", f"Not computed here: {', '.join(_label(k) for k in not_computed)}."]
+    if compare:
+        keys: list[str] = []
+        for m in compare.values():
+            keys += [k for k in m if k not in keys]
+        lines += ["", "## Comparison", "",
+                  "| avatar | " + " | ".join(_esc(_label(k)) for k in keys) + " |",
+                  "|---|" + "---|" * len(keys)]
+        reasons: list[str] = []  # long reasons once, under the table, instead of in every row
+
+        def cmp_cell(m, k):
+            if k not in m:
+                return "-"
+            v = m[k]
+            if isinstance(v, NotComputed):
+                if v.reason not in reasons:
+                    reasons.append(v.reason)
+                return f"not computed [{reasons.index(v.reason) + 1}]"
+            return _cell(v)
+
+        for name, m in compare.items():
+            lines.append(f"| {_esc(name)} | " + " | ".join(cmp_cell(m, k) for k in keys) + " |")
+        if reasons:
+            lines += [""] + [f"[{i + 1}] not computed: {r}  " for i, r in enumerate(reasons)]
+    atomic_write_text(md_path, "\n".join(lines) + "\n")
+    return json_path, md_path
+
+
+def read_metrics(path: str | os.PathLike) -> tuple[dict, dict | None]:
+    """(metrics, compare or None) from a metrics.json, NotComputed and infinities restored."""
+    doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    metrics = {k: from_json(v) for k, v in doc["metrics"].items()}
+    compare = doc.get("compare")
+    if compare is not None:
+        compare = {n: {k: from_json(v) for k, v in m.items()} for n, m in compare.items()}
+    return metrics, compare

@@ -1,0 +1,101 @@
+"""H.264 mp4 files from frames as they are made: raw RGB piped into ffmpeg (imageio-ffmpeg's
+binary), an audio file muxed in when given, written under a temporary name beside the target and
+renamed on close(), so a failed or aborted run leaves nothing at the target."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from pdgs.errors import PdgsError
+from pdgs.pixels import to_rgb8
+
+
+class Mp4Writer:
+    """`write(frame)` per frame ([H, W, 3] float in [0, 1] or uint8), then `close()`; `abort()` (or
+    an exception inside a `with`) removes the partial file. Memory stays flat whatever the length.
+
+    audio_path: muxed as AAC; shortest: cut the file to the shorter of video and audio."""
+
+    def __init__(self, path: str | os.PathLike, width: int, height: int, fps: float,
+                 audio_path: str | os.PathLike | None = None, shortest: bool = False, crf: int = 18):
+        import imageio_ffmpeg
+
+        self.path = Path(path)
+        self.width, self.height = width, height
+        self.frames = 0
+        if audio_path is not None and not Path(audio_path).is_file():
+            raise PdgsError(f"audio file not found: {audio_path}")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".mp4", dir=self.path.parent)
+        os.close(fd)
+        self._tmp = Path(tmp)
+        self._log = tempfile.TemporaryFile()
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-nostdin",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:g}", "-i", "-"]
+        if audio_path is not None:
+            cmd += ["-i", str(audio_path), "-map", "0:v:0", "-map", "1:a:0", "-c:a", "aac", "-b:a", "128k"]
+            cmd += ["-shortest"] if shortest else []
+        # yuv420p (what every player decodes) needs even sizes; pad rather than scale so pixels stay pixels
+        cmd += ["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-preset", "veryfast",
+                "-crf", str(int(crf)), "-pix_fmt", "yuv420p", "-movflags", "+faststart", "-f", "mp4",
+                str(self._tmp)]
+        try:
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log)
+        except OSError:
+            self._cleanup()
+            raise
+
+    def write(self, frame: np.ndarray) -> None:
+        rgb8 = to_rgb8(frame)
+        if rgb8.shape != (self.height, self.width, 3):
+            raise ValueError(f"frame must be [{self.height}, {self.width}, 3], got {rgb8.shape}")
+        try:
+            self._proc.stdin.write(np.ascontiguousarray(rgb8).tobytes())
+        except BrokenPipeError:
+            self._proc.wait()
+            raise PdgsError(f"ffmpeg stopped while writing {self.path}: {self._ffmpeg_message()}") from None
+        self.frames += 1
+
+    def _ffmpeg_message(self) -> str:
+        self._log.seek(0)
+        lines = self._log.read().decode("utf-8", "replace").strip().splitlines()
+        return lines[-1] if lines else f"exit code {self._proc.returncode}"
+
+    def close(self) -> Path:
+        """Finish the file and move it into place."""
+        try:
+            self._proc.stdin.close()
+        except BrokenPipeError:
+            pass
+        code = self._proc.wait()
+        if code != 0:
+            message = self._ffmpeg_message()
+            self._cleanup()
+            raise PdgsError(f"ffmpeg failed writing {self.path}: {message}")
+        os.replace(self._tmp, self.path)
+        self._log.close()
+        return self.path
+
+    def abort(self) -> None:
+        if self._proc.poll() is None:
+            self._proc.kill()
+        self._proc.wait()
+        self._cleanup()
+
+    def _cleanup(self) -> None:
+        self._tmp.unlink(missing_ok=True)
+        self._log.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is None:
+            self.close()
+        else:
+            self.abort()

@@ -1,0 +1,99 @@
+"""One entry point from speech to phone intervals, shared by dataset preparation and the player:
+a user's TextGrid, else forced alignment of a transcript, else ASR then alignment of its text, else
+phone recognition; every fallback is recorded in `info["warnings"]`."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from pdgs.errors import PdgsError
+from pdgs.phonemes.g2p import normalize_words, pronounce
+from pdgs.phonemes.intervals import clean_intervals, spread_word_phones
+from pdgs.phonemes.sphinx import AlignmentError, force_align, recognize_phones, recognize_words
+from pdgs.phonemes.textgrid import phone_tier, read_textgrid
+
+ASR_MIN_CONFIDENCE = 0.35  # mean word posterior below which ASR text is not trusted
+MISMATCH_SPEECH_IN_SILENCE = 0.3  # alignment rejected when this share of loud frames lies in silence
+
+
+def _loud_frames(audio: np.ndarray) -> np.ndarray:
+    """[N10ms] bool: frames within 30 dB of the loud end of the recording (i.e. speech)."""
+    n = audio.size // 160
+    if n == 0:
+        return np.zeros(0, bool)
+    e = 10 * np.log10(np.mean(audio[: n * 160].reshape(n, 160) ** 2, axis=1) + 1e-10)
+    return e > max(np.percentile(e, 95) - 30.0, -70.0)
+
+
+def _speech_in_silence(audio: np.ndarray, words: list) -> float:
+    """Share of loud 10 ms frames that fall outside every aligned word."""
+    loud = _loud_frames(audio)
+    if not loud.any():
+        return 0.0
+    covered = np.zeros(loud.size, bool)
+    for s, e, _ in words:
+        covered[max(0, int(s * 100)):max(0, int(np.ceil(e * 100)))] = True
+    return float(np.mean(~covered[loud]))
+
+
+def _align_text(audio, words, duration, info, label):
+    """Forced alignment with the word-level fallback; raises AlignmentError on failure or mismatch."""
+    r = force_align(audio, words)
+    miss = _speech_in_silence(audio, r["words"])
+    info["speech_outside_words"] = round(miss, 3)
+    if miss > MISMATCH_SPEECH_IN_SILENCE:
+        raise AlignmentError(f"{miss:.0%} of the speech lies outside the aligned words")
+    info["words"] = [list(w) for w in r["words"]]
+    info["oov"] = r["oov"]
+    if r["phones"] is not None:
+        info["source"] = label
+        return clean_intervals(r["phones"], duration)
+    info["source"] = label + "_words"
+    info["warnings"].append("phone-level alignment failed: word times, dictionary phones spread evenly")
+    return clean_intervals(spread_word_phones(r["words"], pronounce), duration)
+
+
+def phonemes_for_audio(audio_16k: np.ndarray, transcript: str | None = None,
+                       textgrid: str | os.PathLike | None = None) -> tuple[list, dict]:
+    """Phone intervals [(start s, end s, label in PHONES)] tiling [0, len/16000], and an info dict
+    {"source", "warnings", "words", "oov", "text", "asr_confidence", ...}."""
+    audio = np.asarray(audio_16k, np.float32)
+    duration = audio.size / 16000.0
+    info: dict = {"source": None, "warnings": [], "words": [], "oov": {}}
+    if textgrid is not None:
+        tiers = read_textgrid(textgrid)
+        tier = phone_tier(tiers, str(textgrid))
+        try:
+            ivs = clean_intervals(list(tier.intervals), duration)
+        except ValueError as exc:
+            raise PdgsError(f"{textgrid}: tier {tier.name!r}: {exc}") from None
+        info["source"] = "textgrid"
+        info["tier"] = tier.name
+        return ivs, info
+    if transcript is not None:
+        words = normalize_words(transcript)
+        info["text"] = " ".join(words)
+        if not words:
+            info["warnings"].append("the transcript has no words: recognising the speech instead")
+        else:
+            try:
+                ivs = _align_text(audio, words, duration, info, "forced_alignment")
+                return ivs, info
+            except AlignmentError as exc:
+                info["warnings"].append(f"alignment failure: the transcript does not match"
+                                        f" the speech ({exc}); falling back to recognition")
+    words, conf = recognize_words(audio)
+    info["asr_confidence"] = round(conf, 3)
+    info["asr_text"] = " ".join(w for _, _, w in words)
+    if words and conf >= ASR_MIN_CONFIDENCE:
+        try:
+            return _align_text(audio, [w for _, _, w in words], duration, info, "asr_alignment"), info
+        except AlignmentError as exc:
+            info["warnings"].append(f"aligning the recognised text failed ({exc})")
+    else:
+        info["warnings"].append(f"ASR confidence {conf:.2f} < {ASR_MIN_CONFIDENCE}: using phone recognition")
+    info["source"] = "phone_recognition"
+    info["words"] = [list(w) for w in words]
+    return clean_intervals(recognize_phones(audio), duration), info

@@ -1,0 +1,73 @@
+"""Audio loading and the log-mel features the player shares with the trainer."""
+
+
+import numpy as np
+import pytest
+import soundfile
+
+from pdgs.errors import PdgsError
+from pdgs.features import FEATURE_VERSION, compute_features, feature_info, load_audio, n_frames_for
+
+from media import SHARED, needs_shared
+
+
+def test_shape_and_frame_count():
+    x = np.zeros(16000, np.float32)
+    f = compute_features(x)
+    assert f.shape == (25, 4, 81) and f.dtype == np.float32
+    assert compute_features(np.zeros(641, np.float32)).shape == (2, 4, 81)
+    assert compute_features(x, n_frames=30).shape == (30, 4, 81)
+    assert n_frames_for(640) == 1 and n_frames_for(641) == 2
+    assert feature_info()["feature_version"] == FEATURE_VERSION
+
+
+def test_tone_lands_in_the_right_band_and_frame():
+    sr = 16000
+    t = np.arange(sr) / sr
+    x = np.zeros(sr, np.float32)
+    x[8000:8640] = 0.5 * np.sin(2 * np.pi * 1000 * t[8000:8640])  # frame 12.5 -> video frame 12
+    f = compute_features(x)
+    energy = f[:, :, 80].mean(axis=1)
+    assert int(np.argmax(energy)) == 12
+    band = int(np.argmax(f[12, 1, :80]))
+    assert 20 < band < 40  # 1 kHz on an HTK mel scale from 20 Hz to 7.6 kHz
+
+
+def test_features_are_local_in_time():
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 0.1, 16000).astype(np.float32)
+    a, b = compute_features(x), compute_features(x[:8000])
+    assert np.allclose(a[:12], b[:12], atol=1e-4)  # a frame only sees +-20 ms of its window
+
+
+def test_load_audio_rates_and_channels(tmp_path):
+    sr = 44100
+    t = np.arange(sr) / sr
+    stereo = np.stack([np.sin(2 * np.pi * 440 * t), np.sin(2 * np.pi * 440 * t)], 1) * 0.3
+    for rate in (16000, 22050, 44100):
+        p = tmp_path / f"s{rate}.wav"
+        soundfile.write(p, stereo[: rate], rate)
+        y = load_audio(p)
+        assert y.dtype == np.float32 and y.ndim == 1
+        assert abs(y.size - 16000 * (rate / sr) * (sr / rate)) < 40
+        assert 0.25 < np.abs(y).max() < 0.35
+    flac = tmp_path / "m.flac"
+    soundfile.write(flac, stereo[:22050, 0], 22050)
+    assert abs(load_audio(flac).size - 16000) < 40
+
+
+def test_load_audio_errors(tmp_path):
+    with pytest.raises(PdgsError, match="not found"):
+        load_audio(tmp_path / "nope.wav")
+    (tmp_path / "empty.wav").write_bytes(b"")
+    with pytest.raises(PdgsError, match="empty"):
+        load_audio(tmp_path / "empty.wav")
+    (tmp_path / "junk.wav").write_bytes(b"not audio at all" * 10)
+    with pytest.raises(PdgsError):
+        load_audio(tmp_path / "junk.wav")
+
+
+@needs_shared
+def test_load_audio_from_video_container():
+    y = load_audio(SHARED / "video" / "hdtf_katiehill_8s.mp4")
+    assert abs(y.size / 16000 - 8.06) < 0.1

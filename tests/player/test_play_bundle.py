@@ -1,0 +1,115 @@
+"""The player's bundle reader: files verified against the manifest with one line naming the file,
+and the canonical head-space values that pose back to the PLY at the reference pose."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from pdgs.errors import FormatError
+from pdgs.player.bundle import load_bundle
+from pdgs.player.motion import ping_pong, playback_tracks
+from pdgs.player.posing import pose_gaussians, quat_from_rotmat, quat_multiply
+
+
+@pytest.fixture()
+def bundle_copy(tiny_bundle, tmp_path):
+    dst = tmp_path / "bundle"
+    shutil.copytree(tiny_bundle[1], dst)
+    return dst
+
+
+def _rewrite_manifest(root, **changes):
+    path = root / "bundle.json"
+    manifest = json.loads(path.read_text())
+    manifest.update(changes)
+    path.write_text(json.dumps(manifest))
+
+
+def test_loads_and_poses_back_to_the_ply_at_the_reference_pose(tiny_bundle):
+    b = load_bundle(tiny_bundle[1])
+    n = b.manifest["num_gaussians"]
+    assert b.canonical_means.shape == (n, 3) and b.canonical_quats.shape == (n, 4)
+    assert b.background.shape == (b.camera.height, b.camera.width, 3)
+    means, quats = pose_gaussians(b.canonical_means, b.canonical_quats, b.group, b.bind_vertices, b.bind_weights,
+                                  None, b.reference_pose)
+    np.testing.assert_allclose(means, b.cloud.means, atol=2e-6)
+    # Quaternions are equal up to sign (the same rotation).
+    dots = np.abs(np.sum(quats * b.cloud.quats, 1)) / np.linalg.norm(b.cloud.quats, axis=1) ** 2
+    np.testing.assert_allclose(dots, 1.0, atol=1e-5)
+
+
+def test_quaternion_of_a_rotation_rotates_like_it():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        q *= np.sign(np.linalg.det(q))
+        v = rng.normal(size=3)
+        quat = quat_from_rotmat(q)
+        rotated = quat_multiply(quat_multiply(quat, np.r_[0, v]), quat * [1, -1, -1, -1])[1:]
+        np.testing.assert_allclose(rotated, q @ v, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["avatar.ply", "binding.npz", "motion.onnx", "tracks.npz", "background.png"])
+def test_missing_file_is_named(bundle_copy, name):
+    (bundle_copy / name).unlink()
+    with pytest.raises(FormatError, match=f"{name}: missing bundle file"):
+        load_bundle(bundle_copy)
+
+
+def test_altered_file_fails_its_checksum(bundle_copy):
+    path = bundle_copy / "tracks.npz"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="tracks.npz: sha256 differs"):
+        load_bundle(bundle_copy)
+
+
+def test_truncated_file_fails_its_size(bundle_copy):
+    path = bundle_copy / "motion.onnx"
+    path.write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(FormatError, match="motion.onnx: .* bytes"):
+        load_bundle(bundle_copy)
+
+
+def test_other_format_version_is_refused(bundle_copy):
+    _rewrite_manifest(bundle_copy, format_version=2)
+    with pytest.raises(FormatError, match="format_version 2 is not supported"):
+        load_bundle(bundle_copy)
+
+
+def test_unreadable_ply_with_a_matching_checksum(bundle_copy):
+    path = bundle_copy / "avatar.ply"
+    path.write_bytes(b"ply\nformat nonsense\n")
+    manifest = json.loads((bundle_copy / "bundle.json").read_text())
+    manifest["files"]["avatar.ply"] = {"bytes": path.stat().st_size,
+                                       "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    (bundle_copy / "bundle.json").write_text(json.dumps(manifest))
+    with pytest.raises(FormatError, match="avatar.ply"):
+        load_bundle(bundle_copy)
+
+
+def test_not_a_bundle(tmp_path):
+    with pytest.raises(FormatError, match="no bundle.json"):
+        load_bundle(tmp_path)
+
+
+def test_ping_pong_loops_without_a_jump():
+    idx = ping_pong(40, 3, 10)
+    assert idx[:8].tolist() == [3, 4, 5, 6, 7, 8, 9, 8]
+    assert np.abs(np.diff(idx)).max() == 1 and idx.min() == 3 and idx.max() == 9
+    assert ping_pong(5, 4, 5).tolist() == [4] * 5
+
+
+def test_still_pose_is_the_reference_with_open_eyes(tiny_bundle):
+    b = load_bundle(tiny_bundle[1])
+    poses, blink = playback_tracks(b, 7, "still")
+    assert poses.shape == (7, 4, 4) and np.all(poses == b.reference_pose) and np.all(blink == 0)
+    poses, blink = playback_tracks(b, 7, "loop")
+    first = b.train_frames[0]
+    np.testing.assert_array_equal(poses, b.head_pose[first:first + 7])

@@ -1,0 +1,106 @@
+"""The GPU deform stage (shaders/deform.wgsl) against its numpy reference and the trainer's
+Avatar.posed, and the renderer's pre-pass hook (same submit, own timing stage)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pdgs.camera import Camera
+from pdgs.gaussians import GaussianCloud
+from pdgs.player.gpu.context import adapter_available
+from pdgs.player.posing import canonical_head_space, pose_gaussians, quat_from_rotmat
+
+pytestmark = pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter (install mesa-vulkan-drivers)")
+
+
+def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose, timing=False):
+    """-> posed means [N, 3], quats [N, 4] read back from the renderer's buffers, and the timings."""
+    from pdgs.player.gpu.context import get_device
+    from pdgs.player.gpu.deform import GpuDeformer
+    from pdgs.player.gpu.renderer import GpuRenderer
+
+    dev = get_device()
+    r = GpuRenderer(dev, timing=timing)
+    r.set_scene(cloud)
+    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v)
+    d.set_frame(deform, pose)
+    result = r.render(Camera(32, 32, 30.0, 30.0, 16.0, 16.0))
+    n = len(cloud)
+    b = r.scene_buffers
+    means = np.frombuffer(dev.queue.read_buffer(b["means"]), np.float32)[: 4 * n].reshape(n, 4)
+    quats = np.frombuffer(dev.queue.read_buffer(b["quats"]), np.float32)[: 4 * n].reshape(n, 4)
+    return means[:, :3], quats, result.timings_ms
+
+
+def _random_pose(rng) -> np.ndarray:
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    pose = np.eye(4)
+    pose[:3, :3] = q
+    pose[:3, 3] = rng.normal(0, 0.1, 3) + [0, 0, 1.0]
+    return pose
+
+
+def test_deform_matches_the_numpy_reference():
+    rng = np.random.default_rng(3)
+    n, v = 1000, 50
+    means = rng.normal(0, 0.1, (n, 3)) + [0, 0, 1.0]
+    quats = rng.normal(size=(n, 4))
+    group = rng.integers(0, 3, n).astype(np.uint8)
+    verts = rng.integers(0, v, (n, 3)).astype(np.int32)
+    weights = rng.dirichlet(np.ones(3), n).astype(np.float32) * (group == 2)[:, None]
+    cloud = GaussianCloud(means, np.full((n, 3), -4.0), quats, np.zeros(n), np.zeros((n, 1, 3)))
+    ref_pose = _random_pose(rng)
+    canon_means, canon_quats = canonical_head_space(cloud.means, cloud.quats, group, ref_pose)
+    deform = rng.normal(0, 0.01, (v, 3)).astype(np.float32)
+    pose = _random_pose(rng)
+    got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose)
+    want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose)
+    np.testing.assert_allclose(got_m, want_m, atol=2e-6)
+    np.testing.assert_allclose(got_q, want_q, atol=2e-6)
+    static = group == 0
+    np.testing.assert_array_equal(got_m[static], cloud.means[static])
+
+
+def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
+    from pdgs.player.bundle import load_bundle
+    from pdgs.trainer.export import load_run
+
+    run, bundle_dir = tiny_bundle
+    _, avatar, _ = load_run(run)
+    b = load_bundle(bundle_dir)
+    rng = np.random.default_rng(0)
+    deform = rng.normal(0, 0.005, (b.num_vertices, 3)).astype(np.float32)
+    pose = b.head_pose[b.train_frames[1] - 1].astype(np.float64)
+    got_m, got_q, timings = _gpu_posed(b.cloud, b.canonical_means, b.canonical_quats, b.group, b.bind_vertices,
+                                       b.bind_weights, b.num_vertices, deform, pose, timing=True)
+    with torch.no_grad():
+        want = avatar.posed(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(deform))
+    np.testing.assert_allclose(got_m, want["means"].numpy(), atol=1e-5)
+    # Same rotation: quaternions equal up to sign.
+    wq = want["quats"].numpy()
+    np.testing.assert_allclose(np.abs(np.sum(got_q * wq, 1)), np.sum(wq * wq, 1), rtol=1e-5, atol=1e-6)
+    if timings is not None:
+        assert list(timings)[:2] == ["deform", "project"] and timings["deform"] >= 0
+
+
+def test_pose_uniform_holds_the_rotation_quaternion():
+    from pdgs.player.gpu.deform import head_pose_record
+    from pdgs.player.gpu.layouts import HEAD_POSE_DTYPE
+
+    pose = _random_pose(np.random.default_rng(1))
+    rec = head_pose_record(pose, 7, 3)
+    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 80
+    np.testing.assert_allclose(rec["rot_row1"], pose[1].astype(np.float32))
+    np.testing.assert_allclose(rec["quat"], quat_from_rotmat(pose[:3, :3]).astype(np.float32))
+    assert rec["counts"].tolist() == [7, 3, 0, 0]
+
+
+def test_a_pre_pass_name_cannot_shadow_a_stage():
+    from pdgs.player.gpu.renderer import GpuRenderer
+
+    r = GpuRenderer()
+    with pytest.raises(ValueError):
+        r.add_pre_pass("project", lambda cpass: None)

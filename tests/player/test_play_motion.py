@@ -1,0 +1,41 @@
+"""The player's motion stage: onnxruntime in blocks with context equals one run over the whole
+speech, and the speech stage's checks (frame count, silence, empty audio)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pdgs.errors import PdgsError
+from pdgs.features import write_wav16
+from pdgs.player.bundle import load_bundle
+from pdgs.player.motion import MotionModel
+from pdgs.player.speech import load_speech_audio, prepare_speech
+
+
+def test_blocks_with_context_equal_one_run(tiny_bundle, shared_data):
+    b = load_bundle(tiny_bundle[1])
+    speech = prepare_speech(shared_data / "speech" / "lj001_0002.flac",
+                            transcript=shared_data / "speech" / "lj001_0002.txt")
+    t = speech.num_frames
+    assert t == -(-speech.audio.size // 640)
+    model = MotionModel(b.motion_path, b.receptive_field)
+    blink = np.linspace(0, 1, t, dtype=np.float32)
+    whole, gate_whole = model.run(speech.features, speech.tokens, blink, block=10_000)
+    blocks, gate_blocks = model.run(speech.features, speech.tokens, blink, block=7)
+    assert whole.shape == (t, b.num_vertices, 3) and gate_whole.shape == (t,)
+    assert np.abs(whole).max() > 1e-4  # the nudged model moves the mesh
+    np.testing.assert_allclose(blocks, whole, atol=1e-5)
+    np.testing.assert_allclose(gate_blocks, gate_whole, atol=1e-5)
+
+
+def test_silent_and_empty_audio_are_refused(tmp_path):
+    write_wav16(tmp_path / "silent.wav", np.zeros(16000, np.float32))
+    with pytest.raises(PdgsError, match="silent"):
+        load_speech_audio(tmp_path / "silent.wav")
+    (tmp_path / "empty.wav").write_bytes(b"")
+    with pytest.raises(PdgsError, match="empty"):
+        load_speech_audio(tmp_path / "empty.wav")
+    (tmp_path / "noise.wav").write_bytes(b"RIFF\x00\x00not audio at all" * 10)
+    with pytest.raises(PdgsError):
+        load_speech_audio(tmp_path / "noise.wav")

@@ -1,0 +1,88 @@
+"""pdgs-export: the bundle's files and checksums, the PLY at the reference pose, and the ONNX
+motion model equal to the torch one on real features."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from pdgs.ply import read_ply
+from pdgs.trainer.export import export_bundle, load_run, main
+from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.train import Trainer
+
+from tiny_config import tiny
+
+
+@pytest.fixture(scope="module")
+def run_and_bundle(obama, tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    trainer = Trainer(obama, root / "run", tiny(canonical=4, joint=4), progress=False)
+    trainer.run()
+    # Trained heads are near zero after a few steps: make the motion visible to the comparison.
+    with torch.no_grad():
+        for p in trainer.motion.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    trainer.save()
+    return root / "run", export_bundle(root / "run", root / "bundle")
+
+
+def test_bundle_files_and_checksums(run_and_bundle):
+    _, bundle = run_and_bundle
+    manifest = json.loads((bundle / "bundle.json").read_text())
+    assert manifest["format_version"] == 1 and manifest["kind"] == "pdgs-bundle"
+    names = {"avatar.ply", "binding.npz", "motion.onnx", "tracks.npz", "background.png"}
+    assert set(manifest["files"]) == names
+    for name, entry in manifest["files"].items():
+        data = (bundle / name).read_bytes()
+        assert len(data) == entry["bytes"] and hashlib.sha256(data).hexdigest() == entry["sha256"]
+    binding = np.load(bundle / "binding.npz")
+    n = manifest["num_gaussians"]
+    assert binding["group"].shape == (n,) and binding["bind_vertices"].shape == (n, 3)
+    face = binding["group"] == 2
+    np.testing.assert_allclose(binding["bind_weights"][face].sum(1), 1.0, atol=1e-5)
+    tracks = np.load(bundle / "tracks.npz")
+    assert tracks["head_pose"].shape[1:] == (4, 4) and tracks["blink"].shape == tracks["head_pose"].shape[:1]
+
+
+def test_ply_is_the_avatar_at_the_reference_pose(run_and_bundle):
+    run, bundle = run_and_bundle
+    _, avatar, _ = load_run(run)
+    manifest = json.loads((bundle / "bundle.json").read_text())
+    cloud = read_ply(bundle / "avatar.ply")
+    with torch.no_grad():
+        posed = avatar.posed(torch.tensor(manifest["reference_pose"], dtype=torch.float32))
+    np.testing.assert_allclose(cloud.means, posed["means"].numpy(), atol=1e-6)
+    np.testing.assert_allclose(cloud.quats, posed["quats"].numpy(), atol=1e-6)
+    np.testing.assert_array_equal(cloud.sh, posed["sh"].numpy())
+
+
+def test_onnx_equals_torch_on_real_features(run_and_bundle, obama):
+    run, bundle = run_and_bundle
+    _, _, motion = load_run(run)
+    ds = load_dataset(obama)
+    t = ds.n_frames
+    audio = np.asarray(ds.features, np.float32).reshape(1, t, -1)
+    phonemes = np.asarray(ds.phone_tokens, np.int64)[None]
+    blink = np.asarray(ds.blink, np.float32)[None]
+    session = ort.InferenceSession(str(bundle / "motion.onnx"), providers=["CPUExecutionProvider"])
+    for length in (t, 17, 1):
+        feeds = {"audio": audio[:, :length], "phonemes": phonemes[:, :length], "blink": blink[:, :length]}
+        deform, gate = session.run(["deform", "gate"], feeds)
+        with torch.no_grad():
+            ref_deform, ref_gate = motion(*(torch.from_numpy(v) for v in feeds.values()))
+        assert deform.shape == (1, length, ds.neutral.shape[0], 3)
+        assert np.abs(ref_deform.numpy()).max() > 1e-3  # a real motion, not zeros
+        assert np.abs(deform - ref_deform.numpy()).max() <= 1e-4
+        assert np.abs(gate - ref_gate.numpy()).max() <= 1e-4
+
+
+def test_export_errors(tmp_path, capsys):
+    assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "b")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()

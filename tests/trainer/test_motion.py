@@ -1,0 +1,72 @@
+"""The motion generator: shapes, the LFM gate, gradients through both streams, any length."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from pdgs.trainer.motion import FUSIONS, MotionConfig, MotionGenerator
+
+
+def _model(fusion="gated", v=40, k=6):
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    return MotionGenerator(MotionConfig(hidden=32, fusion=fusion), audio_dim=20, vocab_size=41,
+                           num_vertices=v, lip_vertices=lips, expression_basis=torch.randn(k, v, 3))
+
+
+def _inputs(t=13, b=2):
+    g = torch.Generator().manual_seed(1)
+    return torch.randn(b, t, 20, generator=g), torch.randint(0, 41, (b, t), generator=g), torch.rand(b, t)
+
+
+def _nonzero_heads(m):
+    # Zero-initialised heads would stop gradients at the first step; perturb them for the test.
+    with torch.no_grad():
+        for p in (m.exp_head.weight, m.lip_decoder[-1].weight):
+            p.normal_(0, 0.1)
+
+
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_shapes_any_length_and_gate(fusion):
+    m = _model(fusion)
+    for t in (1, 7, 50):
+        deform, gate = m(*_inputs(t))
+        assert deform.shape == (2, t, 40, 3) and gate.shape == (2, t)
+    s = m.streams(*_inputs())
+    assert s["g"].shape == s["h"].shape == (2, 13, 32) and s["e"].shape == (2, 13, 64)
+    if fusion == "gated":
+        assert (s["g"] >= 0).all() and (s["g"] <= 1).all() and s["g"].std() > 0
+    else:
+        assert (s["g"] == 0).all()
+
+
+def test_starts_without_motion_and_lip_motion_stays_on_lip_vertices():
+    m = _model()
+    deform, _ = m(*_inputs())
+    assert (deform == 0).all()
+    with torch.no_grad():
+        m.lip_decoder[-1].bias.normal_()
+    deform, _ = m(*_inputs())
+    moved = deform.abs().sum((0, 1, 3)) > 0
+    assert moved.nonzero().squeeze(1).tolist() == [1, 3, 5, 7, 9, 11]
+
+
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_gradients_reach_every_parameter(fusion):
+    m = _model(fusion)
+    _nonzero_heads(m)
+    deform, gate = m(*_inputs())
+    (deform.square().sum() + gate.sum()).backward()
+    missing = [n for n, p in m.named_parameters() if p.grad is None or p.grad.abs().sum() == 0]
+    if fusion == "none":  # audio only: the phoneme branch is not part of the model's output
+        missing = [n for n in missing if not n.startswith(("phoneme_embedding", "phoneme_context"))]
+    assert not missing, missing
+
+
+def test_gate_changes_with_phonemes():
+    m = _model("gated")
+    audio, ph, blink = _inputs()
+    g1 = m.streams(audio, ph, blink)["g"]
+    g2 = m.streams(audio, (ph + 5) % 41, blink)["g"]
+    assert (g1 - g2).abs().max() > 1e-4

@@ -1,0 +1,107 @@
+"""pdgs-train on a tiny real dataset: gradients everywhere, the three fusion variants, falling
+loss, resume equal to an uninterrupted run, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from pdgs.trainer.avatar import Avatar
+from pdgs.trainer.cli import main
+from pdgs.trainer.motion import FUSIONS
+from pdgs.trainer.train import Trainer
+
+from tiny_config import tiny
+
+
+def test_gradients_reach_every_parameter_of_both_streams_and_all_gaussians(obama, tmp_path):
+    for fusion in FUSIONS:
+        tr = Trainer(obama, tmp_path / fusion, tiny(canonical=0, joint=3, fusion=fusion), progress=False)
+        tr.train_step()  # the output heads start at zero: the second step reaches everything
+        tr.train_step()
+        for k in Avatar.PARAMS:
+            g = getattr(tr.avatar, k).grad
+            assert g is not None and g.abs().sum() > 0, (fusion, k)
+        dead = [n for n, p in tr.motion.named_parameters() if p.grad is None or p.grad.abs().sum() == 0]
+        if fusion == "none":
+            dead = [n for n in dead if not n.startswith("phoneme_")]
+        assert not dead, (fusion, dead)
+        s = tr.motion.streams(*tr.data.windows(np.array([5]), 4, 0, 60))
+        assert s["g"].shape == s["h"].shape
+        if fusion == "gated":
+            assert (s["g"] >= 0).all() and (s["g"] <= 1).all()
+
+
+def test_loss_falls_on_a_real_crop(obama, tmp_path):
+    tr = Trainer(obama, tmp_path / "run", tiny(canonical=40, joint=0), progress=False)
+    tr.run()
+    losses = [h["image"] for h in tr.history]
+    assert np.mean(losses[-8:]) < 0.8 * np.mean(losses[:8])
+
+
+def test_resume_equals_uninterrupted(obama, tmp_path):
+    cfg = tiny(canonical=6, joint=6)
+    full = Trainer(obama, tmp_path / "full", cfg, progress=False)
+    full.run()
+    part = Trainer(obama, tmp_path / "part", cfg, progress=False)
+    part.run(max_steps=7)  # stops in Stage 2, after a densification
+    del part
+    resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
+    assert resumed.step == 7
+    resumed.run()
+    assert resumed.step == full.step == 12
+    for k in Avatar.PARAMS:
+        torch.testing.assert_close(getattr(resumed.avatar, k), getattr(full.avatar, k), rtol=0, atol=0)
+    for (n, a), (_, b) in zip(resumed.motion.named_parameters(), full.motion.named_parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=n)
+    rows = [json.loads(x) for x in (tmp_path / "part" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == list(range(1, 13))
+
+
+def test_end_to_end_cli_writes_checkpoint_previews_and_logs(obama, tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main([str(obama), "--out", str(out), "--canonical-steps", "3", "--joint-steps", "3",
+                 "--resolution", "64", "--no-compile", "--quiet", "--fusion", "concat"]) == 0
+    for name in ("checkpoint.pt", "metrics.jsonl", "config.json", "loss.png", "preview/latest.png"):
+        assert (out / name).is_file(), name
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["perceptual"] == "d-ssim" and cfg["config"]["motion"]["fusion"] == "concat"
+    assert "D-SSIM" in capsys.readouterr().err
+
+
+def test_bad_datasets_are_one_line_errors(obama, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    shutil.copytree(obama, bad)
+    manifest = json.loads((bad / "dataset.json").read_text())
+    manifest["format_version"] = 99
+    (bad / "dataset.json").write_text(json.dumps(manifest))
+    assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "format_version 99" in capsys.readouterr().err
+    manifest["format_version"] = 1
+    (bad / "dataset.json").write_text(json.dumps(manifest))
+    (bad / "split.json").write_text(json.dumps({"n_frames": 75, "train": [0, 75], "test": [75, 75]}))
+    assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "no train or no test frames" in capsys.readouterr().err
+    assert main([str(tmp_path / "o"), "--out", str(tmp_path / "o2"), "--resume"]) == 2
+    assert "no checkpoint.pt" in capsys.readouterr().err
+
+
+def test_stage2_variants_start_from_one_stage1_checkpoint(obama, tmp_path):
+    base = Trainer(obama, tmp_path / "gated", tiny(canonical=4, joint=2), progress=False)
+    base.run()
+    stage1 = tmp_path / "gated" / "checkpoint_stage1.pt"
+    assert stage1.is_file()
+    other = Trainer(obama, tmp_path / "none", tiny(canonical=4, joint=2, fusion="none"), progress=False,
+                    init_from=stage1)
+    assert other.step == 4 and other.motion.cfg.fusion == "none"
+    ref = torch.load(stage1, weights_only=False)["avatar"]["means"]
+    torch.testing.assert_close(other.avatar.means.detach(), ref, rtol=0, atol=0)
+    other.run()
+    assert other.step == 6
+    with pytest.raises(Exception, match="past Stage 1"):
+        Trainer(obama, tmp_path / "x", tiny(canonical=4, joint=2), progress=False,
+                init_from=tmp_path / "gated" / "checkpoint.pt")
