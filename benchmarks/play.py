@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pdgs.timebase import FPS
+
 DEFAULT_AUDIO = Path(__file__).resolve().parents[2] / "shared" / "data" / "speech" / "lj001_0002.flac"
 
 
@@ -54,7 +56,7 @@ def bench(bundle, speech, frames: int) -> dict:
     player.gpu_ms.clear()
     wall = {"render": 0.0, "composite": 0.0, "encode": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
-        sink = Mp4Output(Path(tmp) / "bench.mp4", bundle.camera.width, bundle.camera.height, 25, speech.path)
+        sink = Mp4Output(Path(tmp) / "bench.mp4", bundle.camera.width, bundle.camera.height, FPS, speech.path)
         start = time.perf_counter()
         for t in range(n):
             a = time.perf_counter()

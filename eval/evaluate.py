@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pdgs.errors import PdgsError
+from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval.metrics import articulation, image, landmarks, quality
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.pixels import to_rgb8
+from pdgs.timebase import FPS, SAMPLES_PER_FRAME, frame_times
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.prepare.dataset import load_dataset
 
@@ -106,7 +107,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     m["lpips"] = _lpips(rendered.frames, real, lpips_weights)
     m["sync_conf"] = quality.syncnet_not_computed()
     m["player_fps"] = len(ids) / rendered.render_seconds
-    fps = 25.0
+    fps = float(FPS)
     start = ids[0] / fps
     intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
                  for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
@@ -114,7 +115,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
         plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
                   title="Mean LFM gate activation on the test split")
     if video:
-        audio = ds.audio()[int(ids[0]) * 640:(int(ids[-1]) + 1) * 640]
+        audio = ds.audio()[int(ids[0]) * SAMPLES_PER_FRAME:(int(ids[-1]) + 1) * SAMPLES_PER_FRAME]
         with tempfile.TemporaryDirectory() as tmp:
             from pdgs.features import write_wav16
 
@@ -144,7 +145,7 @@ def _lpips(frames, real, weights):
 OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
 
 
-def _token_runs(tokens: np.ndarray, fps: float = 25.0) -> list[tuple[float, float, str]]:
+def _token_runs(tokens: np.ndarray, fps: float = FPS) -> list[tuple[float, float, str]]:
     """Per-frame tokens -> (start s, end s, label) intervals of equal tokens."""
     from pdgs.phonemes import id_to_phone
 
@@ -173,7 +174,7 @@ def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path 
     poses, blink = playback_tracks(bundle, t, "still")
     deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(sp.features, sp.tokens, blink)
     if gate_png is not None and bundle.manifest["motion"]["fusion"] == "gated":
-        plot_gate((np.arange(t) + 0.5) / 25.0, gate, _token_runs(sp.tokens), gate_png,
+        plot_gate(frame_times(t, centre=True), gate, _token_runs(sp.tokens), gate_png,
                   title=f"Mean LFM gate activation on {Path(speech).name}")
     player = BundlePlayer(bundle)
     frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
@@ -222,27 +223,27 @@ def main(argv=None) -> int:
     ap.add_argument("--speech", type=Path, help="also drive the avatar with this new speech and measure its lips")
     ap.add_argument("--transcript", type=Path, help="the transcript of --speech (forced alignment)")
     args = ap.parse_args(argv)
-    try:
-        out = Path(args.out)
-        targets = args.compare or ([args.target] if args.target else [])
-        if not targets:
-            raise PdgsError("give a run folder, or --compare RUN RUN ...")
-        results = {}
-        for target in targets:
-            name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
-            sub = out / name if len(targets) > 1 else out
-            print(f"pdgs-eval: measuring {target}", file=sys.stderr)
-            results[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights, args.niqe_params,
-                                     not args.no_video, args.speech, args.transcript)
-            if len(targets) > 1:
-                write_report(sub, results[name], title=f"PD-GS evaluation: {name}")
+    return exit_code_of("pdgs-eval", _run, args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    targets = args.compare or ([args.target] if args.target else [])
+    if not targets:
+        raise PdgsError("give a run folder, or --compare RUN RUN ...")
+    results = {}
+    for target in targets:
+        name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
+        sub = out / name if len(targets) > 1 else out
+        print(f"pdgs-eval: measuring {target}", file=sys.stderr)
+        results[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights, args.niqe_params,
+                                 not args.no_video, args.speech, args.transcript)
         if len(targets) > 1:
-            write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation")
-        else:
-            write_report(out, results[next(iter(results))], title=f"PD-GS evaluation: {next(iter(results))}")
-    except PdgsError as exc:
-        print(f"pdgs-eval: error: {exc}", file=sys.stderr)
-        return 2
+            write_report(sub, results[name], title=f"PD-GS evaluation: {name}")
+    if len(targets) > 1:
+        write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation")
+    else:
+        write_report(out, results[next(iter(results))], title=f"PD-GS evaluation: {next(iter(results))}")
     print(out / "report.md")
     return 0
 

@@ -1,4 +1,13 @@
-"""Errors a command reports as one clear line (and a non-zero exit) instead of a traceback."""
+"""Errors a command reports as one clear line (and a non-zero exit) instead of a traceback, and
+the one wrapper every command line (pdgs-prepare, -train, -export, -play, -eval) runs through."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+EXIT_ERROR = 2          # bad input, a missing file or driver, a full disk: one line on stderr
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 
 
 class PdgsError(Exception):
@@ -9,16 +18,31 @@ class FormatError(PdgsError, ValueError):
     """A file that does not follow its documented format."""
 
 
-def exit_code_of(prog: str, fn, *args, **kwargs) -> int:
-    """Run fn; a PdgsError or an OSError becomes one `prog: error: ...` line on stderr and exit 2."""
-    import sys
+def error_line(exc: BaseException) -> str:
+    """The one line that describes a failure a user can act on (no traceback)."""
+    if isinstance(exc, OSError) and (exc.filename or exc.strerror):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or exc}"
+    if isinstance(exc, MemoryError):
+        return "out of memory" + (f" ({exc})" if str(exc) else "")
+    if isinstance(exc, subprocess.CalledProcessError):
+        cmd = exc.cmd[0] if isinstance(exc.cmd, list | tuple) and exc.cmd else exc.cmd
+        return f"{cmd} failed with exit status {exc.returncode}"
+    return str(exc) or type(exc).__name__
 
+
+def exit_code_of(prog: str, fn, *args, interrupted: str = "interrupted", **kwargs) -> int:
+    """Run fn(*args, **kwargs) as a command's body and return the process exit status.
+
+    fn's own int result is the status (None counts as 0). A PdgsError, OSError, MemoryError or a
+    failed subprocess becomes one `prog: error: ...` line on stderr and status 2; Ctrl-C one
+    `prog: <interrupted>` line and 130. Anything else is a bug and keeps its traceback."""
     try:
-        fn(*args, **kwargs)
-    except PdgsError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"{prog}: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    return 0
+        code = fn(*args, **kwargs)
+    except (PdgsError, OSError, MemoryError, subprocess.CalledProcessError) as exc:
+        print(f"{prog}: error: {error_line(exc)}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"{prog}: {interrupted}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return int(code) if isinstance(code, int) else 0

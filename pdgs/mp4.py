@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pdgs.atomic import temporary_file_beside
 from pdgs.errors import PdgsError
 from pdgs.pixels import to_rgb8
 
@@ -30,10 +31,7 @@ class Mp4Writer:
         self.frames = 0
         if audio_path is not None and not Path(audio_path).is_file():
             raise PdgsError(f"audio file not found: {audio_path}")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".mp4", dir=self.path.parent)
-        os.close(fd)
-        self._tmp = Path(tmp)
+        self._tmp = temporary_file_beside(self.path, ".mp4")  # the user's ordinary permissions, not 0600
         self._log = tempfile.TemporaryFile()
         cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-nostdin",
                "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:g}", "-i", "-"]

@@ -1,26 +1,20 @@
-"""Reading an avatar bundle (docs/bundle-format.md): the manifest, every file checked against
-its size and sha256, the Gaussians, binding, tracks and plate, and the deform stage's canonical
-head-space values, computed once at load."""
+"""Reading an avatar bundle (docs/bundle-format.md): the manifest and every file checked against
+its size and sha256 (pdgs.bundle_format, shared with the export), the Gaussians, binding, tracks
+and plate, and the deform stage's canonical head-space values, computed once at load."""
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from pdgs.bundle_format import MANIFEST, read_manifest, verify_files
 from pdgs.camera import Camera
-from pdgs.checksum import sha256_file
-from pdgs.errors import FormatError, PdgsError
+from pdgs.errors import FormatError
 from pdgs.gaussians import GaussianCloud
+from pdgs.groups import FACE, GROUPS
 from pdgs.player.posing import canonical_head_space
-
-FORMAT_VERSION = 1
-KIND = "pdgs-bundle"
-FILES = ("avatar.ply", "binding.npz", "motion.onnx", "tracks.npz", "background.png")
-MANIFEST = "bundle.json"
 
 
 @dataclass
@@ -56,56 +50,8 @@ class Bundle:
 
     @property
     def receptive_field(self) -> int:
-        return int(self.manifest["motion"].get("receptive_field", 31))
-
-
-def is_bundle(path: str | Path) -> bool:
-    p = Path(path)
-    return p.is_dir() and (p / MANIFEST).is_file()
-
-
-def read_manifest(root: Path) -> dict:
-    path = root / MANIFEST
-    if not root.is_dir():
-        raise PdgsError(f"{root}: bundle folder not found")
-    if not path.is_file():
-        raise FormatError(f"{root}: no {MANIFEST} (not a bundle, or its export did not finish)")
-    try:
-        manifest = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(manifest, dict) or manifest.get("kind") != KIND:
-        raise FormatError(f"{path}: kind is not {KIND!r}")
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise FormatError(f"{path}: format_version {manifest.get('format_version')!r} is not supported "
-                          f"(this player reads {FORMAT_VERSION})")
-    for key in ("fps", "camera", "reference_pose", "num_gaussians", "num_vertices", "motion", "files"):
-        if key not in manifest:
-            raise FormatError(f"{path}: missing {key!r}")
-    from pdgs.features import FEATURE_VERSION
-
-    # The motion model was trained on one feature definition: another one would play garbage.
-    got = (manifest.get("features") or {}).get("feature_version")
-    if got != FEATURE_VERSION:
-        raise FormatError(f"{path}: features version {got!r}, this player computes {FEATURE_VERSION}")
-    return manifest
-
-
-def verify_files(root: Path, manifest: dict) -> None:
-    """Every file the format needs exists with the manifest's size and sha256 (one line naming it)."""
-    files = manifest["files"]
-    for name in FILES:
-        path = root / name
-        entry = files.get(name)
-        if not isinstance(entry, dict):
-            raise FormatError(f"{root / MANIFEST}: {name} is not listed in 'files'")
-        if not path.is_file():
-            raise FormatError(f"{path}: missing bundle file")
-        size = path.stat().st_size
-        if size != entry.get("bytes"):
-            raise FormatError(f"{path}: {size} bytes, the manifest says {entry.get('bytes')} (altered or truncated)")
-        if sha256_file(path) != entry.get("sha256"):
-            raise FormatError(f"{path}: sha256 differs from the manifest (altered file)")
+        """Frames of context the motion model sees, as the export read it off the model."""
+        return int(self.manifest["motion"]["receptive_field"])
 
 
 def _npz(path: Path, keys: dict[str, tuple]) -> dict[str, np.ndarray]:
@@ -152,9 +98,6 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     if verify:
         verify_files(root, manifest)
     n, v = int(manifest["num_gaussians"]), int(manifest["num_vertices"])
-    fps = manifest["fps"]
-    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
-        raise FormatError(f"{root / MANIFEST}: fps must be a positive number, got {fps!r}")
     ply = root / "avatar.ply"
     try:
         cloud = read_ply(ply)
@@ -167,9 +110,10 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     binding = _npz(root / "binding.npz", {"group": (n,), "bind_vertices": (n, 3), "bind_weights": (n, 3)})
     group = binding["group"].astype(np.uint8)
     verts = binding["bind_vertices"].astype(np.int64)
-    if np.any(group > 2):
-        raise FormatError(f"{root / 'binding.npz'}: group values must be 0, 1 or 2")
-    face = group == 2
+    if not np.all(np.isin(group, list(GROUPS.values()))):
+        raise FormatError(f"{root / 'binding.npz'}: group values must be {sorted(GROUPS.values())} "
+                          f"({', '.join(f'{v} {k.lower()}' for k, v in GROUPS.items())})")
+    face = group == FACE
     if np.any(face) and (verts[face].min() < 0 or verts[face].max() >= v):
         raise FormatError(f"{root / 'binding.npz'}: bind_vertices outside [0, {v})")
     tracks = _npz(root / "tracks.npz", {"head_pose": (None, 4, 4), "blink": (None,), "train_frames": (2,)})

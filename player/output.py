@@ -10,8 +10,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError
 from pdgs.mp4 import Mp4Writer
-from pdgs.pixels import to_rgb8
-from pdgs.player.render_cli import png_bytes
+from pdgs.png import write_png
 
 
 class Mp4Output(Mp4Writer):
@@ -36,11 +35,8 @@ class FramesOutput:
         self._written: list[Path] = []
 
     def write(self, frame: np.ndarray) -> None:
-        from pdgs.atomic import atomic_write_bytes
-
-        rgb8 = to_rgb8(frame)
         path = self.path / f"frame_{self.frames:06d}.png"
-        atomic_write_bytes(path, png_bytes(rgb8))
+        write_png(path, frame)
         self._written.append(path)
         self.frames += 1
 

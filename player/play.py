@@ -14,8 +14,7 @@ import numpy as np
 
 from pdgs.errors import FormatError, exit_code_of
 from pdgs.player.bundle import Bundle, load_bundle
-
-FEATURE_FPS = 25  # compute_features' frames are 40 ms
+from pdgs.timebase import FPS
 
 
 class BundlePlayer:
@@ -113,8 +112,8 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
 
         check_display()  # before any work: a missing display is the user's first thing to know
     bundle = load_bundle(bundle_path)
-    if abs(bundle.fps - FEATURE_FPS) > 1e-9:
-        raise FormatError(f"{bundle.root}: fps {bundle.fps:g}; this player plays {FEATURE_FPS} fps bundles")
+    if abs(bundle.fps - FPS) > 1e-9:
+        raise FormatError(f"{bundle.root}: fps {bundle.fps:g}; this player plays {FPS} fps bundles")
     perf.add("load", time.perf_counter() - start)
     speech = prepare_speech(audio_path, transcript, textgrid)
     for k, v in speech.timings_s.items():
@@ -141,7 +140,7 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
         from pdgs.player.window import play_window
 
         stats = play_window(render_frame, T, bundle.camera.width, bundle.camera.height, speech.audio,
-                            FEATURE_FPS, title=f"pdgs-play {bundle.manifest.get('name', '')}", log=log,
+                            FPS, title=f"pdgs-play {bundle.manifest.get('name', '')}", log=log,
                             device=player.renderer.device)
         perf.add("window", stats["seconds"])
         perf.frames = stats["shown"]
@@ -176,7 +175,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       "(default: by speech recognition)")
     text.add_argument("--textgrid", help="Praat TextGrid with a phone tier: phonemes as given")
     out = parser.add_mutually_exclusive_group(required=True)
-    out.add_argument("--out", help="write an mp4 (H.264 + the speech as AAC), 25 fps")
+    out.add_argument("--out", help=f"write an mp4 (H.264 + the speech as AAC), {FPS} fps")
     out.add_argument("--frames", metavar="DIR", help="write one PNG per 40 ms frame into DIR")
     out.add_argument("--window", action="store_true", help="play in a window, in real time, with sound")
     parser.add_argument("--pose", choices=("loop", "still"), default="loop",
@@ -191,7 +190,7 @@ def _output(args):
         return "window"
     if args.frames:
         return lambda bundle: FramesOutput(args.frames)
-    return lambda bundle: Mp4Output(args.out, bundle.camera.width, bundle.camera.height, FEATURE_FPS, args.audio)
+    return lambda bundle: Mp4Output(args.out, bundle.camera.width, bundle.camera.height, FPS, args.audio)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -205,11 +204,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.window:
             print(args.out or args.frames)
 
-    try:
-        return exit_code_of("pdgs-play", go)
-    except KeyboardInterrupt:
-        print("pdgs-play: interrupted", file=sys.stderr)
-        return 130
+    return exit_code_of("pdgs-play", go)
 
 
 def main(argv=None) -> int:

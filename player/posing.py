@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-STATIC, RIGID, FACE = 0, 1, 2
+from pdgs.groups import FACE, STATIC
 
 
 def quat_from_rotmat(r: np.ndarray) -> np.ndarray:

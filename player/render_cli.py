@@ -5,17 +5,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import struct
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
-from pdgs.pixels import to_rgb8
+from pdgs.png import write_png
+from pdgs.timebase import FPS
 
-ORBIT_FPS = 25
+ORBIT_FPS = FPS  # turntables play at the shared frame rate
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,25 +29,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--background", metavar="R,G,B",
                         help="background colour in [0, 1], e.g. 1,1,1 (default: the camera's, else black)")
     parser.add_argument("--profile", action="store_true", help="print per-pass GPU times (ms) on stderr")
-
-
-def png_bytes(rgb8: np.ndarray) -> bytes:
-    """An 8-bit RGB PNG of `rgb8` [H, W, 3] uint8."""
-    h, w, _ = rgb8.shape
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    rows = np.concatenate([np.zeros((h, 1), np.uint8), rgb8.reshape(h, 3 * w)], axis=1)  # filter 0
-    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6))
-            + chunk(b"IEND", b""))
-
-
-def write_png(path: str | Path, image: np.ndarray) -> None:
-    from pdgs.atomic import atomic_write_bytes
-
-    atomic_write_bytes(path, png_bytes(to_rgb8(image)))
 
 
 def _parse_background(text: str) -> tuple[float, float, float]:

@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.timebase import SAMPLE_RATE
 
-SAMPLE_RATE = 16000
-SAMPLES_PER_FRAME = 640  # 40 ms at 16 kHz: one video frame at 25 fps
 SILENCE_RMS = 1e-4       # over the whole file; below it there is nothing to lip-sync to
 
 

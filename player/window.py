@@ -13,6 +13,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError
 from pdgs.pixels import to_rgb8
+from pdgs.timebase import SAMPLE_RATE
 
 
 class _Clock:
@@ -57,7 +58,7 @@ def check_display() -> None:
 
 def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, width: int, height: int,
                 audio: np.ndarray, fps: float, title: str = "pdgs-play", log=sys.stderr, device=None,
-                rate: int = 16000) -> dict:
+                rate: int = SAMPLE_RATE) -> dict:
     """Show frames 0..num_frames-1 of render_frame(t) -> [H, W, 3] float in real time.
     -> {"shown", "skipped", "seconds"}."""
     check_display()

@@ -13,6 +13,7 @@ override WORKGROUP: u32 = 64u;
 @group(0) @binding(5) var<storage, read_write> means: array<vec4<f32>>;      // [N] the renderer's
 @group(0) @binding(6) var<storage, read_write> quats: array<vec4<f32>>;      // [N] the renderer's
 
+// Group ids: pdgs.groups (tests/core/test_groups.py checks these equal the Python values).
 const GROUP_STATIC: u32 = 0u;
 const GROUP_FACE: u32 = 2u;
 

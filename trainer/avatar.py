@@ -1,7 +1,7 @@
 """The avatar's Gaussians and how they move: three groups bound to the proxy mesh, the rigid head
 or nothing, posed into camera coordinates for rendering.
 
-Groups (`group` [N] int64):
+Groups (`group` [N] int64, ids in pdgs.groups):
   STATIC (0): torso and anything below the head; parameters in camera coordinates, never move.
   RIGID  (1): hair, ears, back of the head; head coordinates, follow the rigid head pose.
   FACE   (2): on the proxy mesh; head coordinates, follow the pose and the per-vertex
@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-STATIC, RIGID, FACE = 0, 1, 2
+from pdgs.groups import FACE, STATIC
 
 
 def rotmat_to_quat(r: torch.Tensor) -> torch.Tensor:

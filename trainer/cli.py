@@ -4,9 +4,8 @@ avatar on a dataset from pdgs-prepare (docs/training.md)."""
 from __future__ import annotations
 
 import argparse
-import sys
 
-from pdgs.errors import PdgsError
+from pdgs.errors import exit_code_of
 from pdgs.trainer.config import PRESETS, with_overrides
 from pdgs.trainer.motion import FUSIONS
 
@@ -35,29 +34,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
+    return exit_code_of("pdgs-train", _run, args, interrupted="interrupted; resume with --resume")
 
-        from pdgs.trainer.train import Trainer
 
-        cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
-                             joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
-                             compile=False if args.no_compile else None, **{"motion.fusion": args.fusion})
-        if args.lpips_weights:
-            cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
-        trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
-                          resume=args.resume, progress=not args.quiet, init_from=args.init_from)
-        last = trainer.run()
-    except PdgsError as exc:
-        print(f"pdgs-train: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("pdgs-train: interrupted; resume with --resume", file=sys.stderr)
-        return 130
+def _run(args: argparse.Namespace) -> int:
+    import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
+
+    from pdgs.trainer.train import Trainer
+
+    cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
+                         joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
+                         compile=False if args.no_compile else None, **{"motion.fusion": args.fusion})
+    if args.lpips_weights:
+        cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
+    trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
+                      resume=args.resume, progress=not args.quiet, init_from=args.init_from)
+    last = trainer.run()
     print(f"pdgs-train: done: step {last.get('step')}, {last.get('gaussians')} Gaussians, "
           f"train PSNR {last.get('psnr', float('nan')):.2f} dB -> {args.out}")
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

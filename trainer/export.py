@@ -6,33 +6,28 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
-import os
-import shutil
-import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from pdgs.checksum import sha256_file
-from pdgs.errors import PdgsError
+from pdgs.atomic import atomic_dir
+from pdgs.bundle_format import build_manifest, write_manifest
+from pdgs.errors import PdgsError, exit_code_of
 from pdgs.features import feature_info
 from pdgs.gaussians import GaussianCloud
 from pdgs.phonemes import PHONES, VOCAB_VERSION
 from pdgs.ply import write_ply
+from pdgs.png import write_png
+from pdgs.timebase import FPS
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import load_checkpoint
 from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.preview import write_png
 
-FORMAT_VERSION = 1
 OPSET = 17
-RECEPTIVE_FIELD = 31  # the expression encoder's dilations 1, 2, 4, 8 with kernel 3
 
 
 class _OnnxMotion(torch.nn.Module):
@@ -88,10 +83,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     ref_frame = int(state["seed_info"]["seed_frame"])
     reference = torch.as_tensor(poses[ref_frame])
     cam = ds.camera(0).with_size(res, res)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    os.chmod(tmp, 0o755)  # mkdtemp makes it private; the bundle is an ordinary folder
-    try:
+    with atomic_dir(out_dir) as tmp:  # renamed into place whole, with ordinary permissions
         write_ply(tmp / "avatar.ply", canonical_cloud(avatar, reference))
         np.savez(tmp / "binding.npz", group=avatar.group.numpy().astype(np.uint8),
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
@@ -101,37 +93,23 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                  train_frames=np.array([train[0], train[-1] + 1], np.int64))
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
-        files = {p.name: {"bytes": p.stat().st_size, "sha256": sha256_file(p)} for p in sorted(tmp.iterdir())}
-        manifest = {
-            "format_version": FORMAT_VERSION, "kind": "pdgs-bundle", "name": name,
-            "created": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "fps": 25, "camera": {k: v for k, v in cam.to_dict().items() if k in ("width", "height", "fx", "fy",
-                                                                              "cx", "cy")},
-            "reference_pose": poses[ref_frame].astype(np.float64).tolist(),
-            "num_gaussians": len(avatar), "sh_degree": int(round(avatar.sh.shape[1] ** 0.5)) - 1,
-            "num_vertices": int(motion.num_vertices),
-            "motion": {
+        manifest = build_manifest(
+            tmp, name=name, created=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            fps=FPS, camera={k: v for k, v in cam.to_dict().items()
+                             if k in ("width", "height", "fx", "fy", "cx", "cy")},
+            reference_pose=poses[ref_frame].astype(np.float64).tolist(),
+            num_gaussians=len(avatar), sh_degree=int(round(avatar.sh.shape[1] ** 0.5)) - 1,
+            num_vertices=int(motion.num_vertices),
+            motion={
                 "fusion": motion.cfg.fusion,
                 "inputs": {"audio": [1, "T", int(motion.feature_mean.shape[0])], "phonemes": [1, "T"],
                            "blink": [1, "T"]},
                 "outputs": {"deform": [1, "T", int(motion.num_vertices), 3], "gate": [1, "T"]},
-                "receptive_field": RECEPTIVE_FIELD, "opset": OPSET},
-            "features": feature_info(), "phonemes": {"vocab_version": VOCAB_VERSION, "phones": list(PHONES)},
-            "training": {"preset": cfg.preset, "steps": int(state["step"]), "perceptual": state["perceptual"],
-                         "fusion": cfg.motion.fusion, "resolution": res, "dataset_frames": ds.n_frames},
-            "files": files,
-        }
-        (tmp / "bundle.json").write_text(json.dumps(manifest, indent=2) + "\n")
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(out_dir, old)
-            os.replace(tmp, out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out_dir)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+                "receptive_field": int(motion.receptive_field), "opset": OPSET},
+            features=feature_info(), phonemes={"vocab_version": VOCAB_VERSION, "phones": list(PHONES)},
+            training={"preset": cfg.preset, "steps": int(state["step"]), "perceptual": state["perceptual"],
+                      "fusion": cfg.motion.fusion, "resolution": res, "dataset_frames": ds.n_frames})
+        write_manifest(tmp, manifest)  # last: a folder with a manifest is a finished bundle
     return out_dir
 
 
@@ -141,13 +119,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="the bundle folder, e.g. exported_models/NAME")
     ap.add_argument("--name", help="the avatar's name (default: the folder's name)")
     args = ap.parse_args(argv)
-    try:
-        path = export_bundle(args.checkpoint, args.out, args.name)
-    except PdgsError as exc:
-        print(f"pdgs-export: error: {exc}", file=sys.stderr)
-        return 2
-    print(path)
-    return 0
+    return exit_code_of("pdgs-export", lambda: print(export_bundle(args.checkpoint, args.out, args.name)))
 
 
 if __name__ == "__main__":

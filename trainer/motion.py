@@ -9,7 +9,8 @@ K expression basis size, H hidden size):
   -> deform [B, T, V, 3] float (head coordinates, metres), gate [B, T] (mean gate per frame)
 
 Temporal context comes from dilated 1-D convolutions with "same" padding, so any sequence length
-works and the ONNX export has a free T axis:
+works and the ONNX export has a free T axis (`receptive_field` computes each from the layers):
+  expression:      kernel 3, dilations 1, 2, 4, 8 -> receptive field 31 frames (+-15, the model's)
   audio context:   kernel 3, dilations 1, 2, 4, 1 -> receptive field 17 frames (+-8, +-320 ms)
   phoneme context: kernel 3, dilations 1, 2       -> receptive field  7 frames (+-3, +-120 ms)
 """
@@ -45,6 +46,11 @@ class TemporalEncoder(nn.Module):
         self.convs = nn.ModuleList(
             nn.Conv1d(c_out, c_out, 3, padding=d, dilation=d, padding_mode="replicate") for d in dilations)
         self.act = nn.GELU()
+
+    @property
+    def receptive_field(self) -> int:
+        """Frames of input one output frame depends on: 1 + sum over the convolutions of (k - 1) * d."""
+        return 1 + sum((c.kernel_size[0] - 1) * c.dilation[0] for c in self.convs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.act(self.inp(x)).transpose(1, 2)  # [B, C, T]
@@ -112,6 +118,12 @@ class MotionGenerator(nn.Module):
         for head in (self.exp_head, self.lip_decoder[-1]):
             nn.init.zeros_(head.weight)
             nn.init.zeros_(head.bias)
+
+    @property
+    def receptive_field(self) -> int:
+        """Frames of input one output frame depends on (centre +- receptive_field // 2): the widest
+        stream, since the fusion, heads and decoder work frame by frame. Read by the export."""
+        return max(enc.receptive_field for enc in (self.exp_encoder, self.audio_encoder, self.phoneme_context))
 
     def streams(self, audio, phonemes, blink):
         """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],

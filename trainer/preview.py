@@ -10,14 +10,6 @@ from pdgs.atomic import atomic_path
 from pdgs.pixels import to_rgb8
 
 
-def write_png(path: str | os.PathLike, rgb_uint8: np.ndarray) -> None:
-    import cv2
-
-    with atomic_path(path, suffix=".png") as tmp:
-        if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb_uint8[..., ::-1])):
-            raise OSError(f"cannot write {path}")
-
-
 def comparison_strip(rows: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """rows of (real [H,W,3], rendered [H,W,3]) floats -> uint8 image, each row real | rendered |
     4 x |difference|."""

@@ -11,7 +11,8 @@ import numpy as np
 import torch
 
 from pdgs.gaussians import rgb_to_sh_dc, sh_coeff_count
-from pdgs.trainer.avatar import FACE, RIGID, STATIC, Avatar
+from pdgs.groups import FACE, RIGID, STATIC
+from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.config import SeedConfig
 
 # mediapipe's inner-lip ring (upper lip left to right, then lower lip right to left).

@@ -16,6 +16,7 @@ import torch
 from pdgs.atomic import atomic_write_text
 from pdgs.errors import PdgsError
 from pdgs.phonemes import VOCAB_SIZE
+from pdgs.png import write_png
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.config import TrainConfig, from_dict, to_dict
@@ -24,7 +25,7 @@ from pdgs.trainer.densify import Densifier
 from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss
 from pdgs.trainer.motion import MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.preview import comparison_strip, plot_losses, write_png
+from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.timebase import SAMPLE_RATE
 
 
 def ffmpeg_exe() -> str:
@@ -51,7 +52,7 @@ def resample(audio: np.ndarray, src_sr: int, dst_sr: int) -> np.ndarray:
     return np.frombuffer(out, dtype="<f4").astype(np.float32)
 
 
-def load_audio(path: str | os.PathLike, sr: int = 16000) -> np.ndarray:
+def load_audio(path: str | os.PathLike, sr: int = SAMPLE_RATE) -> np.ndarray:
     """Read WAV/FLAC (any rate, mono or stereo) or the audio track of any container.
 
     Returns float32 mono samples in [-1, 1] at `sr` Hz, shape [N]. Raises PdgsError on a missing,
@@ -74,7 +75,7 @@ def load_audio(path: str | os.PathLike, sr: int = 16000) -> np.ndarray:
     return audio
 
 
-def write_wav16(path: str | os.PathLike, audio: np.ndarray, sr: int = 16000) -> None:
+def write_wav16(path: str | os.PathLike, audio: np.ndarray, sr: int = SAMPLE_RATE) -> None:
     """Write float audio as 16-bit PCM WAV, atomically."""
     import soundfile
 

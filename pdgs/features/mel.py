@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 
+from pdgs.timebase import FPS, SAMPLE_RATE
+
 FEATURE_VERSION = 1
-SAMPLE_RATE = 16000
-FPS = 25
 N_MELS = 80
 WIN = 400  # 25 ms
 HOP = 160  # 10 ms

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdgs.phonemes.vocab import SIL, SP, normalize_phone, phone_to_id
+from pdgs.timebase import FPS
 
 Interval = tuple[float, float, str]
 SHORT_PAUSE_S = 0.2  # a silence shorter than this between two phones is a short pause (SP)
@@ -57,7 +58,7 @@ def spread_word_phones(words: list[Interval], pronounce) -> list[Interval]:
     return out
 
 
-def tokens_for_frames(intervals: list[Interval], n_frames: int, fps: float = 25.0) -> np.ndarray:
+def tokens_for_frames(intervals: list[Interval], n_frames: int, fps: float = FPS) -> np.ndarray:
     """Phone id per video frame, shape [n_frames] int16: the interval that contains the frame's centre
     time (t + 0.5) / fps (intervals are half-open [start, end)); SIL where none does."""
     tokens = np.full(n_frames, phone_to_id(SIL), np.int16)

@@ -13,6 +13,7 @@ from pdgs.phonemes.g2p import normalize_words, pronounce
 from pdgs.phonemes.intervals import clean_intervals, spread_word_phones
 from pdgs.phonemes.sphinx import AlignmentError, force_align, recognize_phones, recognize_words
 from pdgs.phonemes.textgrid import phone_tier, read_textgrid
+from pdgs.timebase import SAMPLE_RATE
 
 ASR_MIN_CONFIDENCE = 0.35  # mean word posterior below which ASR text is not trusted
 MISMATCH_SPEECH_IN_SILENCE = 0.3  # alignment rejected when this share of loud frames lies in silence
@@ -57,10 +58,10 @@ def _align_text(audio, words, duration, info, label):
 
 def phonemes_for_audio(audio_16k: np.ndarray, transcript: str | None = None,
                        textgrid: str | os.PathLike | None = None) -> tuple[list, dict]:
-    """Phone intervals [(start s, end s, label in PHONES)] tiling [0, len/16000], and an info dict
+    """Phone intervals [(start s, end s, label in PHONES)] tiling [0, len / SAMPLE_RATE], and an info dict
     {"source", "warnings", "words", "oov", "text", "asr_confidence", ...}."""
     audio = np.asarray(audio_16k, np.float32)
-    duration = audio.size / 16000.0
+    duration = audio.size / SAMPLE_RATE
     info: dict = {"source": None, "warnings": [], "words": [], "oov": {}}
     if textgrid is not None:
         tiers = read_textgrid(textgrid)

@@ -9,6 +9,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError
 from pdgs.phonemes.g2p import pronounce
+from pdgs.timebase import SAMPLE_RATE
 
 FRAME_S = 0.01  # pocketsphinx frames are 10 ms
 PAD_S = 0.3  # silence padding: the phone pass fails on digital-silence edges without it
@@ -25,7 +26,7 @@ def _ps():
 
 def to_pcm(audio_16k: np.ndarray) -> bytes:
     """Float [-1, 1] audio to padded 16-bit PCM with a little dither (exact zeros upset the models)."""
-    pad = np.zeros(int(PAD_S * 16000), np.float32)
+    pad = np.zeros(int(PAD_S * SAMPLE_RATE), np.float32)
     x = np.concatenate([pad, np.asarray(audio_16k, np.float32), pad])
     rng = np.random.default_rng(0)
     x = x + rng.normal(0.0, 3e-5, x.size).astype(np.float32)
@@ -44,7 +45,7 @@ def _run(decoder, pcm: bytes) -> None:
 
 def _decoder(**kw):
     ps = _ps()
-    return ps.Decoder(samprate=16000, loglevel="FATAL", **kw)
+    return ps.Decoder(samprate=SAMPLE_RATE, loglevel="FATAL", **kw)
 
 
 class AlignmentError(Exception):

@@ -9,8 +9,9 @@ import pytest
 
 from pdgs.camera import save_camera
 from pdgs.player.gpu.context import adapter_available
-from pdgs.player.render_cli import main, png_bytes
+from pdgs.player.render_cli import main
 from pdgs.ply import write_ply
+from pdgs.png import png_bytes
 from pdgs.scenes import head_camera, synthetic_head
 
 needs_gpu = pytest.mark.skipif(not adapter_available(),

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from pdgs.trainer.avatar import FACE, RIGID, STATIC, Avatar, quat_multiply, rotmat_to_quat
+from pdgs.groups import FACE, RIGID, STATIC
+from pdgs.trainer.avatar import Avatar, quat_multiply, rotmat_to_quat
 from pdgs.trainer.render.project import quat_to_rotmat
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from pdgs.trainer.avatar import FACE, RIGID, STATIC, Avatar
+from pdgs.groups import FACE, RIGID, STATIC
+from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.densify import Densifier, DensifyConfig
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from pdgs.errors import PdgsError
+from pdgs.errors import exit_code_of
 from pdgs.trainer.prepare.config import PrepareConfig
 
 
@@ -34,24 +34,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from pdgs.trainer.prepare.pipeline import prepare
-    try:
-        cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, fov_deg=args.fov,
-                            max_gap=args.max_gap, n_basis=args.basis)
-        log = (lambda m: None) if args.quiet else None
-        runner = prepare(args.video, args.out, cfg, audio=args.audio, transcript=args.transcript,
-                         textgrid=args.textgrid, force=args.force, progress=not args.quiet, log=log)
-    except PdgsError as exc:
-        print(f"pdgs-prepare: error: {exc}", file=sys.stderr)
-        return 2
+    return exit_code_of("pdgs-prepare", _run, args)
+
+
+def _run(args: argparse.Namespace) -> int:
     import json
+
+    from pdgs.trainer.prepare.pipeline import prepare
+
+    cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, fov_deg=args.fov,
+                        max_gap=args.max_gap, n_basis=args.basis)
+    log = (lambda m: None) if args.quiet else None
+    runner = prepare(args.video, args.out, cfg, audio=args.audio, transcript=args.transcript,
+                     textgrid=args.textgrid, force=args.force, progress=not args.quiet, log=log)
     manifest = json.loads((runner.out / "dataset.json").read_text())
     for w in manifest["warnings"]:
         print(f"pdgs-prepare: warning: {w}", file=sys.stderr)
     print(f"{runner.out}: {manifest['n_frames']} frames at {manifest['size']}x{manifest['size']}, "
           f"ran {len(runner.ran)} stage(s), skipped {len(runner.skipped)}")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pdgs import timebase
+
 
 @dataclass(frozen=True)
 class PrepareConfig:
@@ -18,8 +20,8 @@ class PrepareConfig:
     background_samples: int = 64  # frames sampled for the background plate (bounds its memory)
     test_fraction: float = 1.0 / 11.0  # the last share of frames held out for testing
 
-    FPS = 25
-    SAMPLE_RATE = 16000
+    FPS = timebase.FPS  # the shared timebase (pdgs.timebase), not settings
+    SAMPLE_RATE = timebase.SAMPLE_RATE
 
     def __post_init__(self):
         from pdgs.errors import PdgsError

@@ -12,6 +12,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError
 from pdgs.features.audio import ffmpeg_exe
+from pdgs.timebase import FPS
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ def grab_frame(path: Path, t: float, max_side: int = 640) -> np.ndarray | None:
     return None if img is None else img[:, :, ::-1].copy()
 
 
-def stream_frames(path: Path, size: int, crop: tuple[int, int, int], fps: float = 25.0,
+def stream_frames(path: Path, size: int, crop: tuple[int, int, int], fps: float = FPS,
                   max_seconds: float | None = None) -> Iterator[np.ndarray]:
     """Yield [size, size, 3] uint8 RGB frames resampled to `fps`, cropped to the square
     crop = (x0, y0, side) in source pixels and resized with area filtering."""

@@ -13,13 +13,14 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from pdgs.atomic import atomic_path, atomic_write_text
+from pdgs.atomic import atomic_dir, atomic_write_text
 from pdgs.errors import PdgsError
 from pdgs.features import compute_features, feature_info, load_audio, write_wav16
+from pdgs.png import png_bytes, write_png
 from pdgs.trainer.prepare import facemodel, media, topology
 from pdgs.trainer.prepare.config import PrepareConfig
 from pdgs.trainer.prepare.dataset import FORMAT_VERSION
-from pdgs.trainer.prepare.stages import Stage, StageRunner, atomic_dir, file_digest
+from pdgs.trainer.prepare.stages import Stage, StageRunner, file_digest
 from pdgs.trainer.prepare.track import FaceTracker, fill_gaps, gaussian_smooth
 
 
@@ -208,14 +209,12 @@ def run_masks(ctx: Context) -> dict:
     step = max(1, n // cfg.background_samples)
     samples, sample_masks = [], []
     seg = PersonSegmenter()
-    png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
-    # PNG encoding releases the GIL: a writer thread overlaps it with segmentation
+    # PNG encoding (zlib) releases the GIL: a writer thread overlaps it with segmentation
     pool = ThreadPoolExecutor(max_workers=1)
     pending = []
 
     def write(path, img):
-        if not cv2.imwrite(str(path), img, png):
-            raise PdgsError(f"{path}: cannot write mask")
+        path.write_bytes(png_bytes(img, level=1))  # inside the atomic folder: no per-file rename
 
     try:
         with atomic_dir(ctx.out / "masks") as tmp:
@@ -236,8 +235,7 @@ def run_masks(ctx: Context) -> dict:
             for fut in pending:
                 fut.result()
             plate, inpainted = background_plate(samples, sample_masks)
-            with atomic_path(ctx.out / "background.png") as p:
-                cv2.imwrite(str(p), plate[:, :, ::-1])
+            write_png(ctx.out / "background.png", plate)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         seg.close()

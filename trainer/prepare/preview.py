@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.atomic import atomic_path
+from pdgs.timebase import FPS
 
 
 def _plt():
@@ -51,9 +52,9 @@ def preview_image(root: Path, out: Path) -> None:
     axes[2].imshow(ds.background())
     axes[2].set_title("background plate")
     blink = np.asarray(ds.blink)
-    axes[3].plot(np.arange(n) / 25.0, blink, label="blink")
+    axes[3].plot(np.arange(n) / FPS, blink, label="blink")
     w = np.asarray(ds.weights)
-    axes[3].plot(np.arange(n) / 25.0, w[:, 0] / (np.abs(w[:, 0]).max() + 1e-9), label="expression w0", lw=0.8)
+    axes[3].plot(np.arange(n) / FPS, w[:, 0] / (np.abs(w[:, 0]).max() + 1e-9), label="expression w0", lw=0.8)
     axes[3].set_xlabel("s")
     axes[3].legend(fontsize=7)
     axes[3].set_title("blink and first expression weight")

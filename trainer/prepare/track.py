@@ -1,10 +1,14 @@
-"""Face tracking: mediapipe face mesh (478 points) on every frame, gaps filled, lightly smoothed."""
+"""Face tracking: mediapipe face mesh (478 points) on every frame, gaps filled, and smoothed in time
+without filling in short events: the head's motion and the slowly moving points are smoothed, the
+lips and eyelids are kept as tracked (a lip closure or a blink can last a single frame)."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.timebase import FPS
 
 
 def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
@@ -19,6 +23,53 @@ def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     for i, w in enumerate(k):
         out += w * pad[i:i + len(x)]
     return out.astype(x.dtype)
+
+
+def smooth_rotations(rs: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing of rotations [T, 3, 3] as rotation vectors relative to their mean rotation."""
+    u, _, vt = np.linalg.svd(rs.mean(0))
+    r_mean = u @ vt
+    rv = np.array([cv2.Rodrigues(np.ascontiguousarray(r_mean.T @ r))[0][:, 0] for r in rs])
+    rv = gaussian_smooth(rv, sigma)
+    return np.array([r_mean @ cv2.Rodrigues(v.reshape(3, 1))[0] for v in rv])
+
+
+def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(s, R [3,3], t [3]) minimising |s R src + t - dst|^2 over points [N, 3] (Umeyama)."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, d, vt = np.linalg.svd(a.T @ b)
+    e = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    r = vt.T @ e @ u.T
+    s = float(np.sum(d * np.diag(e)) / max(np.sum(a * a), 1e-12))
+    return s, r, md - s * r @ ms
+
+
+def smooth_landmarks(lm: np.ndarray, sigma: float, rigid_ids: np.ndarray, sharp_ids: np.ndarray) -> np.ndarray:
+    """Temporal smoothing [T, N, 3] -> [T, N, 3] that keeps short closures.
+
+    Each frame is split into a similarity pose (scale, rotation, translation fitted on `rigid_ids`
+    against the track's median shape) and its shape in that pose's frame. The pose is smoothed with
+    a Gaussian of `sigma` frames (log scale, rotation vector, translation), so is the shape of every
+    point except `sharp_ids` (lips, eyelids), whose shape is kept frame by frame; the frames are then
+    recomposed. A static head's lips are therefore exactly the tracked ones, and a one-frame closure
+    stays closed; only the head's jitter and the slow points are filtered."""
+    if sigma <= 0 or len(lm) < 2:
+        return lm.copy()
+    x = np.asarray(lm, np.float64)
+    ref = np.median(x[:, rigid_ids], axis=0)
+    poses = [similarity(ref, f[rigid_ids]) for f in x]
+    s = np.array([p[0] for p in poses])
+    rs = np.array([p[1] for p in poses])
+    ts = np.array([p[2] for p in poses])
+    local = np.einsum("tji,tnj->tni", rs, x - ts[:, None]) / s[:, None, None]  # R^T (X - t) / s
+    smooth = gaussian_smooth(local, sigma)
+    smooth[:, sharp_ids] = local[:, sharp_ids]
+    s2 = np.exp(gaussian_smooth(np.log(s), sigma))
+    rs2 = smooth_rotations(rs, sigma)
+    ts2 = gaussian_smooth(ts, sigma)
+    out = s2[:, None, None] * np.einsum("tij,tnj->tni", rs2, smooth) + ts2[:, None]
+    return out.astype(lm.dtype)
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -46,7 +97,7 @@ def fill_gaps(landmarks: np.ndarray, detected: np.ndarray, max_gap: int) -> list
     long = [g for g in gaps if g[1] - g[0] + 1 > max_gap]
     if long:
         ranges = ", ".join(f"{a}-{b}" for a, b in long)
-        raise PdgsError(f"no face in frames {ranges} (runs longer than {max_gap} frames at 25 fps;"
+        raise PdgsError(f"no face in frames {ranges} (runs longer than {max_gap} frames at {FPS} fps;"
                         f" trim the video or raise --max-gap)")
     idx = np.nonzero(detected)[0]
     flat = landmarks.reshape(len(landmarks), -1)
