@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdgs.bundle_format import MANIFEST, read_manifest, verify_files
+from pdgs.bundle_format import MANIFEST, is_bundle, read_manifest, verify_files  # noqa: F401  (is_bundle: for callers)
 from pdgs.camera import Camera
 from pdgs.errors import FormatError
 from pdgs.gaussians import GaussianCloud

@@ -17,7 +17,7 @@ from pdgs.player import play, render_cli
 
 def _bundle_mode(argv: list[str]) -> bool:
     """A positional that is a bundle folder, or --audio given: bundle mode; otherwise a PLY scene."""
-    from pdgs.player.bundle import is_bundle
+    from pdgs.bundle_format import is_bundle
 
     if any(a == "--audio" or a.startswith("--audio=") for a in argv):
         return True

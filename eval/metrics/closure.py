@@ -27,6 +27,7 @@ import numpy as np
 
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.phonemes import id_to_phone, phone_to_id
+from pdgs.timebase import FPS
 
 UPPER_INNER, LOWER_INNER = 13, 14  # mediapipe mesh: mid inner lip, upper and lower
 MOUTH_CORNERS = (61, 291)  # mediapipe mesh: outer mouth corners
@@ -128,7 +129,7 @@ def _median(values, what: str) -> float | NotComputed:
     return float(np.median(v)) if len(v) else NotComputed(what)
 
 
-def segment_minima(gap, intervals, fps: float = 25.0) -> np.ndarray:
+def segment_minima(gap, intervals, fps: float = FPS) -> np.ndarray:
     """Per P/B/M interval: the minimum finite gap over the frames overlapping it widened by one frame
     on each side; NaN where none of those frames has a face (or the interval is off the track)."""
     g = np.asarray(gap, np.float64).reshape(-1)
@@ -142,7 +143,7 @@ def segment_minima(gap, intervals, fps: float = 25.0) -> np.ndarray:
     return np.array(mins, np.float64)
 
 
-def closure_stats(gap, intervals, fps: float = 25.0, width=None) -> dict:
+def closure_stats(gap, intervals, fps: float = FPS, width=None) -> dict:
     """The closure statistics of one lip-gap track [T] (`lip_gap`) on its phone intervals:
     closure_rate       share of P/B/M segments (with a face) whose `segment_minima` < CLOSED_BELOW
     n_segments         how many segments were measured (int)

@@ -113,3 +113,21 @@ def test_still_pose_is_the_reference_with_open_eyes(tiny_bundle):
     poses, blink = playback_tracks(b, 7, "loop")
     first = b.train_frames[0]
     np.testing.assert_array_equal(poses, b.head_pose[first:first + 7])
+
+
+def test_player_refuses_another_phoneme_vocabulary_in_one_line(tmp_path, capsys):
+    """A bundle trained on another phone vocabulary would move the lips to the wrong phones."""
+    from pdgs.phonemes import VOCAB_VERSION
+    from pdgs.player.cli import main
+
+    from media import REPO
+
+    root = tmp_path / "obama"
+    shutil.copytree(REPO / "exported_models" / "obama", root)
+    manifest = json.loads((root / "bundle.json").read_text())
+    _rewrite_manifest(root, phonemes={**manifest["phonemes"], "vocab_version": VOCAB_VERSION + 1})
+    code = main([str(root), "--audio", str(REPO / "exported_models" / "speech" / "demo.wav"),
+                 "--out", str(tmp_path / "x.mp4")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and not (tmp_path / "x.mp4").exists()
+    assert f"phoneme vocabulary version {VOCAB_VERSION + 1}, this version of PD-GS uses {VOCAB_VERSION}" in err

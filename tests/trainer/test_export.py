@@ -50,6 +50,20 @@ def test_bundle_files_and_checksums(run_and_bundle):
     assert tracks["head_pose"].shape[1:] == (4, 4) and tracks["blink"].shape == tracks["head_pose"].shape[:1]
 
 
+def test_manifest_reads_the_model_and_the_folder_is_ordinary(run_and_bundle):
+    import os
+    import stat
+
+    from pdgs.atomic import current_umask
+    from pdgs.bundle_format import read_manifest
+
+    run, bundle = run_and_bundle
+    _, _, motion = load_run(run)
+    assert read_manifest(bundle)["motion"]["receptive_field"] == motion.receptive_field
+    assert stat.S_IMODE(os.stat(bundle).st_mode) == 0o777 & ~current_umask()
+    assert all(stat.S_IMODE(os.stat(p).st_mode) == 0o666 & ~current_umask() for p in bundle.iterdir())
+
+
 def test_ply_is_the_avatar_at_the_reference_pose(run_and_bundle):
     run, bundle = run_and_bundle
     _, avatar, _ = load_run(run)

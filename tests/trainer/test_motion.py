@@ -70,3 +70,22 @@ def test_gate_changes_with_phonemes():
     g1 = m.streams(audio, ph, blink)["g"]
     g2 = m.streams(audio, (ph + 5) % 41, blink)["g"]
     assert (g1 - g2).abs().max() > 1e-4
+
+
+def test_receptive_field_is_what_the_output_depends_on():
+    """The receptive field the export writes into the bundle (the player's block context) is read
+    off the layers; measured: the centre frame's output moves when an input frame rf // 2 away
+    changes, and not when one frame further does."""
+    m = _model("gated").eval()
+    _nonzero_heads(m)
+    rf = m.receptive_field
+    assert rf == 31 and m.audio_encoder.receptive_field == 17 and m.phoneme_context.receptive_field == 7
+    t, c, half = 81, 40, rf // 2
+    audio, phonemes, blink = _inputs(t, b=1)
+    with torch.no_grad():
+        ref, _ = m(audio, phonemes, blink)
+        for offset, moves in ((half, True), (half + 1, False), (-half, True), (-(half + 1), False)):
+            changed = audio.clone()
+            changed[0, c + offset] += 5.0
+            out, _ = m(changed, phonemes, blink)
+            assert bool((out[0, c] - ref[0, c]).abs().max() > 1e-6) == moves, offset
