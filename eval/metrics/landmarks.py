@@ -62,6 +62,9 @@ class MediapipeLips:
     every frame independently (use it for unrelated frames). Use as a context manager or `close()`."""
 
     def __init__(self, video: bool = True, min_confidence: float = 0.5):
+        from pdgs.trainer.prepare import quiet_imports
+
+        quiet_imports.install()  # mediapipe's stray protobuf AttributeError line, dropped
         import mediapipe as mp  # heavy: only when landmarks are really wanted
 
         self._mesh = mp.solutions.face_mesh.FaceMesh(
