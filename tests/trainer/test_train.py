@@ -13,6 +13,7 @@ import torch
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.cli import main
 from pdgs.trainer.motion import FUSIONS
+from pdgs.trainer.prepare.dataset import FORMAT_VERSION
 from pdgs.trainer.train import Trainer
 
 from tiny_config import tiny
@@ -81,7 +82,7 @@ def test_bad_datasets_are_one_line_errors(obama, tmp_path, capsys):
     (bad / "dataset.json").write_text(json.dumps(manifest))
     assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "format_version 99" in capsys.readouterr().err
-    manifest["format_version"] = 1
+    manifest["format_version"] = FORMAT_VERSION
     (bad / "dataset.json").write_text(json.dumps(manifest))
     (bad / "split.json").write_text(json.dumps({"n_frames": 75, "train": [0, 75], "test": [75, 75]}))
     assert main([str(bad), "--out", str(tmp_path / "o")]) == 2

@@ -22,6 +22,10 @@ def build_parser() -> argparse.ArgumentParser:
     d = PrepareConfig()
     p.add_argument("--size", type=int, default=d.size, help="output frame side, pixels (%(default)s)")
     p.add_argument("--max-seconds", type=float, default=None, help="use only the first N seconds")
+    p.add_argument("--crop", default=d.crop, metavar="auto|full|X,Y,SIZE",
+                   help="auto: a square framing head and shoulders, placed from the face (default);"
+                        " full: the largest centred square; X,Y,SIZE: your own square in upright"
+                        " source pixels")
     p.add_argument("--fov", type=float, default=d.fov_deg, help="camera field of view, degrees (%(default)s)")
     p.add_argument("--max-gap", type=int, default=d.max_gap,
                    help="longest run of faceless frames to interpolate (default %(default)s)")
@@ -42,7 +46,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from pdgs.trainer.prepare.pipeline import prepare
 
-    cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, fov_deg=args.fov,
+    cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, crop=args.crop, fov_deg=args.fov,
                         max_gap=args.max_gap, n_basis=args.basis)
     log = (lambda m: None) if args.quiet else None
     runner = prepare(args.video, args.out, cfg, audio=args.audio, transcript=args.transcript,

@@ -11,6 +11,7 @@ from pdgs import timebase
 class PrepareConfig:
     size: int = 512  # output frame side in pixels (square)
     max_seconds: float | None = None  # use only the first N seconds of the video
+    crop: str = "auto"  # auto (face-framed, head and shoulders), full (largest square) or X,Y,SIZE
     fov_deg: float = 20.0  # horizontal = vertical field of view of the fixed pinhole camera
     max_gap: int = 12  # longest run of frames without a face that is interpolated (else an error)
     landmark_sigma: float = 0.7  # temporal Gaussian smoothing of landmarks, in frames
@@ -35,5 +36,8 @@ class PrepareConfig:
             object.__setattr__(self, name, None if v is None else float(v))
         if not 1.0 <= self.fov_deg <= 120.0:
             raise PdgsError("--fov must be in [1, 120] degrees")
+        from pdgs.trainer.prepare.framing import parse_crop
+        spec = parse_crop(self.crop)  # raises on a bad value; stored normalised (it is hashed)
+        object.__setattr__(self, "crop", spec if isinstance(spec, str) else ",".join(map(str, spec)))
         if self.max_gap < 0:
             raise PdgsError("--max-gap must be >= 0")

@@ -13,7 +13,7 @@ import numpy as np
 from pdgs.camera import Camera
 from pdgs.errors import FormatError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the crop (box, mode, padding, face share) in dataset.json
 MASK_KINDS = ("person", "face", "mouth")
 
 

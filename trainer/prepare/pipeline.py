@@ -17,7 +17,7 @@ from pdgs.atomic import atomic_dir, atomic_write_text
 from pdgs.errors import PdgsError
 from pdgs.features import compute_features, feature_info, load_audio, write_wav16
 from pdgs.png import png_bytes, write_png
-from pdgs.trainer.prepare import facemodel, media, topology
+from pdgs.trainer.prepare import facemodel, framing, media, topology
 from pdgs.trainer.prepare.config import PrepareConfig
 from pdgs.trainer.prepare.dataset import FORMAT_VERSION
 from pdgs.trainer.prepare.stages import Stage, StageRunner, file_digest
@@ -53,43 +53,19 @@ class Context:
                 bar.update(1)
 
 
-def _choose_crop(ctx: Context, info: media.VideoInfo) -> tuple[int, int, int]:
-    """Square crop (x0, y0, side): the whole frame when square, else the largest square centred
-    (as far as the frame allows) on the median face centre of three sampled frames."""
-    w, h = info.width, info.height
-    if w == h:
-        return 0, 0, w
-    side = min(w, h)
-    tracker = FaceTracker()
-    centres = []
-    try:
-        for frac in (0.1, 0.5, 0.9):
-            img = media.grab_frame(ctx.video, frac * max(info.duration, 0.1))
-            if img is None:
-                continue
-            box = tracker.face_box(img)
-            if box is not None:
-                s = w / img.shape[1]
-                centres.append((box[0] * s, box[1] * s))
-    finally:
-        tracker.close()
-    cx, cy = np.median(centres, 0) if centres else (w / 2, h / 2)
-    x0 = int(np.clip(round(cx - side / 2), 0, w - side))
-    y0 = int(np.clip(round(cy - side / 2), 0, h - side))
-    return x0 & ~1, y0 & ~1, side & ~1
-
-
 def run_decode(ctx: Context) -> dict:
     cfg = ctx.cfg
     info = media.probe(ctx.video)
     if ctx.audio is None and not info.has_audio:
         raise PdgsError(f"{ctx.video}: the video has no audio track; pass the speech with --audio FILE")
-    crop = _choose_crop(ctx, info)
+    # the crop (framing.py): one square for the whole video, placed from the face on a subsample
+    crop, faces, crop_warnings = framing.decide(ctx.video, info, cfg.crop, cfg.size, cfg.max_seconds)
     n = 0
     with atomic_dir(ctx.out / "frames") as tmp:
         est = int(min(info.duration, cfg.max_seconds or 1e9) * cfg.FPS) or None
         with ctx.bar(est, "decode") as bar:
-            for rgb in media.stream_frames(ctx.video, cfg.size, crop, cfg.FPS, cfg.max_seconds):
+            for rgb in media.stream_frames(ctx.video, cfg.size, crop.box, cfg.FPS, cfg.max_seconds,
+                                           frame=(info.width, info.height)):
                 ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
                 (tmp / f"{n:06d}.jpg").write_bytes(buf.tobytes())
                 n += 1
@@ -115,8 +91,10 @@ def run_decode(ctx: Context) -> dict:
         fitted[: min(audio.size, fitted.size)] = audio[: fitted.size]
         write_wav16(ctx.out / "audio.wav", fitted, cfg.SAMPLE_RATE)
     return {"n_frames": n, "source": {"width": info.width, "height": info.height, "fps": info.fps,
-                                      "duration": info.duration, "has_audio": info.has_audio},
-            "crop": {"x0": crop[0], "y0": crop[1], "side": crop[2]}, "audio_seconds_raw": audio_s,
+                                      "duration": info.duration, "has_audio": info.has_audio,
+                                      "rotation": info.rotation},
+            "crop": crop.as_dict(), "faces": framing.faces_summary(faces), "warnings": crop_warnings,
+            "audio_seconds_raw": audio_s,
             "length_difference_s": round(audio_s - video_s, 4)}
 
 
@@ -239,7 +217,9 @@ def run_masks(ctx: Context) -> dict:
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         seg.close()
-    return {"background_samples": len(samples), "background_inpainted_share": round(inpainted, 4)}
+    motion = framing.background_motion(samples, sample_masks, [i * step for i in range(len(samples))], plate)
+    return {"background_samples": len(samples), "background_inpainted_share": round(inpainted, 4),
+            "background_motion": motion, "warnings": framing.background_motion_warnings(motion)}
 
 
 def run_features(ctx: Context) -> dict:
@@ -302,6 +282,8 @@ def run_preview(ctx: Context) -> dict:
     from pdgs.trainer.prepare.preview import phoneme_plot, preview_image
     preview_image(ctx.out, ctx.out / "preview" / "preview.png")
     phoneme_plot(ctx.out, ctx.out / "preview" / "phonemes.png")
+    framing.crop_preview(ctx.video, json.loads((ctx.out / "stages" / "decode.json").read_text())["info"],
+                         ctx.out / "preview" / "crop.png")
     return {}
 
 
@@ -311,8 +293,8 @@ def _cfg(*names):
 
 # phonemes (pocketsphinx, one thread) runs in a second process beside tracking and masks
 STAGES = [
-    Stage("decode", 1, (), ("frames", "audio.wav"), run_decode,
-          lambda ctx: {**_cfg("size", "max_seconds", "jpeg_quality")(ctx), "inputs": ctx.digests}),
+    Stage("decode", 2, (), ("frames", "audio.wav"), run_decode,
+          lambda ctx: {**_cfg("size", "max_seconds", "crop", "jpeg_quality")(ctx), "inputs": ctx.digests}),
     Stage("phonemes", 1, ("decode",), ("phonemes",), run_phonemes,
           lambda ctx: {k: ctx.digests.get(k) for k in ("transcript", "textgrid")}, background=True),
     Stage("features", 1, ("decode",), ("features",), run_features,
@@ -323,7 +305,7 @@ STAGES = [
           _cfg("fov_deg", "pose_sigma", "n_basis")),
     Stage("masks", 1, ("decode", "track"), ("masks", "background.png"), run_masks,
           _cfg("background_samples")),
-    Stage("preview", 1, ("face", "masks", "phonemes"), ("preview",), run_preview),
+    Stage("preview", 2, ("face", "masks", "phonemes"), ("preview",), run_preview),
 ]
 STAGE_NAMES = tuple(s.name for s in STAGES)
 
@@ -365,6 +347,7 @@ def prepare(video, out, cfg: PrepareConfig | None = None, audio=None, transcript
         "sample_rate": cfg.SAMPLE_RATE, "intrinsics": intrinsics(cfg), "config": asdict(cfg),
         "feature": feature_info(), "stages": {n: runner.keys[n] for n in STAGE_NAMES},
         "info": runner.infos, "warnings": warnings,
+        "crop": runner.infos["decode"]["crop"],  # the square cut from the upright source (framing.py)
         "inputs": {"video": str(ctx.video), "audio": str(ctx.audio) if ctx.audio else None,
                    "transcript": str(ctx.transcript) if ctx.transcript else None,
                    "textgrid": str(ctx.textgrid) if ctx.textgrid else None},
