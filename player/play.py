@@ -79,6 +79,10 @@ class Performance:
         if "shown" in self.extra:
             lines.append(f"window: {self.extra['shown']} frames shown, {self.extra['skipped']} skipped to keep "
                          f"sync (the window stage includes their render and composite)")
+        if "asr" in self.extra:
+            a = self.extra["asr"]
+            lines.append(f"asr: {a['backend']} {a['model'] or ''}, confidence {a['confidence']:.2f}, "
+                         f"{1000 * a['seconds']:.0f} ms (inside phonemes)")
         lines.append(f"{self.frames} frames, {self.fps:.2f} frames/s end to end")
         return "\n".join(lines)
 
@@ -99,7 +103,7 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
 
 
 def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_mode: str = "loop",
-         timing: bool = False, log=sys.stderr) -> Performance:
+         timing: bool = False, log=sys.stderr, asr=None, asr_model=None) -> Performance:
     """Play speech through a bundle into `output` (an object with write(frame), or "window").
 
     output: an output.Mp4Output/FramesOutput factory `make(bundle) -> sink`, or the string "window"."""
@@ -115,12 +119,17 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
     if abs(bundle.fps - FPS) > 1e-9:
         raise FormatError(f"{bundle.root}: fps {bundle.fps:g}; this player plays {FPS} fps bundles")
     perf.add("load", time.perf_counter() - start)
-    speech = prepare_speech(audio_path, transcript, textgrid)
+    speech = prepare_speech(audio_path, transcript, textgrid, asr, asr_model)
     for k, v in speech.timings_s.items():
         perf.add(k, v)
     for w in speech.phoneme_info.get("warnings", []):
         print(f"pdgs-play: warning: {w}", file=log)
     perf.extra["phonemes_source"] = speech.phoneme_info.get("source")
+    asr_info = speech.phoneme_info.get("asr")
+    if asr_info:  # the recogniser is part of the result: say which one heard the words, how surely
+        perf.extra["asr"] = asr_info
+        print(f"pdgs-play: words by {asr_info['backend']} {asr_info['model'] or ''} (confidence "
+              f"{asr_info['confidence']:.2f}), phonemes: {perf.extra['phonemes_source']}", file=log)
     deform, poses, _ = prepare_motion(bundle, speech, pose_mode, perf)
     t0 = time.perf_counter()
     player = BundlePlayer(bundle, timing=timing)
@@ -178,6 +187,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--out", help=f"write an mp4 (H.264 + the speech as AAC), {FPS} fps")
     out.add_argument("--frames", metavar="DIR", help="write one PNG per 40 ms frame into DIR")
     out.add_argument("--window", action="store_true", help="play in a window, in real time, with sound")
+    parser.add_argument("--asr", choices=("whisper", "pocketsphinx"), default=None,
+                        help="speech recognition without --transcript: whisper (default when installed) or "
+                             "pocketsphinx; pocketsphinx aligns the phones to the words")
+    parser.add_argument("--asr-model", metavar="DIR", help="a faster-whisper model folder instead of the packaged "
+                        "tiny.en")
     parser.add_argument("--pose", choices=("loop", "still"), default="loop",
                         help="head motion: the training track back and forth (loop), or the reference pose (still)")
     parser.add_argument("--profile", action="store_true", help="print the time per stage on stderr")
@@ -198,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
 
     def go():
         perf = play(args.bundle, args.audio, _output(args), args.transcript, args.textgrid, args.pose,
-                    timing=args.profile)
+                    timing=args.profile, asr=args.asr, asr_model=args.asr_model)
         if args.profile:
             print(perf.table(), file=sys.stderr)
         if not args.window:

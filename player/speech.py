@@ -58,9 +58,11 @@ def read_transcript(path: str | os.PathLike) -> str:
 
 
 def prepare_speech(path: str | os.PathLike, transcript: str | os.PathLike | None = None,
-                   textgrid: str | os.PathLike | None = None) -> Speech:
+                   textgrid: str | os.PathLike | None = None, asr: str | None = None,
+                   asr_model: str | os.PathLike | None = None) -> Speech:
     """Speech file -> features and tokens. transcript: a text file (forced alignment); textgrid: a
-    Praat TextGrid with a phone tier; neither: phones from speech recognition."""
+    Praat TextGrid with a phone tier; neither: phones from speech recognition (asr: "whisper",
+    "pocketsphinx" or None for Whisper when installed; asr_model: a faster-whisper model folder)."""
     from pdgs.features import compute_features
     from pdgs.phonemes import phonemes_for_audio, tokens_for_frames
 
@@ -69,13 +71,17 @@ def prepare_speech(path: str | os.PathLike, transcript: str | os.PathLike | None
     text = read_transcript(transcript) if transcript is not None else None
     if textgrid is not None and not Path(textgrid).is_file():
         raise PdgsError(f"{textgrid}: TextGrid not found")
+    choice = None
+    if textgrid is None:  # the recogniser and its model file's check before any work
+        from pdgs.phonemes.asr import choose_asr
+        choice = choose_asr(asr, asr_model)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     audio = load_speech_audio(path)
     features = compute_features(audio)  # T = ceil(S / 640)
     timings["features"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    intervals, info = phonemes_for_audio(audio, transcript=text, textgrid=textgrid)
+    intervals, info = phonemes_for_audio(audio, transcript=text, textgrid=textgrid, asr=choice)
     tokens = tokens_for_frames(intervals, len(features)).astype(np.int64)
     timings["phonemes"] = time.perf_counter() - t0
     return Speech(Path(path), audio, features, tokens, info, timings)

@@ -6,15 +6,13 @@ from __future__ import annotations
 import functools
 import re
 
-_DIGITS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
+from pdgs.phonemes.spell import spoken_words
 
 
 def normalize_words(text: str) -> list[str]:
-    """Lower-case words of a transcript: letters and inner apostrophes; digits spelled one by one."""
-    text = text.lower().replace("\u2019", "'")
-    text = re.sub(r"[0-9]", lambda m: f" {_DIGITS[int(m.group(0))]} ", text)
-    words = re.findall(r"[a-z]+(?:'[a-z]+)*", text)
-    return words
+    """Lower-case spoken words of a transcript or ASR text: letters and inner apostrophes, with
+    numbers, abbreviations and acronyms spelled out (pdgs.phonemes.spell)."""
+    return spoken_words(text, known=lambda w: w in _cmu())
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,6 +1,7 @@
 """One entry point from speech to phone intervals, shared by dataset preparation and the player:
-a user's TextGrid, else forced alignment of a transcript, else ASR then alignment of its text, else
-phone recognition; every fallback is recorded in `info["warnings"]`."""
+a user's TextGrid, else forced alignment of a transcript, else ASR (Whisper by default, or
+pocketsphinx) then pocketsphinx alignment of its words, else Whisper's own word times, else phone
+recognition; every fallback is recorded in `info["warnings"]`, the recogniser in `info["asr"]`."""
 
 from __future__ import annotations
 
@@ -9,13 +10,15 @@ import os
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.phonemes.asr import AsrChoice, choose_asr, transcribe
 from pdgs.phonemes.g2p import normalize_words, pronounce
 from pdgs.phonemes.intervals import clean_intervals, spread_word_phones
-from pdgs.phonemes.sphinx import AlignmentError, force_align, recognize_phones, recognize_words
+from pdgs.phonemes.sphinx import AlignmentError, force_align, recognize_phones
 from pdgs.phonemes.textgrid import phone_tier, read_textgrid
 from pdgs.timebase import SAMPLE_RATE
 
-ASR_MIN_CONFIDENCE = 0.35  # mean word posterior below which ASR text is not trusted
+# mean word posterior (pocketsphinx) or word probability (Whisper) below which ASR text is not trusted
+ASR_MIN_CONFIDENCE = {"pocketsphinx": 0.35, "whisper": 0.4}
 MISMATCH_SPEECH_IN_SILENCE = 0.3  # alignment rejected when this share of loud frames lies in silence
 
 
@@ -56,10 +59,32 @@ def _align_text(audio, words, duration, info, label):
     return clean_intervals(spread_word_phones(r["words"], pronounce), duration)
 
 
+def spoken_word_times(words: list, duration: float) -> list[tuple[float, float, str]]:
+    """ASR words as written ("15th,", "D.C.") -> spoken dictionary words with times: a written word
+    that reads as several shares its interval equally; times clipped to [0, duration], in order."""
+    out: list[tuple[float, float, str]] = []
+    t = 0.0
+    for s, e, written in words:
+        spoken = normalize_words(written)
+        if not spoken:
+            continue
+        s = min(max(float(s), t), duration)
+        e = min(max(float(e), s), duration)
+        step = (e - s) / len(spoken)
+        out += [(s + i * step, s + (i + 1) * step, w) for i, w in enumerate(spoken)]
+        t = e
+    return out
+
+
 def phonemes_for_audio(audio_16k: np.ndarray, transcript: str | None = None,
-                       textgrid: str | os.PathLike | None = None) -> tuple[list, dict]:
+                       textgrid: str | os.PathLike | None = None, asr: str | AsrChoice | None = None,
+                       asr_model: str | os.PathLike | None = None) -> tuple[list, dict]:
     """Phone intervals [(start s, end s, label in PHONES)] tiling [0, len / SAMPLE_RATE], and an info dict
-    {"source", "warnings", "words", "oov", "text", "asr_confidence", ...}."""
+    {"source", "warnings", "words", "oov", "text", "asr", "asr_confidence", "asr_text", ...}.
+
+    asr: the recogniser when there is no transcript (or it does not match the speech): "whisper",
+    "pocketsphinx", None (Whisper when installed) or a pdgs.phonemes.asr.AsrChoice; asr_model: a
+    faster-whisper model folder instead of the packaged tiny.en."""
     audio = np.asarray(audio_16k, np.float32)
     duration = audio.size / SAMPLE_RATE
     info: dict = {"source": None, "warnings": [], "words": [], "oov": {}}
@@ -85,16 +110,28 @@ def phonemes_for_audio(audio_16k: np.ndarray, transcript: str | None = None,
             except AlignmentError as exc:
                 info["warnings"].append(f"alignment failure: the transcript does not match"
                                         f" the speech ({exc}); falling back to recognition")
-    words, conf = recognize_words(audio)
+    choice = asr if isinstance(asr, AsrChoice) else choose_asr(asr, asr_model)
+    info["warnings"] += list(choice.warnings)
+    result = transcribe(audio, choice)
+    words = spoken_word_times(result.words, duration)
+    conf, min_conf = result.confidence, ASR_MIN_CONFIDENCE[choice.backend]
+    info["asr"] = {**choice.describe(), "confidence": round(conf, 3), "min_confidence": min_conf,
+                   "seconds": round(result.seconds, 3), "n_words": len(words), "aligner": "pocketsphinx"}
     info["asr_confidence"] = round(conf, 3)
-    info["asr_text"] = " ".join(w for _, _, w in words)
-    if words and conf >= ASR_MIN_CONFIDENCE:
+    info["asr_text"] = result.extra["text"]
+    if words and conf >= min_conf:
         try:
             return _align_text(audio, [w for _, _, w in words], duration, info, "asr_alignment"), info
         except AlignmentError as exc:
+            if choice.backend == "whisper":  # its word times are good to ~0.2 s: better than free phones
+                info["warnings"].append(f"aligning the recognised words failed ({exc}): Whisper's word "
+                                        "times, dictionary phones spread evenly")
+                info["source"] = "asr_words"
+                info["words"] = [list(w) for w in words]
+                return clean_intervals(spread_word_phones(words, pronounce), duration), info
             info["warnings"].append(f"aligning the recognised text failed ({exc})")
     else:
-        info["warnings"].append(f"ASR confidence {conf:.2f} < {ASR_MIN_CONFIDENCE}: using phone recognition")
+        info["warnings"].append(f"ASR confidence {conf:.2f} < {min_conf}: using phone recognition")
     info["source"] = "phone_recognition"
     info["words"] = [list(w) for w in words]
     return clean_intervals(recognize_phones(audio), duration), info

@@ -18,6 +18,11 @@ def build_parser() -> argparse.ArgumentParser:
     text = p.add_mutually_exclusive_group()
     text.add_argument("--transcript", help="a text file with what is said (forced alignment)")
     text.add_argument("--textgrid", help="a Praat TextGrid with a phone tier (e.g. Montreal Forced Aligner)")
+    p.add_argument("--asr", choices=("whisper", "pocketsphinx"), default=None,
+                   help="speech recognition for the words when there is no transcript (or it does not match):"
+                        " whisper (default when installed) or pocketsphinx; pocketsphinx aligns the phones")
+    p.add_argument("--asr-model", metavar="DIR", help="a faster-whisper model folder (e.g. a base.en conversion)"
+                   " instead of the packaged tiny.en")
     p.add_argument("--out", required=True, help="the dataset folder to write")
     d = PrepareConfig()
     p.add_argument("--size", type=int, default=d.size, help="output frame side, pixels (%(default)s)")
@@ -47,7 +52,7 @@ def _run(args: argparse.Namespace) -> int:
     from pdgs.trainer.prepare.pipeline import prepare
 
     cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, crop=args.crop, fov_deg=args.fov,
-                        max_gap=args.max_gap, n_basis=args.basis)
+                        max_gap=args.max_gap, n_basis=args.basis, asr=args.asr, asr_model=args.asr_model)
     log = (lambda m: None) if args.quiet else None
     runner = prepare(args.video, args.out, cfg, audio=args.audio, transcript=args.transcript,
                      textgrid=args.textgrid, force=args.force, progress=not args.quiet, log=log)

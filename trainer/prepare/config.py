@@ -20,6 +20,8 @@ class PrepareConfig:
     jpeg_quality: int = 95
     background_samples: int = 64  # frames sampled for the background plate (bounds its memory)
     test_fraction: float = 1.0 / 11.0  # the last share of frames held out for testing
+    asr: str | None = None  # words without a transcript: whisper, pocketsphinx (default: whisper when installed)
+    asr_model: str | None = None  # a faster-whisper model folder instead of the packaged tiny.en
 
     FPS = timebase.FPS  # the shared timebase (pdgs.timebase), not settings
     SAMPLE_RATE = timebase.SAMPLE_RATE
@@ -41,3 +43,6 @@ class PrepareConfig:
         object.__setattr__(self, "crop", spec if isinstance(spec, str) else ",".join(map(str, spec)))
         if self.max_gap < 0:
             raise PdgsError("--max-gap must be >= 0")
+        from pdgs.phonemes.asr import BACKENDS
+        if self.asr not in (None, *BACKENDS):
+            raise PdgsError(f"--asr must be one of {', '.join(BACKENDS)}, got {self.asr!r}")

@@ -34,6 +34,7 @@ class Context:
     textgrid: Path | None = None
     progress: bool = True
     digests: dict = field(default_factory=dict)
+    asr: object = None  # pdgs.phonemes.asr.AsrChoice (verified in prepare()); None with a TextGrid
 
     def bar(self, total, desc):
         return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, disable=not self.progress,
@@ -251,7 +252,7 @@ def run_phonemes(ctx: Context) -> dict:
         except OSError as exc:
             raise PdgsError(f"{ctx.transcript}: cannot read transcript ({exc.strerror})") from None
     with ctx.bar(1, "phonemes") as bar:
-        intervals, info = phonemes_for_audio(audio, transcript=text, textgrid=ctx.textgrid)
+        intervals, info = phonemes_for_audio(audio, transcript=text, textgrid=ctx.textgrid, asr=ctx.asr)
         bar.update(1)
     n = ctx.n_frames()
     tokens = tokens_for_frames(intervals, n, ctx.cfg.FPS)
@@ -267,7 +268,7 @@ def run_phonemes(ctx: Context) -> dict:
                        [Tier("words", tuple((max(0.0, s), min(duration, e), w) for s, e, w in words)),
                         Tier("phones", tuple(intervals))], 0.0, duration)
     warnings = [f"phonemes: {w}" for w in info["warnings"]]
-    return {"source": info["source"], "n_intervals": len(intervals), "warnings": warnings}
+    return {"source": info["source"], "n_intervals": len(intervals), "asr": info.get("asr"), "warnings": warnings}
 
 
 def run_split(ctx: Context) -> dict:
@@ -296,7 +297,8 @@ STAGES = [
     Stage("decode", 2, (), ("frames", "audio.wav"), run_decode,
           lambda ctx: {**_cfg("size", "max_seconds", "crop", "jpeg_quality")(ctx), "inputs": ctx.digests}),
     Stage("phonemes", 1, ("decode",), ("phonemes",), run_phonemes,
-          lambda ctx: {k: ctx.digests.get(k) for k in ("transcript", "textgrid")}, background=True),
+          lambda ctx: {**{k: ctx.digests.get(k) for k in ("transcript", "textgrid")},
+                       "asr": ctx.asr.key() if ctx.asr is not None else None}, background=True),
     Stage("features", 1, ("decode",), ("features",), run_features,
           lambda ctx: {"feature": feature_info()}),
     Stage("split", 1, ("decode",), ("split.json",), run_split, _cfg("test_fraction")),
@@ -331,6 +333,9 @@ def prepare(video, out, cfg: PrepareConfig | None = None, audio=None, transcript
     for name, p in (("video", ctx.video), ("audio", ctx.audio), ("transcript", ctx.transcript),
                     ("textgrid", ctx.textgrid)):
         ctx.digests[name] = file_digest(p) if p is not None else None
+    if ctx.textgrid is None:  # the recogniser (and its model file's check) before any work
+        from pdgs.phonemes.asr import choose_asr
+        ctx.asr = choose_asr(cfg.asr, cfg.asr_model)
     unknown = set(force) - set(STAGE_NAMES) - {"all"}
     if unknown:
         raise PdgsError(f"--force: unknown stage {sorted(unknown)[0]!r} (stages: {', '.join(STAGE_NAMES)})")
