@@ -93,6 +93,10 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
 
     t0 = time.perf_counter()
     poses, blink = playback_tracks(bundle, speech.num_frames, pose_mode)
+    if speech.idle:  # nothing said: the rest face (no deformation); head and eyes follow the tracks
+        perf.add("motion", time.perf_counter() - t0)
+        t = speech.num_frames
+        return np.zeros((t, bundle.num_vertices, 3), np.float32), poses, np.zeros(t, np.float32)
     model = MotionModel(bundle.motion_path, bundle.receptive_field)
     deform, gate = model.run(speech.features, speech.tokens, blink)
     if deform.shape[1:] != (bundle.num_vertices, 3):
@@ -103,10 +107,13 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
 
 
 def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_mode: str = "loop",
-         timing: bool = False, log=sys.stderr, asr=None, asr_model=None) -> Performance:
+         timing: bool = False, log=None, asr=None, asr_model=None, progress: bool = False) -> Performance:
     """Play speech through a bundle into `output` (an object with write(frame), or "window").
 
-    output: an output.Mp4Output/FramesOutput factory `make(bundle) -> sink`, or the string "window"."""
+    output: an output.Mp4Output/FramesOutput factory `make(bundle) -> sink`, or the string "window".
+    progress: a progress bar on stderr (frames, frames/s, ETA) while writing an mp4 or frames.
+    log: where warnings go (default: sys.stderr at the time of the call)."""
+    log = sys.stderr if log is None else log
     from pdgs.player.speech import prepare_speech
 
     start = time.perf_counter()
@@ -125,6 +132,8 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
     for w in speech.phoneme_info.get("warnings", []):
         print(f"pdgs-play: warning: {w}", file=log)
     perf.extra["phonemes_source"] = speech.phoneme_info.get("source")
+    if speech.idle and speech.phoneme_info.get("source") != "silence":
+        print(f"pdgs-play: warning: {audio_path}: no voiced phone found: an idle clip with the rest face", file=log)
     asr_info = speech.phoneme_info.get("asr")
     if asr_info:  # the recogniser is part of the result: say which one heard the words, how surely
         perf.extra["asr"] = asr_info
@@ -155,19 +164,26 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
         perf.frames = stats["shown"]
         perf.extra.update(stats)
     else:
+        from tqdm import tqdm
+
         sink = output(bundle)
+        bar = tqdm(total=T, desc="pdgs-play", unit="frame", file=sys.stderr, disable=not progress,
+                   dynamic_ncols=True)
         try:
             for t in range(T):
                 frame = render_frame(t)
                 t0 = time.perf_counter()
                 sink.write(frame)
                 perf.add("encode", time.perf_counter() - t0)
+                bar.update(1)
             t0 = time.perf_counter()
             sink.close()
             perf.add("encode", time.perf_counter() - t0)
         except BaseException:
             sink.abort()
             raise
+        finally:
+            bar.close()
         perf.frames = T
     perf.total_s = time.perf_counter() - start
     perf.gpu_ms = {k: float(np.mean(v)) for k, v in player.gpu_ms.items()}
@@ -195,6 +211,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pose", choices=("loop", "still"), default="loop",
                         help="head motion: the training track back and forth (loop), or the reference pose (still)")
     parser.add_argument("--profile", action="store_true", help="print the time per stage on stderr")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _output(args):
@@ -212,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
 
     def go():
         perf = play(args.bundle, args.audio, _output(args), args.transcript, args.textgrid, args.pose,
-                    timing=args.profile, asr=args.asr, asr_model=args.asr_model)
+                    timing=args.profile, progress=not args.quiet, asr=args.asr, asr_model=args.asr_model)
         if args.profile:
             print(perf.table(), file=sys.stderr)
         if not args.window:

@@ -13,7 +13,7 @@ import numpy as np
 from pdgs.errors import PdgsError
 from pdgs.timebase import SAMPLE_RATE
 
-SILENCE_RMS = 1e-4       # over the whole file; below it there is nothing to lip-sync to
+SILENCE_RMS = 1e-4       # over the whole file; below it there is nothing to lip-sync to: an idle clip
 
 
 @dataclass
@@ -35,16 +35,25 @@ class Speech:
     def duration_s(self) -> float:
         return self.audio.size / SAMPLE_RATE
 
+    @property
+    def idle(self) -> bool:
+        """Nothing to lip-sync (silent audio, or no voiced phone: only SIL / SP): the player shows
+        the rest face, a listening state, instead of running the motion model."""
+        from pdgs.phonemes import SIL, SP, phone_to_id
+
+        return not np.any(~np.isin(self.tokens, [phone_to_id(SIL), phone_to_id(SP)]))
+
+
+def speech_rms(audio: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(audio, dtype=np.float64)))) if audio.size else 0.0
+
 
 def load_speech_audio(path: str | os.PathLike) -> np.ndarray:
-    """[S] float32 16 kHz mono; PdgsError (one line) for missing, unreadable, empty or silent audio."""
+    """[S] float32 16 kHz mono; PdgsError (one line) for missing, unreadable or empty audio. Silent
+    audio is speech too (it plays as an idle clip)."""
     from pdgs.features import load_audio
 
-    audio = load_audio(path, sr=SAMPLE_RATE)
-    rms = float(np.sqrt(np.mean(np.square(audio, dtype=np.float64))))
-    if rms < SILENCE_RMS:
-        raise PdgsError(f"{path}: the audio is silent (RMS {rms:.1e} < {SILENCE_RMS:g}): nothing to speak")
-    return audio
+    return load_audio(path, sr=SAMPLE_RATE)
 
 
 def read_transcript(path: str | os.PathLike) -> str:
@@ -80,6 +89,11 @@ def prepare_speech(path: str | os.PathLike, transcript: str | os.PathLike | None
     audio = load_speech_audio(path)
     features = compute_features(audio)  # T = ceil(S / 640)
     timings["features"] = time.perf_counter() - t0
+    rms = speech_rms(audio)
+    if rms < SILENCE_RMS:  # nothing to recognise or align: all silence, the idle clip
+        info = {"source": "silence", "words": [], "oov": {}, "warnings": [
+            f"{path}: the audio is silent (RMS {rms:.1e} < {SILENCE_RMS:g}): an idle clip with the rest face"]}
+        return Speech(Path(path), audio, features, np.zeros(len(features), np.int64), info, timings)
     t0 = time.perf_counter()
     intervals, info = phonemes_for_audio(audio, transcript=text, textgrid=textgrid, asr=choice)
     tokens = tokens_for_frames(intervals, len(features)).astype(np.int64)

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from pdgs.features import load_audio, write_wav16
+from pdgs.features import load_audio
 from pdgs.player.cli import main
 from pdgs.player.gpu.context import adapter_available
 
@@ -103,7 +103,6 @@ def _version(bundle):
     ("format_version", r"format_version 7 is not supported"),
     ("unreadable_audio", r"speech.wav"),
     ("empty_audio", r"empty"),
-    ("silent_audio", r"silent"),
     ("no_bundle", r"bundle folder not found"),
 ])
 def test_bad_input_is_one_line_and_leaves_nothing(tiny_bundle, speech, tmp_path, capsys, case, pattern):
@@ -124,9 +123,6 @@ def test_bad_input_is_one_line_and_leaves_nothing(tiny_bundle, speech, tmp_path,
     elif case == "empty_audio":
         audio = tmp_path / "speech.wav"
         audio.write_bytes(b"")
-    elif case == "silent_audio":
-        audio = tmp_path / "speech.wav"
-        write_wav16(audio, np.zeros(32000, np.float32))
     elif case == "no_bundle":
         shutil.rmtree(bundle)
     outdir = tmp_path / "outputs"

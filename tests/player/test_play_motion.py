@@ -1,5 +1,5 @@
 """The player's motion stage: onnxruntime in blocks with context equals one run over the whole
-speech, and the speech stage's checks (frame count, silence, empty audio)."""
+speech, and the speech stage's checks (frame count, silence as idle speech, empty audio)."""
 
 from __future__ import annotations
 
@@ -29,10 +29,12 @@ def test_blocks_with_context_equal_one_run(tiny_bundle, shared_data):
     np.testing.assert_allclose(gate_blocks, gate_whole, atol=1e-5)
 
 
-def test_silent_and_empty_audio_are_refused(tmp_path):
+def test_silent_audio_is_idle_speech_and_empty_audio_is_refused(tmp_path):
     write_wav16(tmp_path / "silent.wav", np.zeros(16000, np.float32))
-    with pytest.raises(PdgsError, match="silent"):
-        load_speech_audio(tmp_path / "silent.wav")
+    assert load_speech_audio(tmp_path / "silent.wav").size == 16000
+    speech = prepare_speech(tmp_path / "silent.wav", transcript=None)
+    assert speech.idle and speech.num_frames == 25 and not speech.tokens.any()
+    assert speech.phoneme_info["source"] == "silence" and "silent" in speech.phoneme_info["warnings"][0]
     (tmp_path / "empty.wav").write_bytes(b"")
     with pytest.raises(PdgsError, match="empty"):
         load_speech_audio(tmp_path / "empty.wav")
