@@ -3,6 +3,10 @@
 // its tiles the Gaussian can actually reach, and flags it visible for compaction.
 
 override WORKGROUP: u32 = 64u;
+// The scene's SH degree (0-3), a pipeline constant and not a uniform: lavapipe (Mesa 22.3)
+// "inlines" uniforms that steer branches by recompiling the shader at every dispatch and never
+// frees the copies (0.4 MB a frame, issue 14); a constant is folded once, at pipeline creation.
+override SH_DEGREE: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> camera: Camera;
 @group(0) @binding(1) var<storage, read> means: array<vec4<f32>>;           // [N] xyz, 0
@@ -23,7 +27,7 @@ fn sh_colour(g: u32, dir: vec3<f32>) -> vec3<f32> {
     let k = camera.scene.z;
     let base = g * k;
     var result = SH_C0 * sh[base].xyz;
-    let degree = camera.scene.y;
+    let degree = SH_DEGREE;
     if (degree > 0u) {
         let x = dir.x;
         let y = dir.y;

@@ -268,7 +268,7 @@ class GpuRenderer:
         counters = b["counters"]
         tile_sort = RadixSort(dev, with_values=not packed, workgroup=SORT_WORKGROUP, items=SORT_ITEMS,
                               scan=self.scan)
-        k_project = kernel(dev, "project", WORKGROUP=WORKGROUP)
+        k_project = kernel(dev, "project", WORKGROUP=WORKGROUP, SH_DEGREE=self.sh_degree)
         k_compact = kernel(dev, "compact", WORKGROUP=WORKGROUP)
         k_gather = kernel(dev, "gather", WORKGROUP=WORKGROUP)
         k_emit = kernel(dev, "emit_intersections", WORKGROUP=WORKGROUP, PACKED=packed,
