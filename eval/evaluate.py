@@ -1,7 +1,10 @@
 """`pdgs-eval RUN_OR_BUNDLE DATASET --out REPORT`: the paper's measurements on the dataset's test
 split, rendered with that split's real head poses and blinks and driven by its audio (the field's
 protocol, docs/metrics.md), plus a no-motion baseline (the canonical avatar alone) for the mouth.
-`--compare A B C` puts several avatars of one dataset in one table (the fusion ablation)."""
+`--compare A B C` puts several avatars of one dataset in one table (the fusion ablation). The closure
+ladder (eval/ladder.py) follows lip closures from the real frames through tracking, rendering and the
+motion model to new speech (`--speech`). `pdgs-eval --grid BUNDLE... --speech F` makes the phoneme x
+avatar grid instead (eval/grid.py)."""
 
 from __future__ import annotations
 
@@ -15,12 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
+from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, speech_pairs
 from pdgs.eval.metrics import articulation, image, landmarks, quality
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.pixels import to_rgb8
-from pdgs.timebase import FPS, SAMPLES_PER_FRAME, frame_times
+from pdgs.timebase import FPS, SAMPLES_PER_FRAME
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.prepare.dataset import load_dataset
 
@@ -142,58 +146,13 @@ def _lpips(frames, real, weights):
         return float(np.mean([float(model(t(a), t(b))) for a, b in zip(frames, real, strict=True)]))
 
 
-OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
-
-
-def _token_runs(tokens: np.ndarray, fps: float = FPS) -> list[tuple[float, float, str]]:
-    """Per-frame tokens -> (start s, end s, label) intervals of equal tokens."""
-    from pdgs.phonemes import id_to_phone
-
-    runs, start = [], 0
-    for i in range(1, len(tokens) + 1):
-        if i == len(tokens) or tokens[i] != tokens[start]:
-            runs.append((start / fps, i / fps, id_to_phone(int(tokens[start]))))
-            start = i
-    return runs
-
-
-def novel_speech_articulation(bundle_path: Path, speech: Path, transcript: Path | None,
-                              gate_png: Path | None = None) -> dict:
-    """Articulation on speech the avatar never heard (no real video to compare with): the rendered
-    inner-lip gap, over the outer-eye-corner distance, on /p b m/ frames against open-vowel frames.
-    Closed lips on bilabials give a small `bilabial_gap` and a small ratio."""
-    from pdgs.phonemes import phone_to_id
-    from pdgs.player.bundle import load_bundle
-    from pdgs.player.motion import MotionModel, playback_tracks
-    from pdgs.player.play import BundlePlayer
-    from pdgs.player.speech import prepare_speech
-
-    bundle = load_bundle(bundle_path)
-    sp = prepare_speech(speech, transcript)
-    t = len(sp.features)
-    poses, blink = playback_tracks(bundle, t, "still")
-    deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(sp.features, sp.tokens, blink)
-    if gate_png is not None and bundle.manifest["motion"]["fusion"] == "gated":
-        plot_gate(frame_times(t, centre=True), gate, _token_runs(sp.tokens), gate_png,
-                  title=f"Mean LFM gate activation on {Path(speech).name}")
-    player = BundlePlayer(bundle)
-    frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
-    with landmarks.MediapipeLips() as tracker:
-        gap = tracker.track(frames).gap_norm
-    bil = np.isin(sp.tokens, articulation.bilabial_token_ids()) & np.isfinite(gap)
-    vow = np.isin(sp.tokens, [phone_to_id(v) for v in OPEN_VOWELS]) & np.isfinite(gap)
-    if not bil.any() or not vow.any():
-        reason = NotComputed("the speech has no bilabial or no open-vowel frame")
-        return {"novel_bilabial_gap": reason, "novel_vowel_gap": reason, "novel_gap_ratio": reason}
-    b, v = float(gap[bil].mean()), float(gap[vow].mean())
-    ratio = b / v if v > 0 else NotComputed("the open vowels show no opening")
-    return {"novel_bilabial_gap": b, "novel_vowel_gap": v, "novel_gap_ratio": ratio}
-
-
 def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niqe_params=None,
-             video=True, speech: Path | None = None, transcript: Path | None = None) -> dict:
-    """Measure a bundle, or a run (exported to a temporary bundle first): what the player shows."""
-    from pdgs.player.bundle import is_bundle
+             video=True, speech: list[tuple[Path, Path | None]] = (), ladder_seconds: float | None = 30.0
+             ) -> tuple[dict, list[LadderRow]]:
+    """Measure a bundle, or a run (exported to a temporary bundle first): what the player shows.
+    -> (metrics, closure ladder rows; none with `ladder_seconds=None`). `speech`: (file, transcript)
+    pairs for the ladder's new-speech rows."""
+    from pdgs.bundle_format import is_bundle
     from pdgs.trainer.export import export_bundle
 
     ds = load_dataset(ds_path)
@@ -201,14 +160,20 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
     if len(ids) == 0:
         raise PdgsError(f"{ds_path}: the test split is empty")
     out_dir.mkdir(parents=True, exist_ok=True)
+    rows: list[LadderRow] = []
     with tempfile.TemporaryDirectory() as tmp:
         bundle = Path(target) if is_bundle(target) else export_bundle(target, Path(tmp) / "bundle")
         rendered = render_bundle(bundle, ds, ids)
         m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
         m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
-        if speech is not None:
-            m.update(novel_speech_articulation(Path(bundle), speech, transcript, out_dir / "gate_speech.png"))
-    return m
+        if ladder_seconds is not None:
+            rows, gates = closure_ladder(Path(bundle), ds, list(speech), ladder_seconds, list(rendered.frames))
+            m.update(ladder_summary(rows))
+            if rendered.fusion == "gated":
+                for (sp, _), g in zip(speech, gates, strict=True):
+                    plot_gate(g["times"], g["gate"], g["intervals"], out_dir / f"gate_speech_{Path(sp).stem}.png",
+                              title=f"Mean LFM gate activation on {Path(sp).name}")
+    return m, rows
 
 
 def main(argv=None) -> int:
@@ -220,8 +185,18 @@ def main(argv=None) -> int:
     ap.add_argument("--lpips-weights", nargs="+", metavar="FILE", help="AlexNet + LPIPS linear weights")
     ap.add_argument("--niqe-params", metavar="FILE", help="NIQE pristine parameters (.npz or MATLAB .mat)")
     ap.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
-    ap.add_argument("--speech", type=Path, help="also drive the avatar with this new speech and measure its lips")
-    ap.add_argument("--transcript", type=Path, help="the transcript of --speech (forced alignment)")
+    ap.add_argument("--speech", type=Path, action="append", metavar="FILE",
+                    help="new speech for the closure ladder (repeatable)")
+    ap.add_argument("--transcript", type=Path, action="append", metavar="FILE",
+                    help="the transcript of each --speech, in order (default: the .txt beside it)")
+    ap.add_argument("--ladder-seconds", type=float, default=30.0, metavar="S",
+                    help="the closure ladder's clip rows and training-speech row use at most S seconds (30)")
+    ap.add_argument("--no-ladder", action="store_true", help="skip the closure ladder")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--grid" in argv:
+        from pdgs.eval.grid import main as grid_main
+
+        return grid_main(argv)
     args = ap.parse_args(argv)
     return exit_code_of("pdgs-eval", _run, args)
 
@@ -231,19 +206,24 @@ def _run(args: argparse.Namespace) -> int:
     targets = args.compare or ([args.target] if args.target else [])
     if not targets:
         raise PdgsError("give a run folder, or --compare RUN RUN ...")
-    results = {}
+    speech = speech_pairs(args.speech, args.transcript)
+    if args.ladder_seconds <= 0:
+        raise PdgsError("--ladder-seconds must be positive")
+    seconds = None if args.no_ladder else args.ladder_seconds
+    results, ladders = {}, {}
     for target in targets:
         name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
         sub = out / name if len(targets) > 1 else out
         print(f"pdgs-eval: measuring {target}", file=sys.stderr)
-        results[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights, args.niqe_params,
-                                 not args.no_video, args.speech, args.transcript)
+        results[name], ladders[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights,
+                                                args.niqe_params, not args.no_video, speech, seconds)
         if len(targets) > 1:
-            write_report(sub, results[name], title=f"PD-GS evaluation: {name}")
+            write_report(sub, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name])
     if len(targets) > 1:
         write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation")
     else:
-        write_report(out, results[next(iter(results))], title=f"PD-GS evaluation: {next(iter(results))}")
+        name = next(iter(results))
+        write_report(out, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name])
     print(out / "report.md")
     return 0
 

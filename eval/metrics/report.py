@@ -12,8 +12,8 @@ from pdgs.atomic import atomic_write_text
 from pdgs.eval.metrics.result import MetricValue, NotComputed, format_metric, from_json, to_json
 from pdgs.eval.metrics.video import SideBySideWriter, side_by_side, side_by_side_writer
 
-__all__ = ["DESCRIPTIONS", "SideBySideWriter", "read_metrics", "side_by_side", "side_by_side_writer",
-           "write_report"]
+__all__ = ["DESCRIPTIONS", "SideBySideWriter", "ladder_table", "read_ladder", "read_metrics", "side_by_side",
+           "side_by_side_writer", "write_report"]
 REPORT_VERSION = 1
 
 # What the standard keys mean; a key not listed here is reported under its own name.
@@ -42,9 +42,12 @@ DESCRIPTIONS = {
     "static_opening_corr": ("No-motion opening correlation", "higher", "the canonical avatar alone"),
     "static_opening_mae": ("No-motion opening error (px)", "lower", "the canonical avatar alone"),
     "player_fps": ("Player FPS", "higher", "the player's deform + render + composite per frame on the present adapter"),
-    "novel_bilabial_gap": ("New speech: lip gap on /p b m/", "lower", "rendered inner-lip gap / eye distance"),
-    "novel_vowel_gap": ("New speech: lip gap on open vowels", "", "rendered inner-lip gap / eye distance"),
-    "novel_gap_ratio": ("New speech: /p b m/ gap / vowel gap", "lower", "closure on bilabials relative to vowels"),
+    "closure_rate": ("Closure rate /p b m/, test split", "higher",
+                     "share of bilabial segments whose min lip gap (+-1 frame) < 0.06 (closure ladder)"),
+    "closure_rate_real": ("Closure rate /p b m/, real test frames", "", "the real speaker's own, same frames"),
+    "median_segment_min": ("Median /p b m/ segment min gap, test split", "lower", "lip gap / mouth width"),
+    "new_speech_closure_rate": ("Closure rate /p b m/, new speech (mean)", "higher",
+                                "mean over the --speech rows of the closure ladder"),
     "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
 }
 
@@ -63,16 +66,19 @@ def _cell(value) -> str:
 
 def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | int | str],
                  compare: dict[str, dict[str, MetricValue | int | str]] | None = None,
-                 title: str = "PD-GS evaluation") -> tuple[Path, Path]:
+                 title: str = "PD-GS evaluation", ladder=None) -> tuple[Path, Path]:
     """Write out_dir/metrics.json and out_dir/report.md (both atomically); returns their paths.
 
     metrics: metric key -> float | NotComputed (| int | str for counts and notes); standard keys in
     DESCRIPTIONS. compare: avatar name -> such a dict, for the ablation table (rows avatars, columns
-    the union of their keys in first-seen order)."""
+    the union of their keys in first-seen order). ladder: the closure ladder's rows (objects with
+    `to_dict()`, pdgs.eval.ladder.LadderRow), under "ladder" in metrics.json and as a table."""
     out = Path(out_dir)
     doc = {"report_version": REPORT_VERSION, "metrics": {k: to_json(v) for k, v in metrics.items()}}
     if compare:
         doc["compare"] = {name: {k: to_json(v) for k, v in m.items()} for name, m in compare.items()}
+    if ladder:
+        doc["ladder"] = [_json_row(r.to_dict()) for r in ladder]
     json_path, md_path = out / "metrics.json", out / "report.md"
     atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
@@ -109,8 +115,54 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
             lines.append(f"| {_esc(name)} | " + " | ".join(cmp_cell(m, k) for k in keys) + " |")
         if reasons:
             lines += [""] + [f"[{i + 1}] not computed: {r}  " for i, r in enumerate(reasons)]
+    if ladder:
+        lines += ladder_table([r.to_dict() for r in ladder])
     atomic_write_text(md_path, "\n".join(lines) + "\n")
     return json_path, md_path
+
+
+LADDER_COLUMNS = (("closure_rate", "closure rate"), ("median_segment_min", "median segment min"),
+                  ("rest_gap", "rest gap"), ("open_vowel_gap", "open-vowel gap"),
+                  ("rounding_ratio", "rounding ratio"))
+
+
+def _json_row(row: dict) -> dict:
+    return {k: ({kk: to_json(vv) for kk, vv in v.items()} if k == "real" else to_json(v)) for k, v in row.items()}
+
+
+def ladder_table(rows: list[dict]) -> list[str]:
+    """Markdown lines of the closure ladder: per row each statistic, the real frames' value on the
+    same frames in brackets; NotComputed as "-" with the reasons listed below."""
+    lines = ["", "## Closure ladder", "",
+             "Lip gap = inner-lip gap / mouth width (mediapipe 13-14 over 61-291). Each cell: the stage's value "
+             "[the real frames' on the same frames; for new speech, over the clip]. A /p b m/ segment is closed "
+             "when its minimum gap (one frame of margin each side) is below 0.06 (docs/metrics.md).", "",
+             "| stage | frames | /p b m/ segments | " + " | ".join(t for _, t in LADDER_COLUMNS) + " | scope |",
+             "|---|---|---|" + "---|" * len(LADDER_COLUMNS) + "---|"]
+    reasons: list[str] = []
+
+    def fmt(v):
+        if isinstance(v, NotComputed):
+            if v.reason not in reasons:
+                reasons.append(v.reason)
+            return f"- [{reasons.index(v.reason) + 1}]"
+        return format_metric(v, 3)
+
+    for r in rows:
+        real = r.get("real") or {}
+        cells = [f"{fmt(r[k])} [{fmt(real[k])}]" if k in real else fmt(r[k]) for k, _ in LADDER_COLUMNS]
+        lines.append(f"| {_esc(r['row'])} | {r['frames']} | {r['n_segments']} | " + " | ".join(_esc(c) for c in cells)
+                     + f" | {_esc(r['scope'])} |")
+    if reasons:
+        lines += [""] + [f"[{i + 1}] not computed: {_esc(x)}  " for i, x in enumerate(reasons)]
+    return lines
+
+
+def read_ladder(path: str | os.PathLike) -> list[dict]:
+    """The closure ladder rows of a metrics.json ([] when it has none), NotComputed restored."""
+    doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    return [{k: ({kk: from_json(vv) for kk, vv in v.items()} if k == "real" else from_json(v)) for k, v in r.items()}
+            for r in doc.get("ladder", [])]
 
 
 def read_metrics(path: str | os.PathLike) -> tuple[dict, dict | None]:

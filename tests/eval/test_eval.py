@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from pdgs.eval.evaluate import main
@@ -64,12 +65,82 @@ def test_errors(obama, tmp_path, capsys):
     assert "pdgs-eval: error:" in capsys.readouterr().err
 
 
-def test_new_speech_articulation_is_measured_or_says_why(tiny_bundle, shared_data):
-    from pdgs.eval.evaluate import novel_speech_articulation
+LADDER_ROWS = ["real frames", "tracked landmarks", "render, tracked deformation", "model, test split",
+               "model, training speech"]
+
+
+def _check_stats(row):
     from pdgs.eval.metrics.result import NotComputed
 
+    for key in ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap", "rounding_ratio"):
+        v = row[key]  # a 64 px avatar after 8 steps may show no face to mediapipe: then it says why
+        assert isinstance(v, NotComputed) or (v >= 0 and (key != "closure_rate" or v <= 1)), (row["row"], key)
+    assert isinstance(row["n_segments"], int)
+
+
+def test_the_closure_ladder_is_in_the_report(two_runs, obama, tmp_path):
+    from pdgs.eval.metrics.report import read_ladder
+
+    out = tmp_path / "ladder"
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--ladder-seconds", "2"]) == 0
+    rows = read_ladder(out / "metrics.json")
+    assert [r["row"] for r in rows] == LADDER_ROWS
+    by = {r["row"]: r for r in rows}
+    assert by["real frames"]["frames"] == 50 and by["model, test split"]["frames"] == 7
+    assert by["model, training speech"]["frames"] == 50  # the first 2 s of the training split
+    for r in rows:
+        _check_stats(r)
+    # the real frames are mediapipe on the dataset's frames: the speaker opens on vowels
+    assert by["real frames"]["open_vowel_gap"] > 0.02
+    assert by["tracked landmarks"]["real"] == by["real frames"]["real"]
+    md = (out / "report.md").read_text()
+    assert "## Closure ladder" in md and "| tracked landmarks | 50 |" in md
+    metrics, _ = read_metrics(out / "metrics.json")
+    assert "closure_rate" in metrics and "closure_rate_real" in metrics
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(tmp_path / "n"), "--no-video",
+                 "--no-ladder"]) == 0
+    assert read_ladder(tmp_path / "n" / "metrics.json") == []
+
+
+def test_new_speech_rows_use_the_transcript_beside_it(tiny_bundle, obama, shared_data, tmp_path):
+    from pdgs.eval.metrics.report import read_ladder
+
     speech = shared_data / "speech" / "lj001_0002.flac"
-    m = novel_speech_articulation(tiny_bundle[1], speech, speech.with_suffix(".txt"))
-    assert set(m) == {"novel_bilabial_gap", "novel_vowel_gap", "novel_gap_ratio"}
-    for v in m.values():  # a 64 px avatar after 8 steps may show no face to mediapipe: then it says so
-        assert isinstance(v, NotComputed) or v >= 0
+    out = tmp_path / "speech"
+    assert main([str(tiny_bundle[1]), str(obama), "--out", str(out), "--no-video", "--ladder-seconds", "1",
+                 "--speech", str(speech)]) == 0
+    rows = read_ladder(out / "metrics.json")
+    assert [r["row"] for r in rows] == LADDER_ROWS + ["speech lj001_0002.flac"]
+    sp = rows[-1]
+    from pdgs.player.speech import load_speech_audio
+
+    assert "forced_alignment" in sp["scope"] and sp["frames"] == -(-load_speech_audio(speech).size // 640)
+    _check_stats(sp)
+    assert sp["real"] == rows[0]["real"]  # beside the real speaker's own values over the clip
+    assert (out / "gate_speech_lj001_0002.png").is_file()
+
+
+def test_speech_arguments_are_checked(obama, shared_data, tmp_path, capsys):
+    speech = str(shared_data / "speech" / "lj001_0002.flac")
+    base = [str(tmp_path / "none"), str(obama), "--out", str(tmp_path / "r")]
+    assert main(base + ["--speech", speech, "--speech", speech, "--transcript", speech + ".txt"]) == 2
+    assert "2 --speech but 1 --transcript" in capsys.readouterr().err
+    assert main(base + ["--speech", str(tmp_path / "missing.wav")]) == 2
+    assert "speech file not found" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_phoneme_grid(tiny_bundle, shared_data, tmp_path):
+    import cv2
+
+    from pdgs.eval.grid import CELL, COLUMNS, HEADER_H, LABEL_W
+
+    speech = shared_data / "speech" / "lj001_0001.flac"
+    png = tmp_path / "grid.png"
+    assert main(["--grid", str(tiny_bundle[1]), str(tiny_bundle[1]), "--speech", str(speech), "--out", str(png)]) == 0
+    img = cv2.imread(str(png))
+    assert img.shape == (HEADER_H + 2 * CELL, LABEL_W + len(COLUMNS) * CELL, 3)
+    cells = img[HEADER_H:, LABEL_W:]
+    assert cells.std() > 5  # rendered avatars, not blank cells
+    np.testing.assert_array_equal(cells[:CELL], cells[CELL:])  # the same avatar twice: the same row
+    assert main(["--grid", str(tmp_path), "--speech", str(speech), "--out", str(png)]) == 2

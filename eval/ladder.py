@@ -1,0 +1,235 @@
+"""The closure ladder: where along the pipeline do lip closures get lost? The same closure statistics
+(`pdgs.eval.metrics.closure`) on every stage of one avatar and its dataset, each beside the real
+frames' values on the same frames:
+
+  real frames                     the dataset's 25 fps frames (mediapipe)
+  tracked landmarks               the dataset's smoothed landmarks (= the tracked mesh projected)
+  render, tracked deformation     the avatar driven by the dataset's own per-frame residuals
+  model, test split               the motion model on the test split's audio and phonemes
+  model, training speech          the same on the training split (its first `seconds`)
+  speech NAME                     new speech with its transcript (no real video: beside the real
+                                  frames' values over the clip, the speaker's own)
+
+Dataset rows use the dataset's real head poses and blinks; new speech is played at the reference
+pose with open eyes. Everything is rendered by the torch-free player (what a user sees)."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pdgs.errors import PdgsError
+from pdgs.eval.metrics import closure
+from pdgs.eval.metrics.result import NotComputed
+from pdgs.pixels import to_rgb8
+from pdgs.timebase import FPS, frame_times
+
+# docs/metrics.md: the issue's targets, stated with the statistics they apply to
+THRESHOLDS = {
+    "closed_below": closure.CLOSED_BELOW,
+    "tracked_render_vs_dataset_frames": 0.95,  # closure rate of the tracked render >= 0.95 x real frames'
+    "model_own_speech_vs_real": 0.9,  # model on its own speech (test, training) >= 0.9 x real frames'
+    "new_speech_closure_rate": 0.75,
+    "new_speech_median_segment_min": 0.04,
+    "new_speech_rest_gap": 0.05,
+    "new_speech_open_vowel_vs_real": 0.9,
+}
+
+
+@dataclass
+class LadderRow:
+    """One stage: `stats` (closure.STAT_KEYS) on `frames` frames described by `scope`, and `real`,
+    the real frames' statistics on the same frames (for new speech: over the ladder's clip)."""
+
+    name: str
+    scope: str
+    frames: int
+    stats: dict
+    real: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"row": self.name, "scope": self.scope, "frames": self.frames, **self.stats,
+                "real": dict(self.real)}
+
+
+def window_intervals(intervals, start_s: float, end_s: float) -> list[tuple[float, float, str]]:
+    """The intervals overlapping [start_s, end_s), clipped to it and shifted so that start_s is 0."""
+    out = []
+    for a, b, lab in intervals:
+        if b > start_s and a < end_s:
+            out.append((max(a, start_s) - start_s, min(b, end_s) - start_s, lab))
+    return out
+
+
+def stats_on(gap, width, intervals, first: int, fps: float = FPS) -> dict:
+    """closure_stats of a track [n] that starts at frame `first` of a clip with these intervals."""
+    n = len(gap)
+    return closure.closure_stats(gap, window_intervals(intervals, first / fps, (first + n) / fps), fps, width)
+
+
+class _Renderer:
+    """The bundle's player and motion model, created once for all rows."""
+
+    def __init__(self, bundle_path: Path):
+        from pdgs.player.bundle import load_bundle
+        from pdgs.player.motion import MotionModel
+        from pdgs.player.play import BundlePlayer
+
+        self.bundle = load_bundle(bundle_path)
+        self.player = BundlePlayer(self.bundle)
+        self.motion = MotionModel(self.bundle.motion_path, self.bundle.receptive_field)
+
+    def frames(self, deform, poses) -> list[np.ndarray]:
+        """RGB uint8 frames of deform [T, V, 3] (or None: no deformation) at poses [T, 4, 4]."""
+        return [to_rgb8(self.player.frame(None if deform is None else deform[i], p)) for i, p in enumerate(poses)]
+
+    def track(self, deform, poses) -> tuple[np.ndarray, np.ndarray]:
+        return closure.track_frames(self.frames(deform, poses))
+
+
+def real_track(ds, first: int, end: int) -> tuple[np.ndarray, np.ndarray]:
+    """(gap, width) of the dataset's frames [first, end) at the dataset's size."""
+    return closure.track_frames(ds.frame(t) for t in range(first, end))
+
+
+def speech_inputs(speech: Path, transcript: Path | None):
+    """New speech -> (features [T, 4, 81], phone intervals [(start s, end s, label)], tokens [T] int64,
+    the phoneme info), as the player prepares it, keeping the intervals (their sub-frame timing)."""
+    from pdgs.features import compute_features
+    from pdgs.phonemes import phonemes_for_audio, tokens_for_frames
+    from pdgs.player.speech import load_speech_audio, read_transcript
+
+    audio = load_speech_audio(speech)
+    features = compute_features(audio)
+    text = read_transcript(transcript) if transcript is not None else None
+    intervals, info = phonemes_for_audio(audio, transcript=text)
+    return features, intervals, tokens_for_frames(intervals, len(features)).astype(np.int64), info
+
+
+def _speech_row(r: _Renderer, speech: Path, transcript: Path | None, real: dict) -> tuple[LadderRow, dict]:
+    """A new-speech row and what the gate plot needs ({"times", "gate", "intervals"})."""
+    from pdgs.player.motion import playback_tracks
+
+    features, intervals, tokens, info = speech_inputs(speech, transcript)
+    t = len(features)
+    poses, blink = playback_tracks(r.bundle, t, "still")
+    deform, gate = r.motion.run(features, tokens, blink)
+    gap, width = r.track(deform, poses)
+    scope = f"{t / FPS:.1f} s, phones: {info.get('source')}"
+    row = LadderRow(f"speech {Path(speech).name}", scope, t, closure.closure_stats(gap, intervals, FPS, width), real)
+    return row, {"times": frame_times(t, centre=True), "gate": gate, "intervals": intervals}
+
+
+def speech_pairs(speech: list[Path] | None, transcripts: list[Path] | None) -> list[tuple[Path, Path | None]]:
+    """Pair each --speech with its --transcript (in order), or with the .txt beside it, or with none
+    (phones from speech recognition, warned)."""
+    speech, transcripts = list(speech or []), list(transcripts or [])
+    if transcripts and len(transcripts) != len(speech):
+        raise PdgsError(f"{len(speech)} --speech but {len(transcripts)} --transcript: give one per speech, "
+                        "or none (then a .txt beside each speech file is used)")
+    pairs = []
+    for i, s in enumerate(speech):
+        if not Path(s).is_file():
+            raise PdgsError(f"{s}: speech file not found")
+        tr = transcripts[i] if transcripts else Path(s).with_suffix(".txt")
+        if not Path(tr).is_file():
+            if transcripts:
+                raise PdgsError(f"{tr}: transcript not found")
+            print(f"pdgs-eval: warning: no transcript for {s} (no {tr.name}): phones from speech recognition",
+                  file=sys.stderr)
+            tr = None
+        pairs.append((Path(s), tr))
+    return pairs
+
+
+def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]] = (), seconds: float = 30.0,
+                   test_frames: list[np.ndarray] | None = None) -> tuple[list[LadderRow], list[dict]]:
+    """The ladder rows (see the module text) and, per new speech, its gate track. `seconds` bounds the
+    clip rows (the first `seconds` of the dataset) and the training-speech row (the first `seconds`
+    of the training split). `test_frames`: the test split already rendered by the model (reused)."""
+    n_cap = max(1, int(round(seconds * FPS)))
+    ivs = ds.phone_intervals
+    clip = (0, min(ds.n_frames, n_cap))
+    train_ids, test_ids = np.asarray(ds.train_ids), np.asarray(ds.test_ids)
+    train = (int(train_ids[0]), int(train_ids[0]) + min(len(train_ids), n_cap)) if len(train_ids) else None
+    test = (int(test_ids[0]), int(test_ids[-1]) + 1) if len(test_ids) else None
+
+    cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def real(w):
+        a, b = w
+        if clip in cache and a >= clip[0] and b <= clip[1]:
+            g, wd = cache[clip]
+            return g[a - clip[0]:b - clip[0]], wd[a - clip[0]:b - clip[0]]
+        if w not in cache:
+            cache[w] = real_track(ds, a, b)
+        return cache[w]
+
+    def real_stats(w):
+        return stats_on(*real(w), ivs, w[0])
+
+    def scope(w, what):
+        return f"{what}, frames {w[0]}-{w[1] - 1} ({(w[1] - w[0]) / FPS:.1f} s)"
+
+    r = _Renderer(bundle_path)
+    rows: list[LadderRow] = []
+    clip_real = real_stats(clip)
+    rows.append(LadderRow("real frames", scope(clip, "dataset frames"), clip[1] - clip[0], clip_real, clip_real))
+    lm = np.asarray(ds.landmarks)[clip[0]:clip[1]]
+    rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],
+                          stats_on(*closure.lip_measures(lm), ivs, clip[0]), clip_real))
+    poses = np.asarray(ds.head_pose, np.float32)
+    residuals = np.asarray(ds.residuals, np.float32)
+    if residuals.shape[1] != r.bundle.num_vertices:
+        rows.append(LadderRow("render, tracked deformation", "not rendered", 0, _not(
+            f"the dataset has {residuals.shape[1]} vertices, the bundle {r.bundle.num_vertices}"), clip_real))
+    else:
+        sl = slice(*clip)
+        rows.append(LadderRow("render, tracked deformation", scope(clip, "dataset residuals, real poses"),
+                              clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl]), ivs, clip[0]),
+                              clip_real))
+    feats, toks, blink = (np.asarray(ds.features), np.asarray(ds.phone_tokens), np.asarray(ds.blink))
+    for name, w, frames in (("model, test split", test, test_frames), ("model, training speech", train, None)):
+        if w is None:
+            continue
+        sl = slice(*w)
+        if frames is None:
+            deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl])
+            gw = r.track(deform, poses[sl])
+        else:
+            gw = closure.track_frames(frames)
+        rows.append(LadderRow(name, scope(w, "dataset audio and phones, real poses"), w[1] - w[0],
+                              stats_on(*gw, ivs, w[0]), real_stats(w)))
+    gates = []
+    for sp, tr in speech:
+        print(f"pdgs-eval: ladder: speech {sp}", file=sys.stderr)
+        row, gate = _speech_row(r, sp, tr, clip_real)
+        rows.append(row)
+        gates.append(gate)
+    return rows, gates
+
+
+def _not(reason: str) -> dict:
+    nc = NotComputed(reason)
+    return {k: (0 if k == "n_segments" else nc) for k in closure.STAT_KEYS}
+
+
+def ladder_summary(rows: list[LadderRow]) -> dict:
+    """Flat report keys: closure_rate / median_segment_min of the model on the test split beside the
+    real frames' there, and the mean closure rate over the new speech rows."""
+    out: dict = {}
+    by = {r.name: r for r in rows}
+    if "model, test split" in by:
+        t = by["model, test split"]
+        out["closure_rate"] = t.stats["closure_rate"]
+        out["closure_rate_real"] = t.real["closure_rate"]
+        out["median_segment_min"] = t.stats["median_segment_min"]
+    speech = [r.stats["closure_rate"] for r in rows if r.name.startswith("speech ")]
+    if speech:
+        scored = [v for v in speech if not isinstance(v, NotComputed)]
+        out["new_speech_closure_rate"] = (float(np.mean(scored)) if scored
+                                          else NotComputed("no new speech with a measured /p b m/ segment"))
+    return out
