@@ -8,7 +8,7 @@ import soundfile
 from pdgs.errors import PdgsError
 from pdgs.features import FEATURE_VERSION, compute_features, feature_info, load_audio, n_frames_for
 
-from media import SHARED, needs_shared
+from media import FACE_VIDEO
 
 
 def test_shape_and_frame_count():
@@ -67,7 +67,6 @@ def test_load_audio_errors(tmp_path):
         load_audio(tmp_path / "junk.wav")
 
 
-@needs_shared
 def test_load_audio_from_video_container():
-    y = load_audio(SHARED / "video" / "hdtf_katiehill_8s.mp4")
-    assert abs(y.size / 16000 - 8.06) < 0.1
+    y = load_audio(FACE_VIDEO)  # AAC, 22.05 kHz mono, inside an mp4
+    assert abs(y.size / 16000 - 4.4) < 0.05 and np.abs(y).max() > 0.1

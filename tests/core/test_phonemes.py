@@ -20,7 +20,7 @@ from pdgs.phonemes import (
 )
 from pdgs.phonemes.g2p import normalize_words, pronounce, rule_g2p
 
-from media import SHARED, needs_shared
+from media import SHARED, SPEECH, needs_shared
 
 
 def test_vocabulary():
@@ -73,12 +73,15 @@ def _words_in_order(info, words):
     return [w for _, _, w in info["words"]] == words
 
 
-@needs_shared
-@pytest.mark.parametrize("name", ["lj001_0001", "lj001_0003", "jfk_11s"])
-def test_transcripts_align_word_by_word(name):
+# the committed synthetic sentences, and real read speech where ../shared/data is present
+@pytest.mark.parametrize("path", [SPEECH / "peter.flac", SPEECH / "mother.flac",
+                                  *(pytest.param(SHARED / "speech" / f"{n}.flac", marks=needs_shared, id=n)
+                                    for n in ("lj001_0001", "lj001_0003", "jfk_11s"))],
+                         ids=lambda p: p.stem)
+def test_transcripts_align_word_by_word(path):
     from pdgs.features import load_audio
-    audio = load_audio(SHARED / "speech" / f"{name}.flac")
-    text = (SHARED / "speech" / f"{name}.txt").read_text()
+    audio = load_audio(path)
+    text = path.with_suffix(".txt").read_text()
     ivs, info = phonemes_for_audio(audio, transcript=text)
     assert info["source"] == "forced_alignment", info["warnings"]
     assert _words_in_order(info, normalize_words(text))
@@ -88,17 +91,15 @@ def test_transcripts_align_word_by_word(name):
     assert any(lab in BILABIALS for _, _, lab in ivs)
 
 
-@needs_shared
 def test_wrong_transcript_is_reported_and_falls_back():
     from pdgs.features import load_audio
-    audio = load_audio(SHARED / "speech" / "lj001_0004.flac")
-    ivs, info = phonemes_for_audio(audio, transcript=(SHARED / "speech" / "lj001_0002.txt").read_text())
+    audio = load_audio(SPEECH / "mother.flac")
+    ivs, info = phonemes_for_audio(audio, transcript=(SPEECH / "peter.txt").read_text())
     assert info["source"] != "forced_alignment"
     assert any("alignment failure" in w for w in info["warnings"])
     assert any(lab in BILABIALS for _, _, lab in ivs)
 
 
-@needs_shared
 def test_textgrid_input_is_used(tmp_path):
     p = tmp_path / "mfa.TextGrid"
     tiers = [Tier("words", ((0.0, 0.5, "ma"),)), Tier("phones", ((0.0, 0.2, "m"), (0.2, 0.5, "aa1")))]

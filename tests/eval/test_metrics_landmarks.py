@@ -1,4 +1,5 @@
-"""LMD known answers; mediapipe lips and the dlib mouth on real frames from the shared clip."""
+"""LMD known answers; mediapipe lips and the dlib mouth on the frames of a face: the committed rendered
+clip, and a real HDTF clip where ../shared/data is present."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from pdgs.eval.metrics import landmarks as lm
 from pdgs.eval.metrics.landmarks import MP_LIPS, DlibMouth, MediapipeLips, dlib_unavailable, lmd
 from pdgs.eval.metrics.result import NotComputed
 
-CLIP = "video/hdtf_katiehill_8s.mp4"
+from media import FACE_VIDEO, SHARED, needs_shared
+
+CLIPS = [FACE_VIDEO, pytest.param(SHARED / "video" / "hdtf_katiehill_8s.mp4", marks=needs_shared, id="hdtf")]
 
 
 def read_frames(path, n: int, step: int = 1) -> list[np.ndarray]:
@@ -71,8 +74,9 @@ def test_lmd_averages_over_frames_and_skips_missing():
         lmd(m[:, :10], m)
 
 
-def test_mediapipe_lips_on_real_frame_and_translated(shared_data):
-    frame = read_frames(shared_data / CLIP, 1)[0]
+@pytest.mark.parametrize("clip", CLIPS, ids=lambda p: p.stem)
+def test_mediapipe_lips_on_a_face_and_translated(clip):
+    frame = read_frames(clip, 1)[0]
     shift = np.float32([[1, 0, 7], [0, 1, 0]])
     moved = cv2.warpAffine(frame, shift, frame.shape[1::-1], borderMode=cv2.BORDER_REPLICATE)
     with MediapipeLips(video=False) as lips:
@@ -84,9 +88,9 @@ def test_mediapipe_lips_on_real_frame_and_translated(shared_data):
     assert d[0] == pytest.approx(7.0, abs=1.0) and abs(d[1]) < 1.0
     assert lmd(b, a, center=False) == pytest.approx(7.0, abs=1.0)
     assert lmd(b, a) < 1.5  # the shape itself barely changes (static-mode jitter: ~1 px)
-    # the lips lie in the lower middle of a centred 512x512 HDTF face
-    c = a[0].mean(axis=0)
-    assert 180 < c[0] < 330 and 280 < c[1] < 450
+    # the lips lie in the lower middle of a centred face (HDTF framing)
+    c = a[0].mean(axis=0) / frame.shape[1::-1]
+    assert 0.35 < c[0] < 0.65 and 0.5 < c[1] < 0.88
     assert 0.0 <= track.gap_norm[0] < 0.3
 
 
@@ -107,12 +111,13 @@ def test_dlib_missing_gives_reason(monkeypatch):
         DlibMouth()
 
 
-def test_dlib_mouth_on_real_frames(shared_data):
+@pytest.mark.parametrize("clip", CLIPS, ids=lambda p: p.stem)
+def test_dlib_mouth_on_a_face(clip):
     if dlib_unavailable() is not None:
         pytest.skip(dlib_unavailable().message)
     import dlib
 
-    frames = read_frames(shared_data / CLIP, 40, step=2)
+    frames = read_frames(clip, 40, step=2)
     with DlibMouth(video=True) as mouth:
         track = mouth.track(frames)
     assert track.points.shape == (40, 20, 2) and track.detected.all()

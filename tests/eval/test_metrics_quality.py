@@ -26,16 +26,19 @@ from pdgs.eval.metrics.niqe import (
 from pdgs.eval.metrics.quality import brisque, brisque_unavailable, lpips_not_computed_reason, syncnet_not_computed
 from pdgs.eval.metrics.result import NotComputed
 
-CLIP = "video/hdtf_katiehill_8s.mp4"
+from media import FACE_VIDEO, SHARED, needs_shared
+
+HDTF = SHARED / "video" / "hdtf_katiehill_8s.mp4"
 
 
-def _frames(shared_data, idx):
-    cap = cv2.VideoCapture(str(shared_data / CLIP))
+def _frames(clip, idx):
+    """Frames `idx` of a video as RGB uint8 [H, W, 3]."""
+    cap = cv2.VideoCapture(str(clip))
     out = {}
     try:
         for i in range(max(idx) + 1):
             ok, bgr = cap.read()
-            assert ok, f"frame {i} of {CLIP} did not decode"
+            assert ok, f"frame {i} of {clip} did not decode"
             if i in idx:
                 out[i] = np.ascontiguousarray(bgr[:, :, ::-1])
     finally:
@@ -49,11 +52,12 @@ def _degrade(rgb, blur=3.0, noise=12.0, seed=0):
     return np.clip(x, 0, 255).astype(np.uint8)
 
 
-def test_brisque_sharp_better_than_degraded(shared_data):
+def test_brisque_sharp_better_than_degraded():
     if brisque_unavailable() is not None:
         pytest.skip(brisque_unavailable().message)
-    (frame,) = _frames(shared_data, [0])
-    sharp, bad = brisque(frame), brisque(_degrade(frame))
+    (frame,) = _frames(FACE_VIDEO, [0])
+    # blur alone: the rendered frame is smooth already, and BRISQUE scores added noise on it as "natural"
+    sharp, bad = brisque(frame), brisque(cv2.GaussianBlur(frame, (0, 0), 3.0))
     assert math.isfinite(sharp) and math.isfinite(bad)
     assert sharp + 10 < bad
     with pytest.raises(ValueError):
@@ -123,10 +127,10 @@ def test_niqe_param_file_errors(tmp_path):
         load_niqe_params(tmp_path / "bad.npz")
 
 
-def test_niqe_with_a_test_built_model(shared_data, tmp_path):
+def test_niqe_with_a_test_built_model(tmp_path):
     # a "pristine" model from sharp frames of the clip itself; a held-out sharp frame must then score
     # better than the same frame degraded
-    model_frames = _frames(shared_data, [0, 40, 80, 120, 160, 199])
+    model_frames = _frames(FACE_VIDEO, list(range(0, 110, 10)))
     feats = np.concatenate([niqe_features(to_gray255(f), gaussian_window()) for f in model_frames[:-1]])
     path = tmp_path / "pris.npz"
     np.savez(path, mu_pris_param=feats.mean(0)[None], cov_pris_param=np.cov(feats, rowvar=False))
@@ -140,8 +144,9 @@ def test_niqe_with_a_test_built_model(shared_data, tmp_path):
 
 @pytest.mark.skipif(not os.environ.get("PDGS_NIQE_PARAMS"), reason="set PDGS_NIQE_PARAMS to the official "
                     "pristine parameters (basicsr's niqe_pris_params.npz or MATLAB modelparameters.mat)")
-def test_niqe_official_params(shared_data):
-    (frame,) = _frames(shared_data, [0])
+@needs_shared
+def test_niqe_official_params():
+    (frame,) = _frames(HDTF, [0])  # the frame basicsr's reference value below was computed on
     params = load_niqe_params(os.environ["PDGS_NIQE_PARAMS"])
     sharp, bad = niqe(frame, params), niqe(cv2.GaussianBlur(frame, (0, 0), 3), params)
     # basicsr's float64 path gives 4.8313 on this frame (its float32 default 4.8133)

@@ -18,6 +18,8 @@ from pdgs.features import load_audio
 from pdgs.player.cli import main
 from pdgs.player.gpu.context import adapter_available
 
+from media import SPEECH
+
 pytestmark = pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter (install mesa-vulkan-drivers)")
 
 
@@ -33,14 +35,15 @@ def _probe(path) -> tuple[int, float, str]:
 
 
 @pytest.fixture(scope="module")
-def speech(shared_data):
-    return shared_data / "speech"
+def speech():
+    """The committed sentences (tests/fixtures/speech): FLAC, 22.05 kHz mono, each with its .txt."""
+    return SPEECH
 
 
 def test_round_trip_with_a_transcript(tiny_bundle, speech, tmp_path, capsys):
     out = tmp_path / "out.mp4"
-    audio = speech / "lj001_0002.flac"
-    assert main([str(tiny_bundle[1]), "--audio", str(audio), "--transcript", str(speech / "lj001_0002.txt"),
+    audio = speech / "peter.flac"
+    assert main([str(tiny_bundle[1]), "--audio", str(audio), "--transcript", str(speech / "peter.txt"),
                  "--out", str(out), "--profile"]) == 0
     samples = load_audio(audio).size
     frames, seconds, info = _probe(out)
@@ -57,7 +60,7 @@ def test_round_trip_wav_without_transcript_still_pose(tiny_bundle, speech, tmp_p
     # 44.1 kHz stereo: the player converts any rate and layout.
     import soundfile
 
-    mono = load_audio(speech / "lj001_0003.flac", sr=44100)
+    mono = load_audio(speech / "mother.flac", sr=44100)
     wav = tmp_path / "speech.wav"
     soundfile.write(str(wav), np.stack([mono, 0.5 * mono], 1), 44100)
     out = tmp_path / "still.mp4"
@@ -73,14 +76,14 @@ def test_frames_folder_without_torch(tiny_bundle, speech, tmp_path):
     code = (
         "import sys\n"
         "from pdgs.player.cli import main\n"
-        f"rc = main([{str(tiny_bundle[1])!r}, '--audio', {str(speech / 'lj001_0001.flac')!r}, '--transcript', "
-        f"{str(speech / 'lj001_0001.txt')!r}, '--frames', {str(out)!r}])\n"
+        f"rc = main([{str(tiny_bundle[1])!r}, '--audio', {str(speech / 'peter.flac')!r}, '--transcript', "
+        f"{str(speech / 'peter.txt')!r}, '--frames', {str(out)!r}])\n"
         "assert rc == 0, rc\n"
         "assert 'torch' not in sys.modules, 'the player imported torch'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=600)
     pngs = sorted(out.iterdir())
-    assert len(pngs) == -(-load_audio(speech / "lj001_0001.flac").size // 640)
+    assert len(pngs) == -(-load_audio(speech / "peter.flac").size // 640)
     assert all(p.name.startswith("frame_") and p.suffix == ".png" for p in pngs)
 
 
@@ -109,7 +112,7 @@ def test_bad_input_is_one_line_and_leaves_nothing(tiny_bundle, speech, tmp_path,
     bundle = tmp_path / "bundle"
     shutil.copytree(tiny_bundle[1], bundle)
     audio = tmp_path / "speech.wav"
-    shutil.copy(speech / "lj001_0001.flac", tmp_path / "speech.flac")
+    shutil.copy(speech / "peter.flac", tmp_path / "speech.flac")
     audio = tmp_path / "speech.flac"
     if case == "missing_file":
         (bundle / "motion.onnx").unlink()
@@ -140,7 +143,7 @@ def test_bad_input_is_one_line_and_leaves_nothing(tiny_bundle, speech, tmp_path,
 def test_window_without_a_display_is_one_line(tiny_bundle, speech):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     r = subprocess.run([sys.executable, "-m", "pdgs.player.cli", str(tiny_bundle[1]), "--audio",
-                        str(speech / "lj001_0001.flac"), "--transcript", str(speech / "lj001_0001.txt"), "--window"],
+                        str(speech / "peter.flac"), "--transcript", str(speech / "peter.txt"), "--window"],
                        capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("pdgs-play")]
@@ -150,12 +153,12 @@ def test_window_without_a_display_is_one_line(tiny_bundle, speech):
 @pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="xvfb-run not installed (apt-get install xvfb)")
 def test_window_plays_in_real_time_under_xvfb(tiny_bundle, speech):
     r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "pdgs.player.cli",
-                        str(tiny_bundle[1]), "--audio", str(speech / "lj001_0001.flac"), "--transcript",
-                        str(speech / "lj001_0001.txt"), "--window", "--profile"],
+                        str(tiny_bundle[1]), "--audio", str(speech / "peter.flac"), "--transcript",
+                        str(speech / "peter.txt"), "--window", "--profile"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     m = re.search(r"(\d+) frames, ([\d.]+) frames/s", r.stderr)
     assert m and int(m.group(1)) >= 1, r.stderr[-2000:]
-    seconds = load_audio(speech / "lj001_0001.flac").size / 16000
+    seconds = load_audio(speech / "peter.flac").size / 16000
     took = re.search(r"window\s+([\d.]+)", r.stderr)
     assert took and abs(float(took.group(1)) / 1000 - seconds) < 1.0, r.stderr[-2000:]

@@ -12,11 +12,12 @@ from pdgs.player.bundle import load_bundle
 from pdgs.player.motion import MotionModel
 from pdgs.player.speech import load_speech_audio, prepare_speech
 
+from media import SPEECH
 
-def test_blocks_with_context_equal_one_run(tiny_bundle, shared_data):
+
+def test_blocks_with_context_equal_one_run(tiny_bundle):
     b = load_bundle(tiny_bundle[1])
-    speech = prepare_speech(shared_data / "speech" / "lj001_0002.flac",
-                            transcript=shared_data / "speech" / "lj001_0002.txt")
+    speech = prepare_speech(SPEECH / "peter.flac", transcript=SPEECH / "peter.txt")
     t = speech.num_frames
     assert t == -(-speech.audio.size // 640)
     model = MotionModel(b.motion_path, b.receptive_field)

@@ -1,5 +1,7 @@
-"""`pdgs-prepare` end to end on the shared clips (short excerpts, small sizes): every documented
-output with its shape, self-consistent cameras, 30 -> 25 fps, skipping, and the error paths."""
+"""`pdgs-prepare` end to end on the committed face clips (tests/fixtures; and on a real HDTF clip
+where ../shared/data is present), short excerpts at small sizes: every documented output with its
+shape, self-consistent cameras, 30 -> 25 fps with the audio beside the video, skipping, and the
+error paths."""
 
 import json
 import subprocess
@@ -15,17 +17,22 @@ from pdgs.trainer.prepare.cli import main
 from pdgs.trainer.prepare.dataset import FORMAT_VERSION, load_dataset
 from pdgs.trainer.prepare.pipeline import STAGE_NAMES
 
-from media import SHARED, needs_shared
+from media import FACE_VIDEO, FACE_VIDEO_30FPS, SHARED, SPEECH, needs_shared
 
-pytestmark = needs_shared
-VIDEO = SHARED / "video"
+# The HDTF-style input (25 fps, the speech inside the file): the committed rendered clip, and a real
+# HDTF clip (real footage, a real face) where ../shared/data is present.
+CLIPS = {"fixture": FACE_VIDEO, "hdtf": SHARED / "video" / "hdtf_katiehill_8s.mp4"}
 
 
-@pytest.fixture(scope="session")
-def hdtf(tmp_path_factory):
+@pytest.fixture(scope="module", params=["fixture", pytest.param("hdtf", marks=needs_shared)])
+def clip(request):
+    return CLIPS[request.param]
+
+
+@pytest.fixture(scope="module")
+def hdtf(clip, tmp_path_factory):
     out = tmp_path_factory.mktemp("hdtf") / "ds"
-    assert main([str(VIDEO / "hdtf_katiehill_8s.mp4"), "--out", str(out), "--size", "192",
-                 "--max-seconds", "4", "--quiet"]) == 0
+    assert main([str(clip), "--out", str(out), "--size", "192", "--max-seconds", "4", "--quiet"]) == 0
     return out
 
 
@@ -93,11 +100,11 @@ def test_phoneme_track_has_bilabials(hdtf):
     assert info["source"] in ("asr_alignment", "phone_recognition", "asr_alignment_words")
 
 
-def test_rerun_skips_every_stage_and_force_redoes_one(hdtf, capsys):
+def test_rerun_skips_every_stage_and_force_redoes_one(hdtf, clip, capsys):
     from pdgs.trainer.prepare.config import PrepareConfig
     from pdgs.trainer.prepare.pipeline import prepare
     cfg = PrepareConfig(size=192, max_seconds=4)
-    video = VIDEO / "hdtf_katiehill_8s.mp4"
+    video = clip
     r = prepare(video, hdtf, cfg, progress=False, log=lambda m: None)
     assert r.skipped == list(STAGE_NAMES) and r.ran == []
     r = prepare(video, hdtf, cfg, force=["features"], progress=False, log=lambda m: None)
@@ -121,7 +128,7 @@ def _run_err(argv, capsys):
 
 
 def test_no_audio_is_an_error(tmp_path, capsys):
-    err = _run_err([str(VIDEO / "andrew_25s_30fps_silent.mp4"), "--out", str(tmp_path / "d")], capsys)
+    err = _run_err([str(FACE_VIDEO_30FPS), "--out", str(tmp_path / "d")], capsys)
     assert "no audio track" in err and "--audio" in err
     assert not (tmp_path / "d" / "dataset.json").exists()
 
@@ -130,8 +137,8 @@ def test_unreadable_and_mismatched_inputs(tmp_path, capsys):
     junk = tmp_path / "junk.mp4"
     junk.write_bytes(b"\x00" * 1000)
     assert "not a readable video" in _run_err([str(junk), "--out", str(tmp_path / "a")], capsys)
-    short_audio = str(SHARED / "speech" / "lj001_0002.flac")
-    err = _run_err([str(VIDEO / "obama_30s_30fps_silent.mp4"), "--audio", short_audio,
+    short_audio = str(SPEECH / "peter.flac")  # 2.9 s beside a 4.4 s video
+    err = _run_err([str(FACE_VIDEO_30FPS), "--audio", short_audio,
                     "--out", str(tmp_path / "b"), "--size", "64"], capsys)
     assert "differ by" in err
     assert not (tmp_path / "b" / "frames").exists() and not (tmp_path / "b" / "dataset.json").exists()
