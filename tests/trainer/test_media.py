@@ -160,3 +160,36 @@ def test_crop_past_the_edge_repeats_the_edge(tmp_path):
     assert np.abs(f[:, :20] - f[:, 20:21]).max() < 1e-6      # columns left copy the left column
     with pytest.raises(Exception, match="does not overlap"):
         media.crop_filter((500, 0, 100), 64, (160, 120))
+
+
+def test_prepare_records_and_draws_the_crop(portrait, tmp_path):
+    """pdgs-prepare on the portrait video: the auto crop in dataset.json and on preview/crop.png,
+    and another --crop redoes decoding (its key) and what follows."""
+    import json
+
+    from pdgs.trainer.prepare.cli import main
+    from pdgs.trainer.prepare.dataset import load_dataset
+    out = tmp_path / "ds"
+    assert main([str(portrait), "--out", str(out), "--size", "96", "--quiet"]) == 0
+    ds = load_dataset(out)
+    crop = ds.manifest["crop"]
+    assert crop == ds.manifest["info"]["decode"]["crop"] and crop["mode"] == "auto"
+    assert abs(crop["face_share"] - framing.FACE_SHARE) < 0.02 and crop["side"] < 288
+    assert ds.manifest["config"]["crop"] == "auto" and ds.n_frames == 50
+    lm = np.asarray(ds.landmarks)
+    share = np.linalg.norm(lm[:, framing.FOREHEAD, :2] - lm[:, framing.CHIN, :2], axis=1) / 96
+    assert np.all(np.abs(share - framing.FACE_SHARE) < 0.06)
+    import cv2
+    preview = cv2.imread(str(out / "preview" / "crop.png"))
+    assert preview is not None and preview.shape[1] == 288  # the source is narrower than 720 px
+    assert (np.abs(preview.astype(int) - [0, 255, 0]).sum(-1) < 30).sum() > 4 * crop["side"]  # the green box
+    # the crop is in the decode stage's settings: another crop gives another key (stages redone)
+    from types import SimpleNamespace
+
+    from pdgs.trainer.prepare.config import PrepareConfig
+    from pdgs.trainer.prepare.pipeline import STAGES
+    decode = next(st for st in STAGES if st.name == "decode")
+    keys = [json.dumps(decode.settings(SimpleNamespace(cfg=PrepareConfig(crop=c), digests={})), sort_keys=True)
+            for c in ("auto", "full", "0,100,288")]
+    assert len(set(keys)) == 3
+    assert json.loads((out / "stages" / "decode.json").read_text())["info"]["crop"] == crop

@@ -21,7 +21,8 @@ FRAMED_SHARE = 0.50     # the largest square already gives the face this share: 
 FACE_Y = 0.57           # the face centre's height in the crop, share of the side from the top
 EDGE_MARGIN = 0.08      # the face mesh keeps this share of the side from the crop's edges...
 # ...unless the frame ends there: then the crop reaches past the frame (edge-replicated padding)
-DRIFT_SHARE = 0.10      # face centre farther than this share of the crop from its median: warning
+DRIFT_SHARE = 0.15      # face centre farther than this share of the crop from its median: warning
+#                         (talking-head clips that train well reach 0.08-0.12)
 CHANGE_LEVEL = 24       # grey levels: a background pixel this far from the plate has changed...
 CHANGE_SHARE = 0.05     # ...and a frame with this share of changed background is named (warning)
 
@@ -343,5 +344,8 @@ def draw_crop(rgb: np.ndarray, crop: Crop, scale: float, faces: FaceSamples | No
     text = f"crop {crop.mode}: x0={x0} y0={y0} side={side}"
     if crop.face_share is not None:
         text += f", face {crop.face_share:.0%} of side"
-    cv2.putText(img, text, (8, 12 + 8 * thick), cv2.FONT_HERSHEY_SIMPLEX, 0.25 * thick, (255, 255, 0), thick // 2 + 1)
+    font, weight = cv2.FONT_HERSHEY_SIMPLEX, max(1, thick // 2)
+    width = cv2.getTextSize(text, font, 1.0, weight)[0][0]
+    scale = min(0.25 * thick, 0.95 * (img.shape[1] - 16) / width)  # fits the picture's width
+    cv2.putText(img, text, (8, 8 + int(30 * scale)), font, scale, (255, 255, 0), weight)
     return img
