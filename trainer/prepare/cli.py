@@ -59,7 +59,9 @@ def _run(args: argparse.Namespace) -> int:
     manifest = json.loads((runner.out / "dataset.json").read_text())
     for w in manifest["warnings"]:
         print(f"pdgs-prepare: warning: {w}", file=sys.stderr)
-    print(f"{runner.out}: {manifest['n_frames']} frames at {manifest['size']}x{manifest['size']}, "
+    c = manifest["crop"]
+    print(f"{runner.out}: {manifest['n_frames']} frames at {manifest['size']}x{manifest['size']} from the"
+          f" {c['side']} px square at ({c['x0']}, {c['y0']}) ({c['mode']} crop), "
           f"ran {len(runner.ran)} stage(s), skipped {len(runner.skipped)}")
     return 0
 
