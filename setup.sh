@@ -41,9 +41,6 @@ fi
 PIP="$VENV/bin/python -m pip --disable-pip-version-check -q"
 # torch first and pinned: the CPU build lies on local disk; an unpinned torch pulls a CUDA build.
 $PIP install "torch==2.13.0"
-# mediapipe without its dependencies: a plain install downgrades numpy and overwrites the
-# headless opencv with a GUI one (see docs/install.md).
-$PIP install --no-deps "mediapipe==0.10.21"
 # A regular install, so the tests run against the installed package (shaders included);
 # PDGS_EDITABLE=1 installs in development mode instead.
 if [ "${PDGS_EDITABLE:-0}" = 1 ]; then
@@ -51,4 +48,9 @@ if [ "${PDGS_EDITABLE:-0}" = 1 ]; then
 else
   $PIP install ".[train,eval,dev]"
 fi
+# mediapipe last and without its dependencies: a plain install downgrades numpy and overwrites
+# the headless opencv with a GUI one (see docs/install.md). Last, because its metadata still
+# asks for protobuf<5: installed before PD-GS, pip's resolver would print an "ERROR: pip's
+# dependency resolver ..." block about it on every later install (--no-deps skips that check).
+$PIP install --no-deps "mediapipe==0.10.21"
 echo "setup: done; environment in $VENV" >&2
