@@ -53,15 +53,16 @@ def portrait(tmp_path_factory):
     return make_portrait(tmp_path_factory.mktemp("portrait") / "portrait.mp4")
 
 
-def test_rotation_metadata_decodes_upright_with_the_same_crop(portrait, tmp_path):
+@pytest.mark.parametrize("transpose,degrees", [("clock", 90), ("cclock", -90)])
+def test_rotation_metadata_decodes_upright_with_the_same_crop(portrait, tmp_path, transpose, degrees):
     stored = tmp_path / "stored_landscape.mp4"  # the sensor's landscape picture, as phones store it
-    ffmpeg("-i", portrait, "-vf", "transpose=clock", "-c:v", "libx264", "-crf", "16", "-c:a", "copy", stored)
-    rotated = tmp_path / "rotated.mp4"
-    ffmpeg("-display_rotation", 90, "-i", stored, "-c", "copy", rotated)
+    ffmpeg("-i", portrait, "-vf", f"transpose={transpose}", "-c:v", "libx264", "-crf", "16", "-c:a", "copy", stored)
+    rotated = tmp_path / "rotated.mp4"  # + the display matrix that turns it upright (counter-clockwise)
+    ffmpeg("-display_rotation", degrees, "-i", stored, "-c", "copy", rotated)
     plain, rot = media.probe(portrait), media.probe(rotated)
     assert (plain.width, plain.height, plain.rotation) == (288, 512, 0)
     assert media.probe(stored).width == 512
-    assert (rot.width, rot.height) == (288, 512) and rot.rotation in (90, 270)
+    assert (rot.width, rot.height, rot.rotation) == (288, 512, degrees % 360)
     box = (0, 100, 288)
     a, b = _frames(portrait, 96, box), _frames(rotated, 96, box)
     assert a.shape == b.shape
