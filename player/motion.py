@@ -15,7 +15,9 @@ BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call
 class MotionModel:
     """motion.onnx: (audio [1, T, F], phonemes [1, T], blink [1, T]) -> (deform [1, T, V, 3], gate [1, T])."""
 
-    def __init__(self, path: str | os.PathLike, receptive_field: int = 31, threads: int | None = None):
+    def __init__(self, path: str | os.PathLike, receptive_field: int, threads: int | None = None):
+        """receptive_field: frames of context of the model, from the bundle's manifest (the export
+        reads it off the model); never assumed here."""
         import onnxruntime as ort
         from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.timebase import FPS
 
 # Framing (docs/dataset-format.md "Crop"). The face is measured forehead to chin between the
 # mediapipe mesh points 10 and 152; the benchmark clips (HDTF, the CNN anchor) measure 0.52-0.64
@@ -263,7 +264,7 @@ class FaceFinder:
         self._mesh.close()
 
 
-def sample_faces(video: Path, info, max_seconds: float | None = None, fps: int = 25) -> FaceSamples:
+def sample_faces(video: Path, info, max_seconds: float | None = None, fps: int = FPS) -> FaceSamples:
     """The face on up to MAX_SAMPLES evenly spaced frames (one decoding pass, reduced size)."""
     from pdgs.trainer.prepare import media
     dur = min(info.duration or 0.0, max_seconds or 1e9)
@@ -311,7 +312,7 @@ def crop_preview(video: Path, decode_info: dict, out: Path, long_side: int = 720
     crop = Crop(c["x0"], c["y0"], c["side"], c.get("mode", "full"), tuple(c.get("pad", (0,) * 4)),
                 c.get("face_share"))
     src = decode_info["source"]
-    t = 0.5 * min(src["duration"] or 0.0, decode_info["n_frames"] / 25.0)
+    t = 0.5 * min(src["duration"] or 0.0, decode_info["n_frames"] / FPS)
     rgb = media.grab_frame(video, t, long_side)
     if rgb is None:
         return
