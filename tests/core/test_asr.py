@@ -197,3 +197,24 @@ def test_both_recognisers_give_valid_tracks(shared_speech, backend):
     assert all(abs(a[1] - b[0]) < 1e-6 and a[0] < a[1] for a, b in zip(ivs, ivs[1:], strict=False))
     assert all(lab in PHONES for _, _, lab in ivs)
     assert "block" in [w for _, _, w in info["words"]]
+
+
+@needs_whisper
+def test_unalignable_whisper_words_keep_their_own_times(monkeypatch):
+    """When pocketsphinx cannot place Whisper's words, Whisper's word times carry the phones."""
+    from pdgs.features import load_audio
+    from pdgs.phonemes import pipeline
+    from pdgs.phonemes.sphinx import AlignmentError
+
+    def refuse(audio, words):
+        raise AlignmentError("refused for the test")
+
+    monkeypatch.setattr(pipeline, "force_align", refuse)
+    audio = load_audio(DEMO)
+    ivs, info = phonemes_for_audio(audio, asr="whisper")
+    assert info["source"] == "asr_words" and any("Whisper's word times" in w for w in info["warnings"])
+    words = [w for _, _, w in info["words"]]
+    assert words[-3:] == ["by", "the", "moon"]
+    moon = info["words"][-1]
+    # the last word's phones lie inside Whisper's interval for it
+    assert [lab for s, e, lab in ivs if moon[0] <= s and e <= moon[1] + 1e-9] == ["M", "UW", "N"]
