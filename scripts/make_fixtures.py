@@ -32,12 +32,14 @@ from pathlib import Path
 import numpy as np
 import soundfile
 
+from pdgs import timebase
+
 REPO = Path(__file__).resolve().parents[1]
 AVATAR = REPO / "exported_models" / "obama"
 DEMO_WAV = REPO / "exported_models" / "speech" / "demo.wav"
 DEMO_TXT = REPO / "exported_models" / "speech" / "demo.txt"
 
-FPS = 25
+FPS = timebase.FPS  # the player's frame rate
 VIDEO_FRAMES = 110  # 4.4 s: the tests prepare 4 s (HDTF-style) and 3 s (30 fps + WAV)
 PAD_S = 0.15  # silence kept around each cut sentence
 
@@ -122,7 +124,7 @@ def make_videos(out: Path, frames: Path, tmp: Path) -> None:
          "-t", f"{seconds}", "-an", *X264, *BITEXACT, str(out / "face_30fps_silent.mp4")])
     from pdgs.features import load_audio, write_wav16
 
-    write_wav16(out / "face.wav", load_audio(speech, sr=16000))
+    write_wav16(out / "face.wav", load_audio(speech, sr=timebase.SAMPLE_RATE))
 
 
 def check(out: Path) -> None:
@@ -148,7 +150,7 @@ def check(out: Path) -> None:
     from pdgs.features import load_audio
 
     for path in sorted((out / "speech").glob("*.flac")) + [out / "face.wav"]:
-        print(f"{path.relative_to(out)}: {load_audio(path).size / 16000:.2f} s")
+        print(f"{path.relative_to(out)}: {load_audio(path).size / timebase.SAMPLE_RATE:.2f} s")
 
 
 def main(argv: list[str] | None = None) -> int:
