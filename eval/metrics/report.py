@@ -150,12 +150,19 @@ def ladder_table(rows: list[dict]) -> list[str]:
 
     for r in rows:
         real = r.get("real") or {}
-        cells = [f"{fmt(r[k])} [{fmt(real[k])}]" if k in real else fmt(r[k]) for k, _ in LADDER_COLUMNS]
+        cells = [_pair_cell(r[k], real[k], fmt) if k in real else fmt(r[k]) for k, _ in LADDER_COLUMNS]
         lines.append(f"| {_esc(r['row'])} | {r['frames']} | {r['n_segments']} | " + " | ".join(_esc(c) for c in cells)
                      + f" | {_esc(r['scope'])} |")
     if reasons:
         lines += [""] + [f"[{i + 1}] not computed: {_esc(x)}  " for i, x in enumerate(reasons)]
     return lines
+
+
+def _pair_cell(value, real, fmt) -> str:
+    """"value [real]"; one "- [n]" where neither was computed for the same reason."""
+    if isinstance(value, NotComputed) and isinstance(real, NotComputed) and value.reason == real.reason:
+        return fmt(value)
+    return f"{fmt(value)} [{fmt(real)}]"
 
 
 def read_ladder(path: str | os.PathLike) -> list[dict]:
