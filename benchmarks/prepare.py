@@ -37,10 +37,11 @@ def asr_child(backend: str) -> dict:
     from pdgs.features import load_audio
     from pdgs.phonemes.asr import choose_asr, transcribe
     from pdgs.phonemes.wer import word_error_rate
+    from pdgs.timebase import SAMPLE_RATE
 
     clips = [(load_audio(SHARED / "speech" / f"{n}.flac"), (SHARED / "speech" / f"{n}.txt").read_text())
              for n in SPEECH]
-    out = {"baseline_mb": _rss_mb(), "speech_s": sum(a.size for a, _ in clips) / 16000}
+    out = {"baseline_mb": _rss_mb(), "speech_s": sum(a.size for a, _ in clips) / SAMPLE_RATE}
     if backend == "none":
         return out
     t0 = time.perf_counter()
