@@ -91,7 +91,8 @@ def check_manifest(manifest, path: str | os.PathLike = MANIFEST) -> None:
         raise FormatError(f"{path}: fps must be a positive number, got {fps!r}")
     # The motion model was trained on one feature definition and one phone vocabulary: another
     # one would play garbage, so both are refused with the versions named.
-    got = (manifest["features"] or {}).get("feature_version") if isinstance(manifest["features"], dict) else None
+    features = manifest["features"] if isinstance(manifest["features"], dict) else {}
+    got = features.get("feature_version")
     if got != FEATURE_VERSION:
         raise FormatError(f"{path}: audio features version {got!r}, this version of PD-GS computes "
                           f"{FEATURE_VERSION} (re-export the bundle)")
