@@ -2,7 +2,8 @@
 (the paper's Fig. 5). Every avatar speaks the same utterance (reference pose, eyes open); per column
 the frame at the centre of one phoneme (the longest interval of that phone in the utterance: /p/,
 /m/, /f/, /uw/, /aa/, /iy/, and the longest pause), rows the avatars, each cell the avatar's face crop.
-A phoneme the utterance lacks gives a grey cell marked "absent"."""
+With several --speech, each column takes the first utterance that has its phone. A phoneme no
+utterance has gives a grey cell marked "absent"."""
 
 from __future__ import annotations
 
@@ -48,9 +49,11 @@ def pick_frames(intervals, n_frames: int, phones=tuple(p for p, _ in COLUMNS)) -
     return out
 
 
-def avatar_cells(bundle_path: Path, features, tokens, picks: dict, cell: int = CELL) -> dict[str, np.ndarray]:
+def avatar_cells(bundle_path: Path, utterances: list[tuple], picks: dict, cell: int = CELL) -> dict[str, np.ndarray]:
     """The avatar's face crops [cell, cell, 3] uint8 at the picked frames, rendered by the player at the
-    reference pose; the crop box comes from mediapipe on the undeformed avatar (whole frame if none)."""
+    reference pose. utterances: (features [T, 4, 81], tokens [T]) per speech; picks: phone ->
+    (utterance index, frame, s) or None. The crop box comes from mediapipe on the undeformed avatar
+    (the whole frame where it finds no face)."""
     import cv2
 
     from pdgs.eval.metrics.image import crop, face_crop_box
@@ -62,21 +65,35 @@ def avatar_cells(bundle_path: Path, features, tokens, picks: dict, cell: int = C
 
     bundle = load_bundle(bundle_path)
     player = BundlePlayer(bundle)
-    t = len(features)
-    poses, blink = playback_tracks(bundle, t, "still")
-    deform, _ = MotionModel(bundle.motion_path, bundle.receptive_field).run(features, tokens, blink)
-    rest = to_rgb8(player.frame(None, poses[0]))
+    model = MotionModel(bundle.motion_path, bundle.receptive_field)
+    pose = playback_tracks(bundle, 1, "still")[0][0]
+    rest = to_rgb8(player.frame(None, pose))
     with MediapipeLips(video=False) as mp:
         mesh = mp.mesh(rest)
     h, w = rest.shape[:2]
     box = (0, 0, w, h) if mesh is None else face_crop_box(mesh[:468], (h, w), margin=0.08)
+    deforms: dict[int, np.ndarray] = {}
     cells = {}
     for phone, pick in picks.items():
         if pick is None:
             continue
-        img = crop(to_rgb8(player.frame(deform[pick[0]], poses[pick[0]])), box)
+        u, frame = pick[0], pick[1]
+        if u not in deforms:
+            features, tokens = utterances[u]
+            deforms[u] = model.run(features, tokens, np.zeros(len(features), np.float32))[0]
+        img = crop(to_rgb8(player.frame(deforms[u][frame], pose)), box)
         cells[phone] = cv2.resize(np.ascontiguousarray(img), (cell, cell), interpolation=cv2.INTER_AREA)
     return cells
+
+
+def pick_across(utterances_intervals: list[tuple[list, int]], phones=tuple(p for p, _ in COLUMNS)) -> dict:
+    """Per phone: (utterance index, frame, centre s) from the first utterance (intervals, n_frames)
+    that has it (`pick_frames`), or None."""
+    per = [pick_frames(ivs, n, phones) for ivs, n in utterances_intervals]
+    out = {}
+    for phone in phones:
+        out[phone] = next(((u, *p[phone]) for u, p in enumerate(per) if p[phone] is not None), None)
+    return out
 
 
 def _text(img, text: str, org, scale: float = 0.5, colour=(20, 20, 20)) -> None:
@@ -85,17 +102,17 @@ def _text(img, text: str, org, scale: float = 0.5, colour=(20, 20, 20)) -> None:
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
 
 
-def compose(rows: list[tuple[str, dict[str, np.ndarray]]], picks: dict, cell: int = CELL,
+def compose(rows: list[tuple[str, dict[str, np.ndarray]]], captions: dict[str, str | None], cell: int = CELL,
             columns=COLUMNS) -> np.ndarray:
     """The grid image [HEADER_H + R cell, LABEL_W + C cell, 3] uint8: a header with each column's
-    phoneme and time, a left column with each avatar's name, white background."""
+    phoneme and caption (None: "absent"), a left column with each avatar's name, white background."""
     n_r, n_c = len(rows), len(columns)
     img = np.full((HEADER_H + n_r * cell, LABEL_W + n_c * cell, 3), 255, np.uint8)
     for c, (phone, label) in enumerate(columns):
         x = LABEL_W + c * cell
         _text(img, label, (x + 6, 18), 0.55)
-        pick = picks.get(phone)
-        _text(img, "absent" if pick is None else f"{pick[1]:.2f} s", (x + 6, 36), 0.45, (90, 90, 90))
+        caption = captions.get(phone)
+        _text(img, "absent" if caption is None else caption[:cell // 8], (x + 6, 36), 0.4, (90, 90, 90))
     for r, (name, cells) in enumerate(rows):
         y = HEADER_H + r * cell
         for i, part in enumerate(_wrap(name, 12)[:4]):
@@ -114,26 +131,32 @@ def _wrap(text: str, width: int) -> list[str]:
     return [text[i:i + width] for i in range(0, len(text), width)] or [""]
 
 
-def make_grid(bundles: list[Path], speech: Path, transcript: Path | None, out: Path, cell: int = CELL) -> dict:
-    """Render the grid to `out` (PNG, atomic). -> {"picks": {phone: (frame, s) | None}, "rows": names}."""
+def make_grid(bundles: list[Path], speech: list[tuple[Path, Path | None]], out: Path, cell: int = CELL) -> dict:
+    """Render the grid to `out` (PNG, atomic) from (speech, transcript) pairs.
+    -> {"picks": {phone: (utterance, frame, s) | None}, "rows": avatar names}."""
     from pdgs.eval.ladder import speech_inputs
     from pdgs.png import write_png
 
-    features, intervals, tokens, _ = speech_inputs(speech, transcript)
-    picks = pick_frames(intervals, len(features))
+    inputs = [speech_inputs(sp, tr) for sp, tr in speech]
+    picks = pick_across([(ivs, len(f)) for f, ivs, _, _ in inputs])
+    names = [Path(sp).stem for sp, _ in speech]
+    captions = {ph: None if p is None else (f"{p[2]:.2f} s" if len(speech) == 1 else f"{names[p[0]]} {p[2]:.2f}s")
+                for ph, p in picks.items()}
     rows = []
     for b in bundles:
         print(f"pdgs-eval: grid: {b}", file=sys.stderr)
-        rows.append((Path(b).name, avatar_cells(Path(b), features, tokens, picks, cell)))
-    write_png(out, compose(rows, picks, cell))
+        rows.append((Path(b).name, avatar_cells(Path(b), [(f, tok) for f, _, tok, _ in inputs], picks, cell)))
+    write_png(out, compose(rows, captions, cell))
     return {"picks": picks, "rows": [n for n, _ in rows]}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pdgs-eval --grid", description=__doc__.splitlines()[0])
     ap.add_argument("--grid", nargs="+", type=Path, required=True, metavar="BUNDLE", help="the avatars (rows)")
-    ap.add_argument("--speech", type=Path, required=True, help="the utterance every avatar speaks")
-    ap.add_argument("--transcript", type=Path, help="its transcript (default: the .txt beside it)")
+    ap.add_argument("--speech", type=Path, action="append", required=True,
+                    help="the utterance every avatar speaks (repeatable: a column takes the first with its phone)")
+    ap.add_argument("--transcript", type=Path, action="append",
+                    help="the transcript of each --speech, in order (default: the .txt beside it)")
     ap.add_argument("--out", type=Path, required=True, help="the grid PNG")
     ap.add_argument("--cell", type=int, default=CELL, help=f"cell side in pixels ({CELL})")
     args = ap.parse_args(argv)
@@ -151,8 +174,7 @@ def _run(args: argparse.Namespace) -> int:
         raise PdgsError("--cell must be at least 32 pixels")
     if args.out.suffix.lower() != ".png":
         raise PdgsError(f"{args.out}: --out must be a .png file")
-    [(speech, transcript)] = speech_pairs([args.speech], [args.transcript] if args.transcript else None)
-    make_grid(args.grid, speech, transcript, args.out, args.cell)
+    make_grid(args.grid, speech_pairs(args.speech, args.transcript), args.out, args.cell)
     print(args.out)
     return 0
 

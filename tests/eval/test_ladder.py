@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pdgs.errors import PdgsError
-from pdgs.eval.grid import CELL, COLUMNS, HEADER_H, LABEL_W, compose, pick_frames
+from pdgs.eval.grid import CELL, COLUMNS, HEADER_H, LABEL_W, compose, pick_across, pick_frames
 from pdgs.eval.ladder import LadderRow, ladder_summary, speech_pairs, stats_on, window_intervals
 from pdgs.eval.metrics.report import read_ladder, write_report
 from pdgs.eval.metrics.result import NotComputed
@@ -75,12 +75,20 @@ def test_grid_picks_the_longest_interval_centre():
     assert pick_frames([(0.0, 2.0, "SIL")], 10)["SIL"] == (9, 1.0)  # only an edge silence; clipped to the track
 
 
+def test_grid_takes_each_phone_from_the_first_utterance_that_has_it():
+    a = [(0.0, 0.5, "SIL"), (0.5, 0.6, "P"), (0.6, 1.0, "AA")]
+    b = [(0.0, 0.2, "F"), (0.2, 0.4, "P"), (0.4, 1.0, "UW")]
+    p = pick_across([(a, 25), (b, 25)])
+    assert p["P"] == (0, 13, pytest.approx(0.55)) and p["F"] == (1, 2, pytest.approx(0.1))
+    assert p["UW"][0] == 1 and p["SIL"][0] == 0 and p["M"] is None
+
+
 def test_grid_layout():
     red = np.zeros((CELL, CELL, 3), np.uint8)
     red[..., 0] = 255
-    picks = {p: (0, 0.0) for p, _ in COLUMNS}
-    picks["F"] = None
-    img = compose([("one", {"P": red}), ("two", {})], picks)
+    captions = {p: "0.00 s" for p, _ in COLUMNS}
+    captions["F"] = None
+    img = compose([("one", {"P": red}), ("two", {})], captions)
     assert img.shape == (HEADER_H + 2 * CELL, LABEL_W + len(COLUMNS) * CELL, 3)
     np.testing.assert_array_equal(img[HEADER_H:HEADER_H + CELL, LABEL_W:LABEL_W + CELL], red)
     empty = img[HEADER_H + CELL + 2:HEADER_H + 2 * CELL - 2, LABEL_W + 2:LABEL_W + 20]
