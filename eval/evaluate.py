@@ -147,11 +147,11 @@ def _lpips(frames, real, weights):
 
 
 def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niqe_params=None,
-             video=True, speech: list[tuple[Path, Path | None]] = (), ladder_seconds: float | None = 30.0
-             ) -> tuple[dict, list[LadderRow]]:
+             video=True, speech: list[tuple[Path, Path | None]] = (), ladder_seconds: float | None = 30.0,
+             source_video: Path | None = None) -> tuple[dict, list[LadderRow]]:
     """Measure a bundle, or a run (exported to a temporary bundle first): what the player shows.
     -> (metrics, closure ladder rows; none with `ladder_seconds=None`). `speech`: (file, transcript)
-    pairs for the ladder's new-speech rows."""
+    pairs for the ladder's new-speech rows; `source_video` the dataset's video, for its "real video" row."""
     from pdgs.bundle_format import is_bundle
     from pdgs.trainer.export import export_bundle
 
@@ -167,7 +167,8 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
         m = measure(ds, ids, rendered, out_dir, lpips_weights, niqe_params, video)
         m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
         if ladder_seconds is not None:
-            rows, gates = closure_ladder(Path(bundle), ds, list(speech), ladder_seconds, list(rendered.frames))
+            rows, gates = closure_ladder(Path(bundle), ds, list(speech), ladder_seconds, list(rendered.frames),
+                                         source_video)
             m.update(ladder_summary(rows))
             if rendered.fusion == "gated":
                 for (sp, _), g in zip(speech, gates, strict=True):
@@ -191,6 +192,8 @@ def main(argv=None) -> int:
                     help="the transcript of each --speech, in order (default: the .txt beside it)")
     ap.add_argument("--ladder-seconds", type=float, default=30.0, metavar="S",
                     help="the closure ladder's clip rows and training-speech row use at most S seconds (30)")
+    ap.add_argument("--source-video", type=Path, metavar="FILE",
+                    help="the video DATASET was prepared from: a ladder row at its own frame rate")
     ap.add_argument("--no-ladder", action="store_true", help="skip the closure ladder")
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--grid" in argv:
@@ -210,13 +213,16 @@ def _run(args: argparse.Namespace) -> int:
     if args.ladder_seconds <= 0:
         raise PdgsError("--ladder-seconds must be positive")
     seconds = None if args.no_ladder else args.ladder_seconds
+    if args.source_video is not None and not args.source_video.is_file():
+        raise PdgsError(f"{args.source_video}: source video not found")
     results, ladders = {}, {}
     for target in targets:
         name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
         sub = out / name if len(targets) > 1 else out
         print(f"pdgs-eval: measuring {target}", file=sys.stderr)
         results[name], ladders[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights,
-                                                args.niqe_params, not args.no_video, speech, seconds)
+                                                args.niqe_params, not args.no_video, speech, seconds,
+                                                args.source_video)
         if len(targets) > 1:
             write_report(sub, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name])
     if len(targets) > 1:

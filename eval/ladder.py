@@ -2,6 +2,7 @@
 (`pdgs.eval.metrics.closure`) on every stage of one avatar and its dataset, each beside the real
 frames' values on the same frames:
 
+  real video                      (with `source_video`) the source video at its own frame rate
   real frames                     the dataset's 25 fps frames (mediapipe)
   tracked landmarks               the dataset's smoothed landmarks (= the tracked mesh projected)
   render, tracked deformation     the avatar driven by the dataset's own per-frame residuals
@@ -109,6 +110,32 @@ def speech_inputs(speech: Path, transcript: Path | None):
     return features, intervals, tokens_for_frames(intervals, len(features)).astype(np.int64), info
 
 
+def source_video_track(path: Path, seconds: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """(gap, width, fps) of the first `seconds` of a video at its own frame rate (imageio-ffmpeg's
+    decoder, mediapipe on every frame). Its time 0 is the dataset's time 0 (pdgs-prepare cuts only
+    the end)."""
+    import imageio_ffmpeg
+
+    if not Path(path).is_file():
+        raise PdgsError(f"{path}: source video not found")
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    fps, (w, h) = float(meta["fps"]), meta["size"]
+    n_max = max(1, int(round(seconds * fps)))
+
+    def frames():
+        for i, buf in enumerate(gen):
+            if i >= n_max:
+                break
+            yield np.frombuffer(buf, np.uint8).reshape(h, w, 3)
+
+    try:
+        gap, width = closure.track_frames(frames())
+    finally:
+        gen.close()
+    return gap, width, fps
+
+
 def _speech_row(r: _Renderer, speech: Path, transcript: Path | None, real: dict) -> tuple[LadderRow, dict]:
     """A new-speech row and what the gate plot needs ({"times", "gate", "intervals"})."""
     from pdgs.player.motion import playback_tracks
@@ -146,10 +173,12 @@ def speech_pairs(speech: list[Path] | None, transcripts: list[Path] | None) -> l
 
 
 def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]] = (), seconds: float = 30.0,
-                   test_frames: list[np.ndarray] | None = None) -> tuple[list[LadderRow], list[dict]]:
+                   test_frames: list[np.ndarray] | None = None, source_video: Path | None = None
+                   ) -> tuple[list[LadderRow], list[dict]]:
     """The ladder rows (see the module text) and, per new speech, its gate track. `seconds` bounds the
     clip rows (the first `seconds` of the dataset) and the training-speech row (the first `seconds`
-    of the training split). `test_frames`: the test split already rendered by the model (reused)."""
+    of the training split). `test_frames`: the test split already rendered by the model (reused).
+    `source_video`: the video the dataset was prepared from, for the "real video" row."""
     n_cap = max(1, int(round(seconds * FPS)))
     ivs = ds.phone_intervals
     clip = (0, min(ds.n_frames, n_cap))
@@ -177,6 +206,11 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     r = _Renderer(bundle_path)
     rows: list[LadderRow] = []
     clip_real = real_stats(clip)
+    if source_video is not None:
+        gap, width, fps = source_video_track(source_video, (clip[1] - clip[0]) / FPS)
+        rows.append(LadderRow("real video", f"{Path(source_video).name} at {fps:g} fps, first {len(gap) / fps:.1f} s",
+                              len(gap), closure.closure_stats(gap, window_intervals(ivs, 0.0, len(gap) / fps), fps,
+                                                              width), clip_real))
     rows.append(LadderRow("real frames", scope(clip, "dataset frames"), clip[1] - clip[0], clip_real, clip_real))
     lm = np.asarray(ds.landmarks)[clip[0]:clip[1]]
     rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],

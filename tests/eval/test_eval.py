@@ -78,14 +78,17 @@ def _check_stats(row):
     assert isinstance(row["n_segments"], int)
 
 
-def test_the_closure_ladder_is_in_the_report(two_runs, obama, tmp_path):
+def test_the_closure_ladder_is_in_the_report(two_runs, obama, shared_data, tmp_path):
     from pdgs.eval.metrics.report import read_ladder
 
     out = tmp_path / "ladder"
-    assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--ladder-seconds", "2"]) == 0
+    video = shared_data / "video" / "obama_30s_30fps_silent.mp4"
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--ladder-seconds", "2",
+                 "--source-video", str(video)]) == 0
     rows = read_ladder(out / "metrics.json")
-    assert [r["row"] for r in rows] == LADDER_ROWS
+    assert [r["row"] for r in rows] == ["real video"] + LADDER_ROWS
     by = {r["row"]: r for r in rows}
+    assert by["real video"]["frames"] == 60 and "30 fps" in by["real video"]["scope"]  # 2 s at its own rate
     assert by["real frames"]["frames"] == 50 and by["model, test split"]["frames"] == 7
     assert by["model, training speech"]["frames"] == 50  # the first 2 s of the training split
     for r in rows:
