@@ -125,3 +125,17 @@ def test_other_frame_rates_and_intervals_past_the_track():
     gap[15] = 0.0  # frame 15 shows [0.5, 0.533)
     s = closure_stats(gap, [(0.0, 0.5, "AA"), (0.5, 0.52, "M"), (0.52, 1.0, "AA"), (1.0, 1.1, "P")], 30.0)
     assert s["n_segments"] == 1 and s["closure_rate"] == 1.0  # the /p/ after the track's end is left out
+
+
+def test_closure_ladder_and_grid_never_import_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "import pdgs.eval.ladder, pdgs.eval.grid\n"
+            "from pdgs.eval.metrics.closure import closure_stats, track_frames\n"
+            "gap, width = track_frames(np.zeros((2, 64, 64, 3), np.uint8))\n"
+            "assert np.isnan(gap).all() and closure_stats(gap, [(0.0, 0.08, 'P')], width=width)['n_segments'] == 0\n"
+            "assert 'torch' not in sys.modules, 'torch imported'\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
