@@ -178,7 +178,9 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="pdgs-eval", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="pdgs-eval", description=__doc__.splitlines()[0],
+                                 epilog="pdgs-eval --grid BUNDLE... --speech F --out grid.png: the phoneme x avatar "
+                                        "grid (see pdgs-eval --grid --help)")
     ap.add_argument("target", nargs="?", help="a bundle (pdgs-export) or a pdgs-train run folder")
     ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
     ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png")

@@ -152,7 +152,7 @@ def make_grid(bundles: list[Path], speech: list[tuple[Path, Path | None]], out: 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pdgs-eval --grid", description=__doc__.splitlines()[0])
-    ap.add_argument("--grid", nargs="+", type=Path, required=True, metavar="BUNDLE", help="the avatars (rows)")
+    ap.add_argument("--grid", nargs="*", type=Path, required=True, metavar="BUNDLE", help="the avatars (rows)")
     ap.add_argument("--speech", type=Path, action="append", required=True,
                     help="the utterance every avatar speaks (repeatable: a column takes the first with its phone)")
     ap.add_argument("--transcript", type=Path, action="append",
@@ -167,6 +167,8 @@ def _run(args: argparse.Namespace) -> int:
     from pdgs.bundle_format import is_bundle
     from pdgs.eval.ladder import speech_pairs
 
+    if not args.grid:
+        raise PdgsError("--grid needs at least one bundle")
     for b in args.grid:
         if not is_bundle(b):
             raise PdgsError(f"{b}: not a bundle (no bundle.json; make one with pdgs-export)")
