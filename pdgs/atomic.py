@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 
@@ -87,3 +88,27 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+# The temporary names above: .NAME.XXXXXXXX[.suffix] (mkstemp), .NAME.tmp-XXXXXXXX and .NAME.old-PID.
+_LEFTOVER = re.compile(r"^\.(?P<name>.+?)\.(?:tmp-[A-Za-z0-9_]+|old-\d+|[A-Za-z0-9_]{8}(?:\.[A-Za-z0-9]+)?)$")
+
+
+def remove_leftovers(folder: str | os.PathLike, names: Iterable[str] | None = None) -> list[Path]:
+    """Delete the temporary files and folders a killed run left in `folder` (SIGKILL runs no
+    cleanup); `names`: only those of these targets. -> the paths removed. Never touches a target."""
+    folder = Path(folder)
+    wanted = None if names is None else set(names)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for p in folder.iterdir():
+        m = _LEFTOVER.match(p.name)
+        if m is None or (wanted is not None and m.group("name") not in wanted):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed

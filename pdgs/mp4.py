@@ -13,6 +13,7 @@ import numpy as np
 
 from pdgs.atomic import temporary_file_beside
 from pdgs.errors import PdgsError
+from pdgs.lifetime import child_preexec
 from pdgs.pixels import to_rgb8
 
 
@@ -31,7 +32,8 @@ class Mp4Writer:
         self.frames = 0
         if audio_path is not None and not Path(audio_path).is_file():
             raise PdgsError(f"audio file not found: {audio_path}")
-        self._tmp = temporary_file_beside(self.path, ".mp4")  # the user's ordinary permissions, not 0600
+        # the user's ordinary permissions, not 0600; not named .mp4: a killed run's file is no video
+        self._tmp = temporary_file_beside(self.path, ".partial")
         self._log = tempfile.TemporaryFile()
         cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-nostdin",
                "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:g}", "-i", "-"]
@@ -43,7 +45,9 @@ class Mp4Writer:
                 "-crf", str(int(crf)), "-pix_fmt", "yuv420p", "-movflags", "+faststart", "-f", "mp4",
                 str(self._tmp)]
         try:
-            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log)
+            # ffmpeg dies with this process: killed, it must not finish the file from what it got
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log,
+                                          preexec_fn=child_preexec())
         except OSError:
             self._cleanup()
             raise

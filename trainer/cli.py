@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from pdgs.errors import exit_code_of
+from pdgs.errors import PdgsError, exit_code_of
 from pdgs.trainer.config import PRESETS, with_overrides
 from pdgs.trainer.motion import FUSIONS
 
@@ -27,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--joint-steps", type=int, help="override the preset's Stage 2 steps")
     ap.add_argument("--resolution", type=int, help="override the training resolution")
     ap.add_argument("--seed", type=int, help="random seed (default 0)")
+    ap.add_argument("--checkpoint-every", type=int, metavar="N",
+                    help="steps between checkpoints (default: the preset's); a killed run resumes from the last")
     ap.add_argument("--no-compile", action="store_true", help="do not torch.compile the rasterizer")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -42,8 +44,11 @@ def _run(args: argparse.Namespace) -> int:
 
     from pdgs.trainer.train import Trainer
 
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        raise PdgsError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
     cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
                          joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
+                         checkpoint_every=args.checkpoint_every,
                          compile=False if args.no_compile else None, **{"motion.fusion": args.fusion})
     if args.lpips_weights:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdgs.atomic import atomic_dir
+from pdgs.atomic import atomic_dir, remove_leftovers
 from pdgs.bundle_format import build_manifest, write_manifest
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.features import feature_info
@@ -83,6 +83,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     ref_frame = int(state["seed_info"]["seed_frame"])
     reference = torch.as_tensor(poses[ref_frame])
     cam = ds.camera(0).with_size(res, res)
+    remove_leftovers(out_dir.parent, [out_dir.name])  # the temporary folder of an export killed before
     with atomic_dir(out_dir) as tmp:  # renamed into place whole, with ordinary permissions
         write_ply(tmp / "avatar.ply", canonical_cloud(avatar, reference))
         np.savez(tmp / "binding.npz", group=avatar.group.numpy().astype(np.uint8),

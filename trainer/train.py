@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdgs.atomic import atomic_write_text
+from pdgs.atomic import atomic_write_text, remove_leftovers
 from pdgs.errors import PdgsError
 from pdgs.phonemes import VOCAB_SIZE
 from pdgs.png import write_png
@@ -106,6 +106,8 @@ class Trainer:
             if init_from is not None:
                 self._copy_history(Path(init_from).parent / "metrics.jsonl")
             self.history = self._read_history(self.step)
+        else:  # a fresh run in a used folder (e.g. killed before its first checkpoint) starts a fresh log
+            self._read_history(0)
         rasterize.use_compiled_kernels(cfg.compile)
 
     # -- bookkeeping -------------------------------------------------------------------------
@@ -125,7 +127,12 @@ class Trainer:
         path = self.out / "metrics.jsonl"
         if not path.exists():
             return []
-        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        rows = []
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:  # a line cut short by a killed run (it is redone)
+                continue
         rows = [r for r in rows if r["step"] <= upto]
         atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
         return rows
@@ -254,6 +261,8 @@ class Trainer:
 
         cfg = self.cfg
         self.out.mkdir(parents=True, exist_ok=True)
+        for folder in (self.out, self.out / "preview"):  # temporary files of a run killed mid-write
+            remove_leftovers(folder)
         atomic_write_text(self.out / "config.json", json.dumps(
             {"config": to_dict(cfg), "perceptual": self.perceptual, "device": str(self.device)}, indent=2))
         if self.perceptual == "d-ssim":

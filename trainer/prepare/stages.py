@@ -11,8 +11,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pdgs.atomic import atomic_write_text
+from pdgs.atomic import atomic_write_text, remove_leftovers
 from pdgs.checksum import sha256_file
+from pdgs.lifetime import die_with_parent
 
 
 def file_digest(path: Path) -> str:
@@ -55,6 +56,8 @@ class StageRunner:
         return self.out / "stages" / f"{name}.json"
 
     def run_all(self, ctx) -> None:
+        for folder in (self.out, self.out / "stages"):  # temporary files of a run killed mid-write
+            remove_leftovers(folder)
         for st in self.stages:
             key = digest({"stage": st.name, "version": st.version, "settings": st.settings(ctx),
                           "deps": [self.keys[d] for d in st.deps]})
@@ -81,8 +84,10 @@ class StageRunner:
                 if self._pool is None:
                     import multiprocessing
                     from concurrent.futures import ProcessPoolExecutor
-                    # spawn: never fork a process that may hold mediapipe's threads
-                    self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+                    # spawn: never fork a process that may hold mediapipe's threads; the worker dies
+                    # with this process (a killed run must not go on writing into the dataset)
+                    self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                                     initializer=die_with_parent)
                 self._pending[st.name] = (self._pool.submit(st.run, ctx), st, key, t0)
                 continue
             self._finish(st, key, st.run(ctx) or {}, time.perf_counter() - t0)
