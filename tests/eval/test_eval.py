@@ -12,6 +12,7 @@ from pdgs.eval.evaluate import main
 from pdgs.eval.metrics.report import read_metrics
 from pdgs.trainer.train import Trainer
 
+from media import FACE_VIDEO_30FPS, SPEECH
 from tiny_config import tiny
 
 
@@ -78,11 +79,11 @@ def _check_stats(row):
     assert isinstance(row["n_segments"], int)
 
 
-def test_the_closure_ladder_is_in_the_report(two_runs, obama, shared_data, tmp_path):
+def test_the_closure_ladder_is_in_the_report(two_runs, obama, tmp_path):
     from pdgs.eval.metrics.report import read_ladder
 
     out = tmp_path / "ladder"
-    video = shared_data / "video" / "obama_30s_30fps_silent.mp4"
+    video = FACE_VIDEO_30FPS  # the source the `obama` dataset was prepared from
     assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--ladder-seconds", "2",
                  "--source-video", str(video)]) == 0
     rows = read_ladder(out / "metrics.json")
@@ -105,26 +106,26 @@ def test_the_closure_ladder_is_in_the_report(two_runs, obama, shared_data, tmp_p
     assert read_ladder(tmp_path / "n" / "metrics.json") == []
 
 
-def test_new_speech_rows_use_the_transcript_beside_it(tiny_bundle, obama, shared_data, tmp_path):
+def test_new_speech_rows_use_the_transcript_beside_it(tiny_bundle, obama, tmp_path):
     from pdgs.eval.metrics.report import read_ladder
 
-    speech = shared_data / "speech" / "lj001_0002.flac"
+    speech = SPEECH / "peter.flac"
     out = tmp_path / "speech"
     assert main([str(tiny_bundle[1]), str(obama), "--out", str(out), "--no-video", "--ladder-seconds", "1",
                  "--speech", str(speech)]) == 0
     rows = read_ladder(out / "metrics.json")
-    assert [r["row"] for r in rows] == LADDER_ROWS + ["speech lj001_0002.flac"]
+    assert [r["row"] for r in rows] == LADDER_ROWS + ["speech peter.flac"]
     sp = rows[-1]
     from pdgs.player.speech import load_speech_audio
 
     assert "forced_alignment" in sp["scope"] and sp["frames"] == -(-load_speech_audio(speech).size // 640)
     _check_stats(sp)
     assert sp["real"] == rows[0]["real"]  # beside the real speaker's own values over the clip
-    assert (out / "gate_speech_lj001_0002.png").is_file()
+    assert (out / "gate_speech_peter.png").is_file()
 
 
-def test_speech_arguments_are_checked(obama, shared_data, tmp_path, capsys):
-    speech = str(shared_data / "speech" / "lj001_0002.flac")
+def test_speech_arguments_are_checked(obama, tmp_path, capsys):
+    speech = str(SPEECH / "peter.flac")
     base = [str(tmp_path / "none"), str(obama), "--out", str(tmp_path / "r")]
     assert main(base + ["--speech", speech, "--speech", speech, "--transcript", speech + ".txt"]) == 2
     assert "2 --speech but 1 --transcript" in capsys.readouterr().err
@@ -133,12 +134,12 @@ def test_speech_arguments_are_checked(obama, shared_data, tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
-def test_the_phoneme_grid(tiny_bundle, shared_data, tmp_path):
+def test_the_phoneme_grid(tiny_bundle, tmp_path):
     import cv2
 
     from pdgs.eval.grid import CELL, COLUMNS, HEADER_H, LABEL_W
 
-    speech = shared_data / "speech" / "lj001_0001.flac"
+    speech = SPEECH / "mother.flac"
     png = tmp_path / "grid.png"
     assert main(["--grid", str(tiny_bundle[1]), str(tiny_bundle[1]), "--speech", str(speech), "--out", str(png)]) == 0
     img = cv2.imread(str(png))
