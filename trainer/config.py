@@ -14,6 +14,8 @@ from pdgs.trainer.motion import MotionConfig
 class SeedConfig:
     face_per_triangle: int = 6  # Gaussians sampled on each proxy-mesh triangle
     mouth_points: int = 600  # Gaussians inside the mouth (teeth, tongue), bound to the lip ring
+    lip_per_triangle: int = 6  # extra Gaussians on each triangle touching a lip point (lips that meet)
+    lip_edge_points: int = 4  # Gaussians along each of the 20 edges of the inner-lip ring (lip margins)
     rigid_points: int = 4000  # random Gaussians around the head (hair, ears), rigid with the head
     static_points: int = 3000  # random Gaussians over the torso and neck, fixed in camera space
     sh_degree: int = 1  # spherical harmonics degree of the colours
@@ -26,6 +28,12 @@ class LossConfig:
     landmark_weight: float = 0.5  # lip landmark loss: mean lip reprojection error / image size
     mesh_weight: float = 1.0  # tracked-mesh loss: mean |D_total - tracked residual| in cm
     alpha_weight: float = 0.05  # L1 of rendered opacity against the person mask (no floaters)
+    # Closures (docs/training.md "Keeping closures"): the motion losses weigh each frame by
+    # 1 + closure_bilabial_weight on /p b m/ frames (+-1 frame) + closure_pause_weight on SIL / SP.
+    closure_bilabial_weight: float = 4.0  # extra weight of /p b m/ frames in the motion losses
+    closure_pause_weight: float = 1.0  # extra weight of pause (SIL / SP) frames in the motion losses
+    lip_gap_weight: float = 2.0  # inner-lip gap term: upper-minus-lower lip offsets vs tracked, cm
+    phoneme_branch_weight: float = 0.5  # the phoneme branch alone (gated LFM) vs the tracked lips, cm
     motion_batch: int = 16  # frames per step for the landmark and mesh losses (no rendering)
 
 

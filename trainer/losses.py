@@ -122,9 +122,59 @@ def project_points(points: torch.Tensor, pose: torch.Tensor, fx: float, fy: floa
 
 
 def lip_landmark_loss(lip_vertices_head: torch.Tensor, pose: torch.Tensor, fx: float, fy: float, cx: float,
-                      cy: float, landmarks: torch.Tensor, size: int) -> torch.Tensor:
+                      cy: float, landmarks: torch.Tensor, size: int,
+                      weights: torch.Tensor | None = None) -> torch.Tensor:
     """Deformed lip vertices [..., L, 3] (head coordinates) projected with the frames' cameras
     (pose [..., 4, 4] head->camera, intrinsics) against detected 2D lip landmarks [..., L, 2] in
-    pixels: mean point distance divided by the image size (so the weight holds at any resolution)."""
+    pixels: mean point distance divided by the image size (so the weight holds at any resolution).
+    With per-frame `weights` [B] (inputs [B, L, ...]) the frames' means are averaged with them."""
     uv = project_points(lip_vertices_head, pose, fx, fy, cx, cy)
-    return (uv - landmarks.to(uv.dtype)).norm(dim=-1).mean() / size
+    dist = (uv - landmarks.to(uv.dtype)).norm(dim=-1)
+    if weights is None:
+        return dist.mean() / size
+    return weighted_mean(dist.mean(-1), weights) / size
+
+
+# Upper / lower inner-lip vertex pairs of mediapipe's mesh, from the right corner to the left
+# (the corners 78 and 308 themselves are shared by both lips).
+INNER_LIP_PAIRS = ((191, 95), (80, 88), (81, 178), (82, 87), (13, 14), (312, 317), (311, 402), (310, 318),
+                   (415, 324))
+
+
+def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: float, pause_weight: float,
+                          widen: int = 1):
+    """Per-frame weights [T] (numpy float32) of the motion losses: 1, plus `bilabial_weight` on the
+    frames of a /p b m/ token and `widen` frames on each side of them (a closure lasts 1-3 frames and
+    the aligner is off by a frame or two), plus `pause_weight` on SIL / SP frames. Regression to the
+    mean fills in exactly these frames; the weights keep them."""
+    import numpy as np
+
+    tok = np.asarray(tokens).reshape(-1)
+    bil = np.isin(tok, np.asarray(bilabial_ids))
+    near = bil.copy()
+    for k in range(1, widen + 1):
+        near[k:] |= bil[:-k]
+        near[:-k] |= bil[k:]
+    w = 1.0 + bilabial_weight * near + pause_weight * (np.isin(tok, np.asarray(pause_ids)) & ~near)
+    return w.astype(np.float32)
+
+
+def weighted_mean(per_frame: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
+    """sum(w * x) / sum(w) over a batch [B] (the plain mean without weights)."""
+    if weights is None:
+        return per_frame.mean()
+    w = weights.to(per_frame.dtype)
+    return (w * per_frame).sum() / w.sum().clamp_min(1e-12)
+
+
+def lip_gap_loss(pred_vertices: torch.Tensor, tracked_vertices: torch.Tensor,
+                 weights: torch.Tensor | None = None, pairs=INNER_LIP_PAIRS) -> torch.Tensor:
+    """The inner-lip gap term, cm: predicted vertices [B, V, 3] (head coordinates, metres) against the
+    tracked ones [B, V, 3], on the upper-minus-lower offset of each inner-lip pair: mean over pairs of
+    |(u - l)_pred - (u - l)_tracked| per frame, then the `weights` [B] mean over frames. The offset
+    (not its length) keeps a gradient at a full closure, where the distance has none."""
+    up = torch.as_tensor([p[0] for p in pairs], device=pred_vertices.device)
+    lo = torch.as_tensor([p[1] for p in pairs], device=pred_vertices.device)
+    gp = pred_vertices[:, up] - pred_vertices[:, lo]
+    gt = tracked_vertices[:, up] - tracked_vertices[:, lo]
+    return weighted_mean((gp - gt).norm(dim=-1).mean(1), weights) * 100.0

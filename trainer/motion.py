@@ -139,6 +139,16 @@ class MotionGenerator(nn.Module):
         d_lip = self.lip_decoder(f).reshape(b, t, -1, 3)
         return {"h": h, "e": e, "g": g, "f": f, "exp_weights": exp_weights, "d_lip": d_lip, "d_exp": d_exp}
 
+    def phoneme_branch(self, phonemes: torch.Tensor) -> torch.Tensor | None:
+        """D_lip [B, T, L, 3] of the phoneme branch alone, the decoder on MLP_ph(e_t) (what the LFM
+        gives at g_t = 1): trained towards the tracked lips so that the phonemes carry the closures the
+        audio blurs (`loss.phoneme_branch_weight`). None unless the fusion is gated."""
+        if self.cfg.fusion != "gated":
+            return None
+        b, t = phonemes.shape
+        e = self.phoneme_context(self.phoneme_embedding(phonemes))
+        return self.lip_decoder(self.fusion.phoneme(e)).reshape(b, t, -1, 3)
+
     def forward(self, audio: torch.Tensor, phonemes: torch.Tensor, blink: torch.Tensor):
         """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T]."""
         s = self.streams(audio, phonemes, blink)

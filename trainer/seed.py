@@ -17,6 +17,8 @@ from pdgs.trainer.config import SeedConfig
 
 # mediapipe's inner-lip ring (upper lip left to right, then lower lip right to left).
 INNER_LIP = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 317, 14, 87, 178, 88, 95)
+# the outer lip contour and mouth corners (mediapipe FACEMESH_LIPS without the inner ring)
+LIP_POINTS = (0, 17, 37, 39, 40, 61, 84, 91, 146, 181, 185, 267, 269, 270, 291, 314, 321, 375, 405, 409)
 CHIN = 152
 
 
@@ -32,11 +34,36 @@ def _sample_colours(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return image[y, x].astype(np.float32) / 255.0
 
 
-def _inverse_distance_binding(points: np.ndarray, verts: np.ndarray, ids: np.ndarray):
-    d = np.linalg.norm(points[:, None, :] - verts[ids][None], axis=-1)  # [P, R]
-    near = np.argsort(d, axis=1)[:, :3]
-    w = 1.0 / (np.take_along_axis(d, near, 1) + 1e-4)
-    return ids[near], w / w.sum(1, keepdims=True)
+def _barycentric(rng: np.random.Generator, n: int) -> np.ndarray:
+    """[n, 3] uniform barycentric samples on a triangle."""
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    return np.stack([1 - s, s * (1 - r2), s * r2], -1)
+
+
+def mouth_triangles() -> np.ndarray:
+    """[18, 3] triangles spanning the inner-lip opening: a strip between the upper inner lip
+    (78 ... 308) and the lower one (78 ... 308), which collapses onto the lip line when the lips
+    close."""
+    upper = list(INNER_LIP[:11])
+    lower = [INNER_LIP[0]] + list(INNER_LIP[11:][::-1]) + [INNER_LIP[10]]
+    tris = []
+    for j in range(10):
+        for tri in ((upper[j], upper[j + 1], lower[j + 1]), (upper[j], lower[j + 1], lower[j])):
+            if len(set(tri)) == 3:
+                tris.append(tri)
+    return np.array(tris, np.int64)
+
+
+def _open_frame(ds) -> int:
+    """The training frame at the 90th percentile of the inner-lip opening (13 - 14): an open mouth,
+    not an outlier."""
+    train = np.asarray(ds.train_ids)
+    res = np.asarray(ds.residuals)[train]
+    neutral = np.asarray(ds.neutral, np.float64)
+    gap = np.linalg.norm((neutral[13] + res[:, 13]) - (neutral[14] + res[:, 14]), axis=1)
+    order = np.argsort(gap, kind="stable")
+    return int(train[order[min(len(order) - 1, int(0.9 * len(order)))]])
 
 
 def seed_avatar(ds, cfg: SeedConfig, rng: np.random.Generator, frame: int | None = None) -> tuple[Avatar, dict]:
@@ -58,29 +85,48 @@ def seed_avatar(ds, cfg: SeedConfig, rng: np.random.Generator, frame: int | None
         pts = head_points if head_points_in_frame is None else head_points_in_frame
         return _sample_colours(image, _project(pts @ rot.T + trans, *intr))
 
-    # Face: k points per triangle, barycentric skinning to its three vertices.
+    # Face: k points per triangle (k + lip_per_triangle on the lips: small, dense lips that meet
+    # when they close), barycentric skinning to its three vertices.
     k = cfg.face_per_triangle
-    r1, r2 = rng.random((len(tris), k)), rng.random((len(tris), k))
-    s = np.sqrt(r1)
-    bary = np.stack([1 - s, s * (1 - r2), s * r2], -1).reshape(-1, 3)  # [F*k, 3]
-    face_vids = np.repeat(tris, k, axis=0)
-    face_pts = np.einsum("pk,pkc->pc", bary, neutral[face_vids])
-    face_in_frame = np.einsum("pk,pkc->pc", bary, mesh[face_vids])
+    lip_set = np.array(INNER_LIP + LIP_POINTS)
+    on_lips = np.isin(tris, lip_set).any(1)
+    counts = np.where(on_lips, k + cfg.lip_per_triangle, k)
+    bary = _barycentric(rng, int(counts.sum()))  # [P, 3]
+    face_vids = np.repeat(tris, counts, axis=0)
     area = 0.5 * np.linalg.norm(np.cross(neutral[tris[:, 1]] - neutral[tris[:, 0]],
                                          neutral[tris[:, 2]] - neutral[tris[:, 0]]), axis=1)
-    face_scale = np.repeat(np.sqrt(area / k), k) * 0.8
+    face_scale = np.repeat(np.sqrt(area / np.maximum(counts, 1)), counts) * 0.8
+    # Lip margins: points along each edge of the inner-lip ring, bound to its two vertices, so the
+    # upper and lower margins coincide when the lips close.
+    e = cfg.lip_edge_points
+    ring = np.array(INNER_LIP)
+    edges = np.stack([ring, np.roll(ring, -1)], 1)  # [20, 2]
+    u = (np.arange(e) + rng.random((len(edges), e))) / max(e, 1)  # [20, e] stratified along each edge
+    edge_w = np.stack([1 - u, u, np.zeros_like(u)], -1).reshape(-1, 3)
+    edge_vids = np.concatenate([np.repeat(edges, e, axis=0), np.repeat(edges[:, :1], e, axis=0)], 1)
+    edge_len = np.linalg.norm(neutral[edges[:, 1]] - neutral[edges[:, 0]], axis=1)
+    edge_scale = np.repeat(np.maximum(edge_len, 1e-4) / max(e, 1), e) * 0.8
+    face_vids = np.concatenate([face_vids, edge_vids])
+    bary = np.concatenate([bary, edge_w])
+    face_scale = np.concatenate([face_scale, edge_scale])
+    face_pts = np.einsum("pk,pkc->pc", bary, neutral[face_vids])
+    face_in_frame = np.einsum("pk,pkc->pc", bary, mesh[face_vids])
     face_col = colours_of(face_pts, face_in_frame)
 
-    # Mouth interior: inside the inner-lip ring, 0.3-1.5 cm behind it, bound to the ring.
-    ring = np.array(INNER_LIP)
-    ring_pts = neutral[ring]
-    centre = ring_pts.mean(0)
+    # Mouth interior (teeth, tongue): on the triangles spanning the inner-lip opening, 0.3-1.5 cm
+    # behind it, skinned barycentrically to the upper and lower lip: they fill the opening of an open
+    # mouth and fold onto the lip line, behind the lips, when the lips close. Placed by the areas of
+    # an open training frame (the neutral is the rest face, where the opening may be closed).
     m = cfg.mouth_points
-    pick = rng.integers(0, len(ring), m)
-    t = rng.random(m)[:, None] ** 0.5
-    mouth_pts = centre + t * (ring_pts[pick] - centre)
+    open_mesh = neutral + np.asarray(ds.residuals[_open_frame(ds)], np.float64)
+    mtris = mouth_triangles()
+    marea = 0.5 * np.linalg.norm(np.cross(open_mesh[mtris[:, 1]] - open_mesh[mtris[:, 0]],
+                                          open_mesh[mtris[:, 2]] - open_mesh[mtris[:, 0]]), axis=1)
+    prob = marea / marea.sum() if marea.sum() > 0 else np.full(len(mtris), 1.0 / len(mtris))
+    mouth_vids = mtris[rng.choice(len(mtris), m, p=prob)]
+    mouth_w = _barycentric(rng, m)
+    mouth_pts = np.einsum("pk,pkc->pc", mouth_w, neutral[mouth_vids])
     mouth_pts[:, 2] += rng.uniform(0.003, 0.015, m)
-    mouth_vids, mouth_w = _inverse_distance_binding(mouth_pts, neutral, ring)
     mouth_col = np.tile(np.array([[0.35, 0.15, 0.15]], np.float32), (m, 1))
 
     # Rigid head: a loose ellipsoid around the mesh, behind the face surface (hair, ears, neck top).
@@ -142,6 +188,7 @@ def seed_avatar(ds, cfg: SeedConfig, rng: np.random.Generator, frame: int | None
     avatar = Avatar(t_(cat["means"]), t_(np.log(np.repeat(cat["scales"][:, None], 3, 1))), t_(quats),
                     t_(np.log(op / (1 - op))), t_(sh), t_(cat["group"], torch.int64),
                     t_(cat["vids"], torch.int64), t_(cat["w"]))
-    info = {"seed_frame": frame, "face": len(face_pts), "mouth": m, "rigid": len(rigid_pts),
+    n_lips = int(on_lips.sum() * cfg.lip_per_triangle + len(edges) * e)
+    info = {"seed_frame": frame, "face": len(face_pts), "lips": n_lips, "mouth": m, "rigid": len(rigid_pts),
             "static": len(static_pts), "chin_v": float(chin_v)}
     return avatar, info

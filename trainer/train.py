@@ -15,14 +15,22 @@ import torch
 
 from pdgs.atomic import atomic_write_text, remove_leftovers
 from pdgs.errors import PdgsError
-from pdgs.phonemes import VOCAB_SIZE
+from pdgs.phonemes import BILABIALS, SIL, SP, VOCAB_SIZE, phone_to_id
 from pdgs.png import write_png
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.config import TrainConfig, from_dict, to_dict
 from pdgs.trainer.data import TrainingData
 from pdgs.trainer.densify import Densifier
-from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss
+from pdgs.trainer.losses import (
+    Lpips,
+    closure_frame_weights,
+    dssim,
+    l1,
+    lip_gap_loss,
+    lip_landmark_loss,
+    weighted_mean,
+)
 from pdgs.trainer.motion import MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.preview import comparison_strip, plot_losses
@@ -70,6 +78,10 @@ class Trainer:
         self.ds = load_dataset(dataset)
         self.data = TrainingData(self.ds, min(cfg.resolution, self.ds.size), self.device)
         self.lpips = Lpips.load(lpips_weights).to(self.device) if lpips_weights else None
+        lc = cfg.loss
+        self.closure_weights = torch.as_tensor(closure_frame_weights(  # [T] per-frame motion-loss weights
+            np.asarray(self.ds.phone_tokens), [phone_to_id(p) for p in BILABIALS], [phone_to_id(SIL), phone_to_id(SP)],
+            lc.closure_bilabial_weight, lc.closure_pause_weight), device=self.device)
         self.perceptual = "lpips" if self.lpips is not None else "d-ssim"
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
@@ -186,6 +198,31 @@ class Trainer:
         return deform[:, w], gate[:, w]
 
     # -- one step ----------------------------------------------------------------------------
+    def motion_losses(self, batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """The Stage 2 motion terms on training frames `batch` [B]: -> (deform [B, V, 3], weighted
+        sum, {term: value}). Each frame counts with its closure weight (`closure_frame_weights`)."""
+        lc, d, w = self.cfg.loss, self.data, self.cfg.window
+        lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
+        audio, ph, blink = d.windows(batch, w, lo, hi)
+        deform_b = self.motion(audio, ph, blink)[0][:, w]
+        idx = torch.as_tensor(batch, device=self.device)
+        wts, tracked = self.closure_weights[idx], d.residuals[idx]
+        lips = d.neutral[d.lip_ids] + deform_b[:, d.lip_ids]
+        cam = d.camera
+        lm = lip_landmark_loss(lips, d.poses[idx], cam.fx, cam.fy, cam.cx, cam.cy, d.lips[idx], d.res, wts)
+        mesh = weighted_mean((deform_b - tracked).norm(dim=-1).mean(1), wts) * 100.0
+        gap = lip_gap_loss(deform_b, tracked, wts)
+        total = lc.landmark_weight * lm + lc.mesh_weight * mesh + lc.lip_gap_weight * gap
+        terms = {"landmark": lm.item(), "mesh": mesh.item(), "lip_gap": gap.item()}
+        if lc.phoneme_branch_weight > 0:
+            d_ph = self.motion.phoneme_branch(ph)
+            if d_ph is not None:
+                art = d.articulation_ids
+                ph_term = weighted_mean((d_ph[:, w] - tracked[:, art]).norm(dim=-1).mean(1), wts) * 100.0
+                total = total + lc.phoneme_branch_weight * ph_term
+                terms["phoneme_branch"] = ph_term.item()
+        return deform_b, total, terms
+
     def train_step(self) -> dict:
         cfg, lc, d = self.cfg, self.cfg.loss, self.data
         joint = self.step >= cfg.canonical_steps
@@ -195,16 +232,9 @@ class Trainer:
         extra = torch.zeros((), device=self.device)
         if joint:
             batch = np.concatenate([[t], self.rng.choice(d.train_ids, lc.motion_batch - 1)])
-            lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
-            deform_b, _ = self.predicted_motion(batch, lo, hi)
+            deform_b, extra, terms = self.motion_losses(batch)
             deform = deform_b[0]
-            idx = torch.as_tensor(batch, device=self.device)
-            lips = d.neutral[d.lip_ids] + deform_b[:, d.lip_ids]
-            cam = d.camera
-            lm = lip_landmark_loss(lips, d.poses[idx], cam.fx, cam.fy, cam.cx, cam.cy, d.lips[idx], d.res)
-            mesh = (deform_b - d.residuals[idx]).norm(dim=-1).mean() * 100.0
-            extra = lc.landmark_weight * lm + lc.mesh_weight * mesh
-            logs.update(landmark=lm.item(), mesh=mesh.item())
+            logs.update(terms)
         else:
             deform = d.residuals[t]
         img, out = self.render_frame(t, deform)

@@ -13,7 +13,10 @@ import numpy as np
 from pdgs.camera import Camera
 from pdgs.errors import FormatError
 
-FORMAT_VERSION = 2  # 2: the crop (box, mode, padding, face share) in dataset.json
+# 2: the crop (box, mode, padding, face share) in dataset.json
+# 3: closures kept: landmarks keep the tracked lips and eyelids (only the head's motion and the slow
+#    points are smoothed); the neutral is the speaker's rest face (closed-lip pause frames)
+FORMAT_VERSION = 3
 MASK_KINDS = ("person", "face", "mouth")
 
 
@@ -32,7 +35,8 @@ class Dataset:
             raise FormatError(f"{path}: not valid JSON ({exc.msg})") from None
         version = self.manifest.get("format_version")
         if version != FORMAT_VERSION:
-            raise FormatError(f"{path}: format_version {version!r}, this code reads {FORMAT_VERSION}")
+            raise FormatError(f"{path}: format_version {version!r}, this code reads {FORMAT_VERSION}"
+                              " (run pdgs-prepare again: it redoes only the stages that changed)")
         self.n_frames = int(self.manifest["n_frames"])
         self.size = int(self.manifest["size"])
         self.fps = float(self.manifest["fps"])

@@ -5,11 +5,10 @@ docs/dataset-format.md."""
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from pdgs.trainer.prepare.topology import CHIN, EYE_OUTER, EYELIDS, FOREHEAD, N_MESH, NOMINAL_EYE_DISTANCE_M, RIGID_IDS
-from pdgs.trainer.prepare.track import gaussian_smooth
+from pdgs.trainer.prepare.track import gaussian_smooth, smooth_rotations
 
 
 def focal_for_fov(size: int, fov_deg: float) -> float:
@@ -69,38 +68,44 @@ def canonical_frame(neutral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def smooth_poses(rs: np.ndarray, ts: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
     """Gaussian smoothing of rotations (as rotation vectors relative to the mean pose) and translations."""
-    u, _, vt = np.linalg.svd(rs.mean(0))
-    r_mean = u @ vt
-    rv = np.array([cv2.Rodrigues(r_mean.T @ r)[0][:, 0] for r in rs])
-    rv = gaussian_smooth(rv, sigma)
-    rs2 = np.array([r_mean @ cv2.Rodrigues(v.reshape(3, 1))[0] for v in rv])
-    return rs2, gaussian_smooth(ts, sigma)
+    return smooth_rotations(rs, sigma), gaussian_smooth(ts, sigma)
 
 
-def build_face_model(lm: np.ndarray, f: float, c: float, pose_sigma: float, n_basis: int) -> dict:
+def build_face_model(lm: np.ndarray, f: float, c: float, pose_sigma: float, n_basis: int,
+                     rest_ids: np.ndarray | None = None) -> dict:
     """Everything of the face model from landmarks [T, 478, 3] (smoothed, gap-free).
 
-    Returns neutral [478,3], residuals [T,478,3] (head coords), head_pose [T,4,4] (head->camera),
-    basis [K,478,3], weights [T,K], explained (variance share of the K components), rigid_rms (m)."""
+    rest_ids: the frames of the speaker's rest face (`rest.rest_frames`); the neutral is their
+    per-vertex median (None: all frames). Returns neutral [478,3], residuals [T,478,3] (head coords),
+    head_pose [T,4,4] (head->camera), basis [K,478,3], weights [T,K], explained (variance share of
+    the K components), rigid_rms (m)."""
+    rest = np.arange(len(lm)) if rest_ids is None or len(rest_ids) == 0 else np.asarray(rest_ids)
     cam = lift_to_3d(lm, f, c, pose_sigma)
-    neutral = cam[0] - cam[0][RIGID_IDS].mean(0)
-    for _ in range(3):  # alternate pose and shape so the neutral is not biased to frame 0
+    neutral = cam[rest[0]] - cam[rest[0]][RIGID_IDS].mean(0)
+    for _ in range(3):  # alternate pose and shape so the neutral is not biased to one frame
         rs, ts = fit_poses(cam, neutral)
-        neutral = np.median(to_head(cam, rs, ts), axis=0)
+        neutral = np.median(to_head(cam[rest], rs[rest], ts[rest]), axis=0)
     a, o = canonical_frame(neutral)
     neutral = (neutral - o) @ a.T
     rs, ts = fit_poses(cam, neutral)
     rs, ts = smooth_poses(rs, ts, pose_sigma)
     head = to_head(cam, rs, ts)
-    neutral = np.median(head, axis=0)  # identity with expression removed: the per-vertex median
+    neutral = np.median(head[rest], axis=0)  # the rest face: per-vertex median over the rest frames
     residuals = head - neutral
     rigid_rms = float(np.sqrt(np.mean(residuals[:, RIGID_IDS] ** 2)))
     flat = residuals.reshape(len(residuals), -1)
-    # uncentred PCA: zero weights give back the neutral face
-    cov = flat.T @ flat
-    evals, evecs = np.linalg.eigh(cov)
-    order = np.argsort(evals)[::-1][:n_basis]
-    basis = evecs[:, order].T  # [K, 1434] orthonormal rows
+    # uncentred PCA: zero weights give back the neutral face. With fewer frames than coordinates the
+    # eigenvectors come from the [T, T] Gram matrix (much cheaper than the 1434 x 1434 scatter matrix).
+    t_frames, dim = flat.shape
+    if n_basis <= t_frames < dim:
+        evals, u = np.linalg.eigh(flat @ flat.T)
+        evals, u = np.maximum(evals[::-1], 0.0), u[:, ::-1][:, :n_basis]
+        basis = u.T @ flat / np.sqrt(np.maximum(evals[:n_basis], 1e-30))[:, None]
+        basis = np.linalg.qr(basis.T)[0].T  # exactly orthonormal rows even where the rank is below K
+    else:
+        evals, evecs = np.linalg.eigh(flat.T @ flat)
+        evals, basis = evals[::-1], evecs[:, ::-1][:, :n_basis].T  # [K, 1434] orthonormal rows
+    order = np.arange(n_basis)
     weights = flat @ basis.T
     total = float(np.sum(evals)) or 1.0
     pose = np.tile(np.eye(4), (len(rs), 1, 1))

@@ -17,11 +17,11 @@ from pdgs.atomic import atomic_dir, atomic_write_text
 from pdgs.errors import PdgsError
 from pdgs.features import compute_features, feature_info, load_audio, write_wav16
 from pdgs.png import png_bytes, write_png
-from pdgs.trainer.prepare import facemodel, framing, media, topology
+from pdgs.trainer.prepare import facemodel, framing, media, rest, topology
 from pdgs.trainer.prepare.config import PrepareConfig
 from pdgs.trainer.prepare.dataset import FORMAT_VERSION
 from pdgs.trainer.prepare.stages import Stage, StageRunner, file_digest
-from pdgs.trainer.prepare.track import FaceTracker, fill_gaps, gaussian_smooth
+from pdgs.trainer.prepare.track import FaceTracker, fill_gaps, smooth_landmarks
 
 
 @dataclass
@@ -119,7 +119,8 @@ def run_track(ctx: Context) -> dict:
     finally:
         tracker.close()
     gaps = fill_gaps(lm, detected, cfg.max_gap)
-    lm = gaussian_smooth(lm, cfg.landmark_sigma)
+    # the head's motion and slow points smoothed, lips and eyelids as tracked (closures, blinks)
+    lm = smooth_landmarks(lm, cfg.landmark_sigma, topology.RIGID_IDS, topology.sharp_ids())
     warnings = []
     if multi:
         warnings.append(f"several faces seen (e.g. frames {multi[:5]}): tracking the main one")
@@ -147,7 +148,11 @@ def run_face(ctx: Context) -> dict:
     lm = np.load(ctx.out / "track" / "landmarks.npy").astype(np.float64)
     intr = intrinsics(cfg)
     f, c = intr["fx"], intr["cx"]
-    model = facemodel.build_face_model(lm, f, c, cfg.pose_sigma, cfg.n_basis)
+    gap = rest.lip_gap(lm)
+    pauses = rest.pause_frames(rest.frame_levels(load_audio(ctx.out / "audio.wav", cfg.SAMPLE_RATE), len(lm)),
+                               cfg.FPS)
+    rest_ids, rest_source = rest.rest_frames(gap, pauses)
+    model = facemodel.build_face_model(lm, f, c, cfg.pose_sigma, cfg.n_basis, rest_ids)
     neutral = model["neutral"]
     head = neutral[None] + model["residuals"]
     openness = facemodel.eye_openness(head)
@@ -177,7 +182,10 @@ def run_face(ctx: Context) -> dict:
             "rigid_rms_m": round(model["rigid_rms"], 5),
             "reprojection_px": {"mesh_max": float(err.max()), "pca_mean": float(err_pca.mean()),
                                 "pca_lips_mean": float(err_pca[:, lips].mean())},
-            "blinks": int(np.sum(np.diff((blink > 0.5).astype(int)) == 1))}
+            "blinks": int(np.sum(np.diff((blink > 0.5).astype(int)) == 1)),
+            "rest": {"source": rest_source, "frames": len(rest_ids), "pause_frames": int(pauses.sum()),
+                     "neutral_gap": round(float(rest.lip_gap(facemodel.project(
+                         neutral[None].astype(np.float64), model["head_pose"][rest_ids[:1]], f, c))[0]), 4)}}
 
 
 def run_masks(ctx: Context) -> dict:
@@ -302,8 +310,8 @@ STAGES = [
     Stage("features", 1, ("decode",), ("features",), run_features,
           lambda ctx: {"feature": feature_info()}),
     Stage("split", 1, ("decode",), ("split.json",), run_split, _cfg("test_fraction")),
-    Stage("track", 1, ("decode",), ("track",), run_track, _cfg("max_gap", "landmark_sigma")),
-    Stage("face", 1, ("track",), ("face", "lips", "camera.json"), run_face,
+    Stage("track", 2, ("decode",), ("track",), run_track, _cfg("max_gap", "landmark_sigma")),
+    Stage("face", 2, ("decode", "track"), ("face", "lips", "camera.json"), run_face,
           _cfg("fov_deg", "pose_sigma", "n_basis")),
     Stage("masks", 1, ("decode", "track"), ("masks", "background.png"), run_masks,
           _cfg("background_samples")),

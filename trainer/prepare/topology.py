@@ -39,6 +39,15 @@ def lip_ids() -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=1)
+def sharp_ids() -> np.ndarray:
+    """Points whose fast events must survive temporal smoothing: the 40 lip points (closures of one
+    frame) and the 32 eye-contour points (blinks), sorted, int32."""
+    fmc = _connections()
+    eyes = {i for e in fmc.FACEMESH_LEFT_EYE | fmc.FACEMESH_RIGHT_EYE for i in e}
+    return np.array(sorted(eyes | set(lip_ids().tolist())), np.int32)
+
+
+@functools.lru_cache(maxsize=1)
 def face_oval_ids() -> np.ndarray:
     return np.array(sorted({i for e in _connections().FACEMESH_FACE_OVAL for i in e}), np.int32)
 
