@@ -49,6 +49,18 @@ class OptimConfig:
 
 
 @dataclass(frozen=True)
+class SpeedConfig:
+    """How a step is made cheaper (docs/training.md, "Speed"). The defaults are the original
+    schedule (and what a checkpoint without this section resumes with); the quick preset sets them."""
+    shape_buckets: bool = False  # rasterizer chunks >= 2 sub-tiles, lists >= 8: no recompiles as N changes
+    coarse_steps: int = 0  # the first Stage 1 steps render and compare at a coarse size (coarse_scale)
+    coarse_scale: float = 0.5  # their frame size relative to `resolution` (camera and targets resized)
+    face_region: bool = False  # Stage 2 renders and scores only the sub-tiles around the face mesh
+    face_margin: float = 0.1  # margin around the projected face mesh, a fraction of the frame size
+    threads: int = 0  # torch intra-op threads (0: torch's default, one per core)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     preset: str = "quick"
     resolution: int = 256  # rendered and compared frame size (the dataset's frames are resized)
@@ -66,6 +78,7 @@ class TrainConfig:
     densify: DensifyConfig = field(default_factory=lambda: DensifyConfig(
         start=300, stop=1800, interval=100, opacity_reset_interval=0, budget=30_000))
     motion: MotionConfig = field(default_factory=MotionConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
 
     @property
     def total_steps(self) -> int:
@@ -74,7 +87,7 @@ class TrainConfig:
 
 PRESETS = {
     # This 2-core CPU: a 30 s clip in well under an hour.
-    "quick": TrainConfig(),
+    "quick": TrainConfig(speed=SpeedConfig(shape_buckets=True, coarse_steps=1000, face_region=True)),
     # The paper: 512x512, 30k canonical + 100k joint iterations, on a GPU.
     "paper": TrainConfig(
         preset="paper", resolution=512, canonical_steps=30_000, joint_steps=100_000, compile=False,
@@ -93,7 +106,7 @@ def to_dict(cfg) -> dict:
 def from_dict(d: dict) -> TrainConfig:
     """Inverse of to_dict; unknown keys are errors."""
     sub = {"seeding": SeedConfig, "loss": LossConfig, "optim": OptimConfig, "densify": DensifyConfig,
-           "motion": MotionConfig}
+           "motion": MotionConfig, "speed": SpeedConfig}
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     unknown = set(d) - known
     if unknown:

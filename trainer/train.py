@@ -36,6 +36,7 @@ from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
+from pdgs.trainer.speedups import crop_to_region, face_region
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
@@ -77,6 +78,11 @@ class Trainer:
         self.cfg = cfg
         self.ds = load_dataset(dataset)
         self.data = TrainingData(self.ds, min(cfg.resolution, self.ds.size), self.device)
+        sp = cfg.speed  # the first Stage 1 steps at a coarse size (SpeedConfig)
+        self.coarse = (TrainingData(self.ds, max(16, round(self.data.res * sp.coarse_scale)), self.device)
+                       if sp.coarse_steps > 0 else None)
+        if sp.threads > 0:
+            torch.set_num_threads(sp.threads)
         self.lpips = Lpips.load(lpips_weights).to(self.device) if lpips_weights else None
         lc = cfg.loss
         self.closure_weights = torch.as_tensor(closure_frame_weights(  # [T] per-frame motion-loss weights
@@ -120,7 +126,7 @@ class Trainer:
             self.history = self._read_history(self.step)
         else:  # a fresh run in a used folder (e.g. killed before its first checkpoint) starts a fresh log
             self._read_history(0)
-        rasterize.use_compiled_kernels(cfg.compile)
+        rasterize.use_compiled_kernels(cfg.compile, cfg.speed.shape_buckets)
 
     # -- bookkeeping -------------------------------------------------------------------------
     def _extent(self) -> float:
@@ -181,12 +187,16 @@ class Trainer:
         }
 
     # -- the model's frames ------------------------------------------------------------------
-    def render_frame(self, t: int, deform: torch.Tensor | None):
-        """-> (composited image [R, R, 3], render output) of frame t with mesh motion `deform`."""
-        posed = self.avatar.posed(self.data.poses[t], deform)
+    def render_frame(self, t: int, deform: torch.Tensor | None, data: TrainingData | None = None,
+                     region: tuple[int, int, int, int] | None = None):
+        """-> (composited image [R, R, 3], render output) of frame t with mesh motion `deform`, at
+        the size of `data` (default self.data), only the sub-tiles of `region` if given."""
+        d = data or self.data
+        posed = self.avatar.posed(d.poses[t], deform)
         bg = torch.zeros(3, device=self.device)
-        out = render(**posed, camera=self.data.camera, background=bg)
-        img = out.image + (1.0 - out.alpha)[..., None] * self.data.plate
+        out = render(**posed, camera=d.camera, background=bg, region=region,
+                     shape_buckets=self.cfg.speed.shape_buckets)
+        img = out.image + (1.0 - out.alpha)[..., None] * d.plate
         return img, out
 
     def predicted_motion(self, frames: np.ndarray, lo: int, hi: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -237,12 +247,19 @@ class Trainer:
             logs.update(terms)
         else:
             deform = d.residuals[t]
-        img, out = self.render_frame(t, deform)
-        gt = d.frame(t)
+        sp = cfg.speed
+        if not joint and self.coarse is not None and self.step < sp.coarse_steps:
+            d = self.coarse  # Stage 1's image terms only: the motion terms above keep self.data
+        region = face_region(d, t, deform, sp.face_margin) if joint and sp.face_region else None
+        img, out = self.render_frame(t, deform, d, region)
+        gt, mask, alpha_img, share = d.frame(t), d.person_mask(t), out.alpha, 1.0
+        if region is not None:
+            (img, gt, mask, alpha_img), share = crop_to_region([img, gt, mask, alpha_img], region, d.res)
         image = (1 - lc.ssim_weight) * l1(img, gt) + lc.ssim_weight * dssim(img, gt)
         if self.lpips is not None and lc.lpips_weight > 0:
             image = image + lc.lpips_weight * self.lpips(img, gt)
-        alpha = l1(out.alpha, d.person_mask(t))
+        image = share * image
+        alpha = share * l1(alpha_img, mask)
         loss = image + lc.alpha_weight * alpha + extra
         self.gopt.zero_grad(set_to_none=True)
         self.mopt.zero_grad(set_to_none=True)

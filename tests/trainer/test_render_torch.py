@@ -197,3 +197,50 @@ def test_compiled_kernels_match_eager():
     torch.testing.assert_close(img_a, img_b, atol=1e-5, rtol=1e-5)
     for a, b in zip(grads_a, grads_b, strict=True):
         torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_shape_buckets_change_no_pixel_and_no_gradient():
+    from pdgs.trainer.render.tiles import intersect, plan_chunks
+
+    cloud = random_cloud(300, sh_degree=1, seed=5)
+    cam = _camera(w=64, h=48, fx=50, fy=50)
+    results = []
+    for buckets in (False, True):
+        p = {k: v.requires_grad_() for k, v in cloud_tensors(cloud).items()}
+        out = render(**p, camera=cam, chunk_budget=4096, shape_buckets=buckets)
+        grads = torch.autograd.grad(out.image.square().sum() + out.alpha.sum(), list(p.values()))
+        results.append((out.image.detach(), out.alpha.detach(), grads))
+    (img_a, alpha_a, grads_a), (img_b, alpha_b, grads_b) = results
+    torch.testing.assert_close(img_a, img_b, atol=1e-6, rtol=0)
+    torch.testing.assert_close(alpha_a, alpha_b, atol=1e-6, rtol=0)
+    for a, b in zip(grads_a, grads_b, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)  # summation order only
+    # the shapes that make torch.compile recompile (1 sub-tile, lists of 1 or 2) never occur
+    with torch.no_grad():
+        s = project(**cloud_tensors(cloud), camera=cam, sh_degree=1)
+        pairs = intersect(s.mean2d, s.conic, s.opacity, s.depth, s.rect, 64, 48)
+        plain = plan_chunks(*pairs, 64, 48, budget=4096)
+        padded = plan_chunks(*pairs, 64, 48, budget=4096, min_batch=2, min_length=8)
+    assert min(c.splat.shape[0] for c in plain) == 1  # the budget forces single sub-tiles here
+    assert min(c.splat.shape[0] for c in padded) >= 2 and min(c.splat.shape[1] for c in padded) >= 8
+    assert sum(int(c.valid.sum()) for c in padded) == sum(int(c.valid.sum()) for c in plain) == pairs[0].shape[0]
+
+
+def test_region_renders_only_its_sub_tiles_and_the_same_pixels_there():
+    from pdgs.trainer.render.tiles import region_around
+
+    cloud = random_cloud(300, sh_degree=1, seed=6)
+    cam = _camera(w=64, h=48, fx=50, fy=50)
+    t = cloud_tensors(cloud)
+    region = region_around(torch.tensor([[20.0, 10.0], [30.0, 25.0]]), 3.0, 64, 48)
+    assert region == (2, 0, 5, 4)  # pixels 17..33 x 7..28 -> sub-tiles x 2..4, y 0..3
+    with torch.no_grad():
+        full = render(**t, camera=cam)
+        part = render(**t, camera=cam, region=region)
+    y0, y1, x0, x1 = 0, 32, 16, 40
+    torch.testing.assert_close(part.image[y0:y1, x0:x1], full.image[y0:y1, x0:x1], atol=1e-6, rtol=0)
+    outside = torch.ones(48, 64, dtype=torch.bool)
+    outside[y0:y1, x0:x1] = False
+    assert (part.alpha[outside] == 0).all() and (full.alpha[outside] > 0.01).any()
+    bg = torch.tensor(cam.background, dtype=torch.float32)
+    assert torch.equal(part.image[outside], bg.expand(int(outside.sum()), 3))

@@ -119,12 +119,28 @@ def _chunk_forward(rows: torch.Tensor, origin: torch.Tensor, valid: torch.Tensor
 _kernels = {"forward": _chunk_forward, "backward": _chunk_backward}
 
 
-def use_compiled_kernels(enabled: bool = True) -> None:
+def _without_duck_sizing(fn):
+    """fn under use_duck_shape=False: dynamic sizes that happen to be equal (a chunk of 64
+    sub-tiles with lists of 64, or 2 sub-tiles beside the 2 coordinates) stay separate symbols
+    instead of becoming a guard that the next chunk fails, i.e. a recompile."""
+    from torch.fx.experimental import _config as fx_config
+
+    @functools.wraps(fn)
+    def call(*args):
+        with fx_config.patch(use_duck_shape=False):
+            return fn(*args)
+    return call
+
+
+def use_compiled_kernels(enabled: bool = True, shape_buckets: bool = False) -> None:
     """Run the per-chunk math through torch.compile (dynamic shapes): about 2x faster on the CPU
-    after 20-30 s of compilation, so worth it for training, not for a few renders."""
+    after 20-30 s of compilation, so worth it for training, not for a few renders.
+    shape_buckets (with render(shape_buckets=True)): no duck sizing, so that the kernels compile
+    once per mode (with and without gradients) whatever the chunk shapes."""
     if enabled:
-        _kernels["forward"] = torch.compile(_chunk_forward, dynamic=True)
-        _kernels["backward"] = torch.compile(_chunk_backward, dynamic=True)
+        wrap = _without_duck_sizing if shape_buckets else (lambda f: f)
+        _kernels["forward"] = wrap(torch.compile(_chunk_forward, dynamic=True))
+        _kernels["backward"] = wrap(torch.compile(_chunk_backward, dynamic=True))
     else:
         _kernels.update(forward=_chunk_forward, backward=_chunk_backward)
 

@@ -29,9 +29,15 @@ class RenderOutput:
 
 def render(means: torch.Tensor, log_scales: torch.Tensor, quats: torch.Tensor, opacity_raw: torch.Tensor,
            sh: torch.Tensor, camera: Camera, background: torch.Tensor | None = None,
-           sh_degree: int | None = None, chunk_budget: int = 1 << 18) -> RenderOutput:
+           sh_degree: int | None = None, chunk_budget: int = 1 << 18,
+           region: tuple[int, int, int, int] | None = None, shape_buckets: bool = False) -> RenderOutput:
     """Render N Gaussians (means [N,3], log_scales [N,3], quats [N,4] wxyz, opacity_raw [N],
-    sh [N,K,3]) with `camera`. background: [3] tensor, default camera.background."""
+    sh [N,K,3]) with `camera`. background: [3] tensor, default camera.background.
+
+    region: (sx0, sy0, sx1, sy1) half-open, in 8 x 8 sub-tiles: only its pixels are rendered, the
+    rest is background with alpha 0 (and no gradient). shape_buckets: chunks of at least 2
+    sub-tiles and lists of at least 8 entries (tiles.plan_chunks), so that torch.compile'd kernels
+    do not recompile when the Gaussian count changes; the image is the same."""
     n = means.shape[0]
     if sh_degree is None:
         sh_degree = int(round(sh.shape[1] ** 0.5)) - 1
@@ -43,8 +49,9 @@ def render(means: torch.Tensor, log_scales: torch.Tensor, quats: torch.Tensor, o
     means2d = torch.zeros((n, 2), dtype=dt, device=dev, requires_grad=torch.is_grad_enabled())
     mean2d = s.mean2d + means2d[s.ids]
     with torch.no_grad():
-        pair_splat, pair_subtile = intersect(s.mean2d, s.conic, s.opacity, s.depth, s.rect, w, h)
-        chunks = plan_chunks(pair_splat, pair_subtile, w, h, chunk_budget)
+        pair_splat, pair_subtile = intersect(s.mean2d, s.conic, s.opacity, s.depth, s.rect, w, h, region)
+        buckets = {"min_batch": 2, "min_length": 8} if shape_buckets else {}
+        chunks = plan_chunks(pair_splat, pair_subtile, w, h, chunk_budget, **buckets)
     rgb, trans = RasterizeFunction.apply(mean2d, s.conic, s.opacity, s.color, chunks, w * h)
     image = (rgb + trans[:, None] * background).reshape(h, w, 3)
     radii = torch.zeros(n, dtype=torch.int64, device=dev)

@@ -50,15 +50,18 @@ def _min_quadratic_over_rect(a, b, c, xlo, xhi, ylo, yhi):
     return torch.where(inside, torch.zeros_like(best), best)
 
 
-def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int):
-    """-> (pair_splat [P] int64, pair_subtile [P] int64), sorted by (subtile, depth, splat id)."""
+def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int,
+              region: tuple[int, int, int, int] | None = None):
+    """-> (pair_splat [P] int64, pair_subtile [P] int64), sorted by (subtile, depth, splat id).
+    region: (sx0, sy0, sx1, sy1) half-open in sub-tiles: only pairs inside it (None: the image)."""
     dev = mean2d.device
     sx_n, sy_n = math.ceil(width / SUB), math.ceil(height / SUB)
     per_tile = TILE // SUB
-    sx0 = rect[:, 0] * per_tile
-    sy0 = rect[:, 1] * per_tile
-    sx1 = torch.clamp(rect[:, 2] * per_tile, max=sx_n)
-    sy1 = torch.clamp(rect[:, 3] * per_tile, max=sy_n)
+    rx0, ry0, rx1, ry1 = (0, 0, sx_n, sy_n) if region is None else region
+    sx0 = torch.clamp(rect[:, 0] * per_tile, min=rx0)
+    sy0 = torch.clamp(rect[:, 1] * per_tile, min=ry0)
+    sx1 = torch.clamp(rect[:, 2] * per_tile, max=min(sx_n, rx1))
+    sy1 = torch.clamp(rect[:, 3] * per_tile, max=min(sy_n, ry1))
     wdt = (sx1 - sx0).clamp_min(0)
     counts = wdt * (sy1 - sy0).clamp_min(0)
     v = mean2d.shape[0]
@@ -84,8 +87,14 @@ def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int):
     return splat[order], subtile[order]
 
 
-def plan_chunks(pair_splat, pair_subtile, width: int, height: int, budget: int = 1 << 18) -> list[Chunk]:
-    """Group sub-tiles of similar list length into chunks of about `budget` (pair, pixel) elements."""
+def plan_chunks(pair_splat, pair_subtile, width: int, height: int, budget: int = 1 << 18,
+                min_batch: int = 1, min_length: int = 1) -> list[Chunk]:
+    """Group sub-tiles of similar list length into chunks of about `budget` (pair, pixel) elements.
+
+    Shape buckets for torch.compile: every chunk gets at least `min_batch` sub-tiles (padded with
+    empty ones whose pixels are the spare row H * W) and lists padded to at least `min_length`, so
+    that the compiled kernels never meet the sizes 0, 1 (and 2) that dynamic shapes specialise on
+    and recompile for. Padding is invalid entries: the image is unchanged."""
     dev = pair_splat.device
     sx_n, sy_n = math.ceil(width / SUB), math.ceil(height / SUB)
     n_sub = sx_n * sy_n
@@ -98,20 +107,38 @@ def plan_chunks(pair_splat, pair_subtile, width: int, height: int, budget: int =
     chunks = []
     i = 0
     while i < n_sub and lens_sorted[i] > 0:
-        lmax = lens_sorted[i]
-        b = max(1, budget // (SUB_PIXELS * lmax))
+        lmax = max(lens_sorted[i], min_length)
+        b = max(1, min_batch, budget // (SUB_PIXELS * lmax))
         sel = order[i:i + b]
         sel = sel[lengths[sel] > 0]
         i += b
         lens = lengths[sel]
+        pad = max(0, min_batch - sel.shape[0])
+        if pad:  # empty sub-tiles: no valid entry, every pixel the spare row
+            sel = torch.cat([sel, torch.full((pad,), n_sub, dtype=sel.dtype, device=dev)])
+            lens = torch.cat([lens, torch.zeros(pad, dtype=lens.dtype, device=dev)])
         ar = torch.arange(lmax, device=dev)
         valid = ar[None, :] < lens[:, None]
-        idx = torch.where(valid, starts[sel, None] + ar[None, :], torch.zeros_like(valid, dtype=torch.int64))
+        idx = torch.where(valid, starts[sel.clamp_max(n_sub - 1), None] + ar[None, :],
+                          torch.zeros_like(valid, dtype=torch.int64))
         splat = torch.where(valid, pair_splat[idx], torch.zeros_like(idx))
         ox, oy = (sel % sx_n) * SUB, (sel // sx_n) * SUB
         px, py = ox[:, None] + du[None], oy[:, None] + dv[None]
-        inside = (px < width) & (py < height)
+        inside = (px < width) & (py < height) & (sel < n_sub)[:, None]
         pixel = torch.where(inside, py * width + px, torch.full_like(px, width * height))
         origin = torch.stack([ox, oy], -1)
         chunks.append(Chunk(splat, valid, origin, pixel))
     return chunks
+
+
+def region_around(points: torch.Tensor, margin: float, width: int, height: int) -> tuple[int, int, int, int]:
+    """The sub-tile rect (sx0, sy0, sx1, sy1), half-open, covering pixel points [P, 2] (u, v) plus
+    `margin` pixels on every side, clipped to the image; render(region=...) takes it."""
+    sx_n, sy_n = math.ceil(width / SUB), math.ceil(height / SUB)
+    lo = (points.detach().amin(0) - margin).tolist()
+    hi = (points.detach().amax(0) + margin).tolist()
+    sx0 = min(max(0, math.floor(lo[0] / SUB)), sx_n)
+    sy0 = min(max(0, math.floor(lo[1] / SUB)), sy_n)
+    sx1 = max(sx0, min(sx_n, math.floor(hi[0] / SUB) + 1))
+    sy1 = max(sy0, min(sy_n, math.floor(hi[1] / SUB) + 1))
+    return sx0, sy0, sx1, sy1
