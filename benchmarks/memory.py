@@ -180,7 +180,7 @@ def main() -> int:
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for line in proc.stderr:  # the child's warnings and RSS lines, without the progress bar
             for part in line.replace("\r", "\n").splitlines():
-                if part.strip() and "frame/s" not in part and "XDG_RUNTIME_DIR" not in part:
+                if part.strip() and "frame/s" not in part and "s/frame" not in part and "XDG_RUNTIME_DIR" not in part:
                     print(part, file=sys.stderr, flush=True)
         proc.wait()
         proc.stdout = proc.stdout.read()

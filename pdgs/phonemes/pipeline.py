@@ -11,6 +11,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError
 from pdgs.phonemes.asr import AsrChoice, choose_asr, transcribe
+from pdgs.phonemes.chunks import CHUNK_SECONDS, align_in_chunks
 from pdgs.phonemes.g2p import normalize_words, pronounce
 from pdgs.phonemes.intervals import clean_intervals, spread_word_phones
 from pdgs.phonemes.sphinx import AlignmentError, force_align, recognize_phones
@@ -42,9 +43,18 @@ def _speech_in_silence(audio: np.ndarray, words: list) -> float:
     return float(np.mean(~covered[loud]))
 
 
-def _align_text(audio, words, duration, info, label):
-    """Forced alignment with the word-level fallback; raises AlignmentError on failure or mismatch."""
-    r = force_align(audio, words)
+def _align_text(audio, words, duration, info, label, timed=None):
+    """Forced alignment with the word-level fallback; raises AlignmentError on failure or mismatch.
+    timed: the recogniser's [(start, end, word)]: long speech is then aligned in pieces (chunks.py)."""
+    if timed is not None and duration > CHUNK_SECONDS:
+        r = align_in_chunks(audio, timed)
+        info["alignment_chunks"] = r["chunks"]
+        if r["warnings"]:
+            info["alignment_fallbacks"] = r["warnings"]
+            info["warnings"].append(f"{len(r['warnings'])} of {r['chunks']} pieces of the alignment fell back "
+                                    "to word times and spread dictionary phones (alignment_fallbacks)")
+    else:
+        r = force_align(audio, words)
     miss = _speech_in_silence(audio, r["words"])
     info["speech_outside_words"] = round(miss, 3)
     if miss > MISMATCH_SPEECH_IN_SILENCE:
@@ -121,7 +131,7 @@ def phonemes_for_audio(audio_16k: np.ndarray, transcript: str | None = None,
     info["asr_text"] = result.extra["text"]
     if words and conf >= min_conf:
         try:
-            return _align_text(audio, [w for _, _, w in words], duration, info, "asr_alignment"), info
+            return _align_text(audio, [w for _, _, w in words], duration, info, "asr_alignment", words), info
         except AlignmentError as exc:
             if choice.backend == "whisper":  # its word times are good to ~0.2 s: better than free phones
                 info["warnings"].append(f"aligning the recognised words failed ({exc}): Whisper's word "
