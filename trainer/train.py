@@ -33,6 +33,7 @@ from pdgs.trainer.losses import (
 )
 from pdgs.trainer.motion import MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.prepare.integrity import check_frames
 from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
@@ -77,6 +78,7 @@ class Trainer:
             ckpt.pop("mopt")
         self.cfg = cfg
         self.ds = load_dataset(dataset)
+        check_frames(self.ds)  # a missing or cut-short frame: one line now, not a crash hours in
         self.data = TrainingData(self.ds, min(cfg.resolution, self.ds.size), self.device)
         sp = cfg.speed  # the first Stage 1 steps at a coarse size (SpeedConfig)
         self.coarse = (TrainingData(self.ds, max(16, round(self.data.res * sp.coarse_scale)), self.device)
