@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdgs.atomic import temporary_file_beside
+from pdgs.atomic import remove_leftovers, temporary_file_beside
 from pdgs.errors import PdgsError
 from pdgs.lifetime import child_preexec
 from pdgs.pixels import to_rgb8
@@ -32,6 +32,7 @@ class Mp4Writer:
         self.frames = 0
         if audio_path is not None and not Path(audio_path).is_file():
             raise PdgsError(f"audio file not found: {audio_path}")
+        remove_leftovers(self.path.parent, [self.path.name])  # a killed run's .partial for this target
         # the user's ordinary permissions, not 0600; not named .mp4: a killed run's file is no video
         self._tmp = temporary_file_beside(self.path, ".partial")
         self._log = tempfile.TemporaryFile()
