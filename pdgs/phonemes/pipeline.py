@@ -20,6 +20,12 @@ from pdgs.timebase import SAMPLE_RATE
 
 # mean word posterior (pocketsphinx) or word probability (Whisper) below which ASR text is not trusted
 ASR_MIN_CONFIDENCE = {"pocketsphinx": 0.35, "whisper": 0.4}
+# Whisper tiny.en's mean word probability below which the speech is reported as probably not English
+# (measured: 0.84-0.95 on the shared English recordings; 0.22-0.55 on Spanish and German espeak-ng
+# speech and on time-reversed English, where it hallucinates fluent English; but also 0.41 on an
+# espeak-ng English tongue twister). A hint, not a language identifier: such speech still gets
+# phones from the English models, approximate ones.
+ENGLISH_MIN_CONFIDENCE = 0.7
 MISMATCH_SPEECH_IN_SILENCE = 0.3  # alignment rejected when this share of loud frames lies in silence
 
 
@@ -129,6 +135,15 @@ def phonemes_for_audio(audio_16k: np.ndarray, transcript: str | None = None,
                    "seconds": round(result.seconds, 3), "n_words": len(words), "aligner": "pocketsphinx"}
     info["asr_confidence"] = round(conf, 3)
     info["asr_text"] = result.extra["text"]
+    if choice.backend == "whisper":
+        english = bool(words) and conf >= ENGLISH_MIN_CONFIDENCE
+        info["language_check"] = {"likely_english": english, "detected_from": "whisper tiny.en word probability",
+                                  "confidence": round(conf, 3), "min_confidence": ENGLISH_MIN_CONFIDENCE}
+        if not english:
+            info["warnings"].append(
+                f"the English recogniser understands little of the speech (confidence {conf:.2f} < "
+                f"{ENGLISH_MIN_CONFIDENCE}): it may not be English (the phone models are English) or be "
+                "unclear; its phonemes and lip sync are approximate")
     if words and conf >= min_conf:
         try:
             return _align_text(audio, [w for _, _, w in words], duration, info, "asr_alignment", words), info
