@@ -93,6 +93,7 @@ def main(argv=None) -> int:
     p.add_argument("--size", type=int, default=512)
     p.add_argument("--max-seconds", type=float, default=None)
     p.add_argument("--asr-only", action="store_true", help="only the speech recognisers' table")
+    p.add_argument("--no-asr", action="store_true", help="without the speech recognisers' table")
     p.add_argument("--asr-child", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.asr_child:
@@ -125,7 +126,11 @@ def main(argv=None) -> int:
     serial = sum(v for k, v in secs.items() if k not in background)
     print(f"{'total':<10} {total:8.2f} {n / total:9.1f} {'100%':>6}  (wall; serial stages {serial:.2f} s)")
     print(f"dominant stage: {max(secs, key=secs.get)}")
-    asr_table()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"peak RSS: {_rss_mb():.0f} MB in this process, {children:.0f} MB in the largest child "
+          f"(the phonemes worker or ffmpeg); {n} frames")
+    if not args.no_asr:
+        asr_table()
     return 0
 
 

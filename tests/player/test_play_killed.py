@@ -11,15 +11,14 @@ import time
 import killing
 from killing import kill_when, leftovers, python_cli, run
 
-from media import SHARED, needs_shared
+from media import SPEECH
 
 
-@needs_shared
 def test_play_killed_while_encoding_leaves_no_video(tiny_bundle, tmp_path):
     import imageio_ffmpeg
 
     _, bundle = tiny_bundle
-    speech = SHARED / "speech" / "lj001_0002"
+    speech = SPEECH / "mother"
     out = tmp_path / "x.mp4"
     cmd = python_cli("pdgs.player.cli:main", [str(bundle), "--audio", str(speech.with_suffix(".flac")),
                                               "--transcript", str(speech.with_suffix(".txt")), "--out", str(out)])

@@ -12,6 +12,8 @@ import killing
 import torch
 from killing import kill_when, leftovers, python_cli, run
 
+from media import FACE_VIDEO_30FPS, FACE_WAV
+
 # The CLI with the tests' tiny preset registered (few Gaussians, a small motion generator).
 TINY_PRESET = ("from tiny_config import tiny\nfrom pdgs.trainer import config\n"
                "config.PRESETS['tiny'] = tiny(canonical=4, joint=4)")
@@ -79,11 +81,10 @@ def test_train_killed_mid_checkpoint_and_mid_step_resumes_bit_for_bit(obama, tmp
     assert leftovers(out) == []  # the killed writes' temporary files are gone
 
 
-def _prepare(shared_data: Path, out: Path) -> list[str]:
-    video = shared_data / "video"
+def _prepare(out: Path) -> list[str]:
     return python_cli("pdgs.trainer.prepare.cli:main", [
-        str(video / "obama_30s_30fps_silent.mp4"), "--audio", str(video / "obama_30s.wav"), "--out", str(out),
-        "--size", "128", "--max-seconds", "3", "--quiet"])
+        str(FACE_VIDEO_30FPS), "--audio", str(FACE_WAV), "--out", str(out), "--size", "128", "--max-seconds", "3",
+        "--quiet"])
 
 
 def _manifests(out: Path) -> dict[str, tuple[int, str]]:
@@ -111,10 +112,10 @@ def _assert_whole(path: Path) -> None:
             soundfile.read(str(p))
 
 
-def test_prepare_killed_mid_stage_redoes_only_that_stage(shared_data, tmp_path):
+def test_prepare_killed_mid_stage_redoes_only_that_stage(tmp_path):
     out = tmp_path / "ds"
     # killed while tracking faces: decode, features and split are done by then
-    code = kill_when(_prepare(shared_data, out), lambda: (out / "stages" / "split.json").is_file(),
+    code = kill_when(_prepare(out), lambda: (out / "stages" / "split.json").is_file(),
                      delay=random.Random(14).uniform(0.2, 1.5))
     assert code is None, f"pdgs-prepare ended before it could be killed: {killing.last_stderr}"
     assert not (out / "dataset.json").exists()  # the manifest a dataset is read by is written last
@@ -123,7 +124,7 @@ def test_prepare_killed_mid_stage_redoes_only_that_stage(shared_data, tmp_path):
     assert {"decode", "split"} <= set(before) and "preview" not in before
     frames_inode = (out / "frames").stat().st_ino
 
-    again = run(_prepare(shared_data, out))
+    again = run(_prepare(out))
     assert again.returncode == 0, again.stderr[-2000:]
     after = _manifests(out)
     for name, m in before.items():  # finished stages are skipped, their manifests untouched
