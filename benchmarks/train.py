@@ -1,10 +1,11 @@
 """Training speed of the quick preset: the original schedule (baseline) against the speed settings
 (SpeedConfig: shape buckets, coarse early Stage 1, Stage 2 face region), in one run.
 
-    .venv/bin/python benchmarks/train.py /tmp/obama_ds [--steps 200] [--warmup 10] [--threads N]
+    .venv/bin/python benchmarks/train.py /tmp/obama_ds [--steps 200] [--warmup 10] [--block 10] [--threads N]
 
-Each variant runs in a fresh process with an empty inductor cache (both compile from cold) on the
-dataset at the quick preset's settings, and is timed at four points of the schedule:
+Each variant runs in a process of its own with an empty inductor cache (both compile from cold) on
+the dataset at the quick preset's settings; the two take turns, a block of steps each, so that a
+change of the machine's load falls on both. Each is timed at four points of the schedule:
   s1_start   Stage 1 at its first steps (the seeded Gaussians; coarse size where the variant has it)
   s1_coarse  Stage 1 at the Gaussian budget, still in the coarse steps (variants with them)
   s1_full    Stage 1 at the budget at full size
@@ -32,13 +33,18 @@ import tempfile
 import time
 
 VARIANTS = ("baseline", "new")
+PRESET_PREVIEW_EVERY = PRESET_CHECKPOINT_EVERY = 250  # the quick preset's, read in _config
 RAMP_END = 1000  # the step by which a real quick run reaches its Gaussian budget (assumed)
 
 
 def _config(variant: str):
+    """The quick preset (new) or it with the original schedule (baseline); no previews or checkpoints
+    inside the timed phases (they are timed on their own)."""
     from pdgs.trainer.config import PRESETS, SpeedConfig
 
     cfg = PRESETS["quick"]
+    global PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY
+    PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY = cfg.preview_every, cfg.checkpoint_every
     if variant == "baseline":
         cfg = dataclasses.replace(cfg, speed=SpeedConfig())
     return dataclasses.replace(cfg, preview_every=10**9, checkpoint_every=10**9)
@@ -63,50 +69,84 @@ def _timed(tr, n: int) -> tuple[list[float], float]:
     return plain, sum(max(0.0, c - median) for c in compiled)
 
 
-def worker(variant: str, dataset: str, steps: int, warmup: int) -> dict:
-    import torch
+class Worker:
+    """One variant's trainer, driven phase by phase (see main)."""
 
-    from pdgs.trainer.train import Trainer
+    def __init__(self, variant: str, dataset: str):
+        import torch
 
-    cfg = _config(variant)
-    out = tempfile.mkdtemp(prefix=f"pdgs-bench-{variant}-")
-    tr = Trainer(dataset, out, cfg, progress=False)
-    off = dataclasses.replace(cfg.densify, start=10**9)  # no densification inside the timed phases
-    tr.densifier.cfg = off
-    res = {"variant": variant, "threads": torch.get_num_threads(), "n0": len(tr.avatar),
-           "speed": dataclasses.asdict(cfg.speed), "phases": {}, "compile_s": 0.0}
+        from pdgs.trainer.train import Trainer
 
-    def phase(name: str, step: int) -> None:
-        tr.step = step
-        plain, lost_warm = _timed(tr, warmup)
-        timed, lost = _timed(tr, steps)
-        res["compile_s"] += lost_warm + lost
-        res["phases"][name] = {"step_s": statistics.median(timed), "mean_s": statistics.fmean(timed),
-                               "n": len(tr.avatar), "steps": len(timed)}
+        self.cfg = cfg = _config(variant)
+        self.tr = Trainer(dataset, tempfile.mkdtemp(prefix=f"pdgs-bench-{variant}-"), cfg, progress=False)
+        self.off = dataclasses.replace(cfg.densify, start=10**9)  # no densification while timing
+        self.tr.densifier.cfg = self.off
+        self.res = {"variant": variant, "threads": torch.get_num_threads(), "n0": len(self.tr.avatar),
+                    "speed": dataclasses.asdict(cfg.speed), "phases": {}, "compile_s": 0.0,
+                    "cfg": {"canonical": cfg.canonical_steps, "joint": cfg.joint_steps,
+                            "coarse": cfg.speed.coarse_steps, "densify_start": cfg.densify.start,
+                            "budget": cfg.densify.budget, "previews": cfg.total_steps // PRESET_PREVIEW_EVERY,
+                            "checkpoints": cfg.total_steps // PRESET_CHECKPOINT_EVERY}}
+        self.times: dict[str, list[float]] = {}
 
-    t0 = time.perf_counter()
-    phase("s1_start", 0)
-    res["first_phase_wall_s"] = time.perf_counter() - t0
-    # grow to the budget: one densification with every Gaussian a candidate
-    tr.densifier.cfg = dataclasses.replace(off, start=0, interval=1, grad_threshold=0.0)
-    tr.train_step()
-    tr.densifier.maybe_step(1, tr.avatar, tr.gopt)
-    tr.densifier.cfg = off
-    coarse = cfg.speed.coarse_steps
-    if coarse > 0:
-        phase("s1_coarse", min(coarse, cfg.canonical_steps) // 2)
-    phase("s1_full", max(coarse, cfg.canonical_steps // 2))
-    phase("s2", cfg.canonical_steps)
-    t = time.perf_counter()
-    tr.preview()
-    res["preview_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    tr.save()
-    res["checkpoint_s"] = time.perf_counter() - t
-    res["cfg"] = {"canonical": cfg.canonical_steps, "joint": cfg.joint_steps, "coarse": coarse,
-                  "densify_start": cfg.densify.start, "budget": cfg.densify.budget,
-                  "previews": cfg.total_steps // 250, "checkpoints": cfg.total_steps // 250}
-    return res
+    def phase_step(self, name: str) -> int:
+        c = self.cfg
+        coarse = c.speed.coarse_steps
+        return {"s1_start": 0, "s1_coarse": min(coarse, c.canonical_steps) // 2,
+                "s1_full": max(coarse, c.canonical_steps // 2), "s2": c.canonical_steps}[name]
+
+    def block(self, name: str, steps: int, timed: bool) -> None:
+        """`steps` steps at the phase's point of the schedule (timed or a warm-up)."""
+        if name == "s1_coarse" and self.cfg.speed.coarse_steps == 0:
+            return
+        self.tr.step = self.phase_step(name) + len(self.times.get(name, []))
+        plain, lost = _timed(self.tr, steps)
+        self.res["compile_s"] += lost
+        if timed:
+            self.times.setdefault(name, []).extend(plain)
+            t = self.times[name]
+            self.res["phases"][name] = {"step_s": statistics.median(t), "mean_s": statistics.fmean(t),
+                                        "n": len(self.tr.avatar), "steps": len(t)}
+
+    def grow(self) -> None:
+        """To the budget: one densification with every Gaussian a candidate."""
+        tr = self.tr
+        tr.densifier.cfg = dataclasses.replace(self.off, start=0, interval=1, grad_threshold=0.0)
+        tr.train_step()
+        tr.densifier.maybe_step(1, tr.avatar, tr.gopt)
+        tr.densifier.cfg = self.off
+
+    def extras(self) -> None:
+        t = time.perf_counter()
+        self.tr.preview()  # the first compiles the kernels without gradients: compile time
+        first = time.perf_counter() - t
+        t = time.perf_counter()
+        self.tr.preview()
+        self.res["preview_s"] = time.perf_counter() - t
+        self.res["compile_s"] += max(0.0, first - self.res["preview_s"])
+        t = time.perf_counter()
+        self.tr.save()
+        self.res["checkpoint_s"] = time.perf_counter() - t
+
+
+def serve(variant: str, dataset: str) -> None:
+    """The worker process: one JSON command per stdin line, one JSON answer per stdout line."""
+    w = Worker(variant, dataset)
+    out = sys.stdout
+    sys.stdout = sys.stderr  # nothing else may write to the answer stream
+    print(json.dumps({"ready": True}), file=out, flush=True)
+    for line in sys.stdin:
+        cmd = json.loads(line)
+        if cmd["cmd"] == "block":
+            w.block(cmd["phase"], cmd["steps"], cmd["timed"])
+        elif cmd["cmd"] == "grow":
+            w.grow()
+        elif cmd["cmd"] == "extras":
+            w.extras()
+        elif cmd["cmd"] == "result":
+            print(json.dumps(w.res), file=out, flush=True)
+            return
+        print(json.dumps({"ok": True}), file=out, flush=True)
 
 
 def project(r: dict) -> dict:
@@ -137,18 +177,56 @@ def project(r: dict) -> dict:
             "total_s": s1 + s2 + r["compile_s"] + other}
 
 
-def run_variant(variant: str, args) -> dict:
-    env = dict(os.environ)
-    with tempfile.TemporaryDirectory(prefix="pdgs-inductor-") as cache:
-        env["TORCHINDUCTOR_CACHE_DIR"] = cache  # cold compile for every variant
+class Remote:
+    """A worker process of one variant with its own empty inductor cache (a cold compile)."""
+
+    def __init__(self, variant: str, args):
+        env = dict(os.environ)
+        self.cache = tempfile.TemporaryDirectory(prefix="pdgs-inductor-")
+        env["TORCHINDUCTOR_CACHE_DIR"] = self.cache.name
         if args.threads:
             env["OMP_NUM_THREADS"] = str(args.threads)
-        cmd = [sys.executable, "-P", os.path.abspath(__file__), args.dataset, "--worker", variant,
-               "--steps", str(args.steps), "--warmup", str(args.warmup)]
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    if proc.returncode != 0:
-        sys.exit(f"benchmarks/train.py: the {variant} worker failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+        cmd = [sys.executable, "-P", os.path.abspath(__file__), args.dataset, "--worker", variant]
+        self.variant = variant
+        self.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.call(None)
+
+    def call(self, cmd: dict | None) -> dict:
+        if cmd is not None:
+            self.proc.stdin.write(json.dumps(cmd) + "\n")
+            self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            sys.exit(f"benchmarks/train.py: the {self.variant} worker failed (its stderr is above)")
+        return json.loads(line)
+
+    def close(self) -> dict:
+        res = self.call({"cmd": "result"})
+        self.proc.wait()
+        self.cache.cleanup()
+        return res
+
+
+def measure(args) -> dict:
+    """Both variants, alternating blocks of steps so that a change of the machine's load hits both."""
+    workers = {v: Remote(v, args) for v in VARIANTS}
+    blocks = max(1, args.steps // args.block)
+    for name in ("s1_start", "grow", "s1_coarse", "s1_full", "s2", "extras"):
+        print(f"  {name} ...", file=sys.stderr, flush=True)
+        if name in ("grow", "extras"):
+            for w in workers.values():
+                w.call({"cmd": name})
+            continue
+        for w in workers.values():
+            w.call({"cmd": "block", "phase": name, "steps": args.warmup, "timed": False})
+        for _ in range(blocks):
+            for w in workers.values():
+                w.call({"cmd": "block", "phase": name, "steps": args.block, "timed": True})
+    return {v: w.close() for v, w in workers.items()}
+
+
+def blocks_of(args) -> int:
+    return max(1, args.steps // args.block) * args.block
 
 
 def main() -> None:
@@ -156,19 +234,17 @@ def main() -> None:
     ap.add_argument("dataset")
     ap.add_argument("--steps", type=int, default=200, help="timed steps per phase (after the warm-up)")
     ap.add_argument("--warmup", type=int, default=10, help="untimed steps before each phase")
+    ap.add_argument("--block", type=int, default=10, help="steps per turn: the variants alternate blocks")
     ap.add_argument("--threads", type=int, default=0, help="OMP_NUM_THREADS for both (0: torch's default)")
     ap.add_argument("--worker", choices=VARIANTS, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.worker, args.dataset, args.steps, args.warmup)))
+        serve(args.worker, args.dataset)
         return
-    results = {}
-    for v in VARIANTS:
-        print(f"  {v} ...", file=sys.stderr, flush=True)
-        results[v] = run_variant(v, args)
+    results = measure(args)
     base, new = results["baseline"], results["new"]
     print(f"\n## Training steps, quick preset on {args.dataset} ({base['threads']} threads, "
-          f"{args.steps} timed steps per phase after {args.warmup})\n")
+          f"{blocks_of(args)} timed steps per phase after {args.warmup}, in alternating blocks of {args.block})\n")
     print("| phase | baseline s/step (steps/s) | new s/step (steps/s) | Gaussians (base / new) | speed-up |")
     print("|---|---|---|---|---|")
     for name in ("s1_start", "s1_coarse", "s1_full", "s2"):
