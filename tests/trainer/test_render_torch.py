@@ -244,3 +244,24 @@ def test_region_renders_only_its_sub_tiles_and_the_same_pixels_there():
     assert (part.alpha[outside] == 0).all() and (full.alpha[outside] > 0.01).any()
     bg = torch.tensor(cam.background, dtype=torch.float32)
     assert torch.equal(part.image[outside], bg.expand(int(outside.sum()), 3))
+
+
+def test_compiled_intersection_gives_the_same_pairs():
+    from pdgs.trainer.render import tiles
+
+    cloud = random_cloud(200, sh_degree=0, seed=12)
+    cam = _camera(w=48, h=40, fx=45, fy=45)
+    with torch.no_grad():
+        s = project(**cloud_tensors(cloud), camera=cam, sh_degree=0)
+    results = []
+    try:
+        for compiled in (False, True):
+            tiles.use_compiled_keep(compiled)
+            results.append(tiles.intersect(s.mean2d, s.conic, s.opacity, s.depth, s.rect, 48, 40, (1, 0, 5, 4)))
+    finally:
+        tiles.use_compiled_keep(False)
+    (splat_a, sub_a), (splat_b, sub_b) = results
+    assert splat_a.shape[0] > 100
+    assert torch.equal(splat_a, splat_b) and torch.equal(sub_a, sub_b)
+    sx, sy = sub_a % 6, sub_a // 6
+    assert ((sx >= 1) & (sx < 5) & (sy < 4)).all()  # inside the region

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from pdgs.trainer.render.tiles import SUB, SUB_PIXELS
+from pdgs.trainer.render.tiles import SUB, SUB_PIXELS, use_compiled_keep
 
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
@@ -136,13 +136,15 @@ def use_compiled_kernels(enabled: bool = True, shape_buckets: bool = False) -> N
     """Run the per-chunk math through torch.compile (dynamic shapes): about 2x faster on the CPU
     after 20-30 s of compilation, so worth it for training, not for a few renders.
     shape_buckets (with render(shape_buckets=True)): no duck sizing, so that the kernels compile
-    once per mode (with and without gradients) whatever the chunk shapes."""
+    once per mode (with and without gradients) whatever the chunk shapes; and the per-pair test
+    of the tile intersection compiled too."""
     if enabled:
         wrap = _without_duck_sizing if shape_buckets else (lambda f: f)
         _kernels["forward"] = wrap(torch.compile(_chunk_forward, dynamic=True))
         _kernels["backward"] = wrap(torch.compile(_chunk_backward, dynamic=True))
     else:
         _kernels.update(forward=_chunk_forward, backward=_chunk_backward)
+    use_compiled_keep(enabled and shape_buckets)  # the tile intersection's per-pair test too
 
 
 class RasterizeFunction(torch.autograd.Function):

@@ -50,6 +50,33 @@ def _min_quadratic_over_rect(a, b, c, xlo, xhi, ylo, yhi):
     return torch.where(inside, torch.zeros_like(best), best)
 
 
+def _pair_keep(mean2d, conic, opacity, splat, local, wdt, sx0, sy0, width: int, height: int):
+    """Candidate pairs (splat [P], its `local` index in the splat's clipped sub-tile rect, whose
+    width and corner are wdt, sx0, sy0 [V]) -> (keep [P] bool: alpha reaches 1/255 on some pixel of
+    the sub-tile, subtile [P] int64)."""
+    w = wdt[splat]
+    sx = sx0[splat] + local % w
+    sy = sy0[splat] + local // w
+    m = mean2d[splat]
+    con = conic[splat]
+    xlo = sx.to(m.dtype) * SUB - m[:, 0]
+    ylo = sy.to(m.dtype) * SUB - m[:, 1]
+    xhi = torch.clamp((sx + 1) * SUB - 1, max=width - 1).to(m.dtype) - m[:, 0]
+    yhi = torch.clamp((sy + 1) * SUB - 1, max=height - 1).to(m.dtype) - m[:, 1]
+    q = _min_quadratic_over_rect(con[:, 0], con[:, 1], con[:, 2], xlo, xhi, ylo, yhi)
+    limit = 2.0 * torch.log(torch.clamp_min(opacity[splat] / ALPHA_MIN, 1e-30))
+    return q <= limit + 1e-3, sy * ((width + SUB - 1) // SUB) + sx
+
+
+_kernels = {"keep": _pair_keep}
+
+
+def use_compiled_keep(enabled: bool) -> None:
+    """torch.compile the per-pair test of intersect (dynamic shapes): some 60 elementwise passes
+    over every candidate pair fused into one; the trainer's speed settings turn it on."""
+    _kernels["keep"] = torch.compile(_pair_keep, dynamic=True) if enabled else _pair_keep
+
+
 def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int,
               region: tuple[int, int, int, int] | None = None):
     """-> (pair_splat [P] int64, pair_subtile [P] int64), sorted by (subtile, depth, splat id).
@@ -68,19 +95,8 @@ def intersect(mean2d, conic, opacity, depth, rect, width: int, height: int,
     splat = torch.repeat_interleave(torch.arange(v, device=dev), counts)
     first = torch.cumsum(counts, 0) - counts
     local = torch.arange(splat.shape[0], device=dev) - first[splat]
-    w = wdt[splat]
-    sx = sx0[splat] + local % w
-    sy = sy0[splat] + local // w
-    m = mean2d[splat]
-    con = conic[splat]
-    xlo = sx.to(m.dtype) * SUB - m[:, 0]
-    ylo = sy.to(m.dtype) * SUB - m[:, 1]
-    xhi = torch.clamp((sx + 1) * SUB - 1, max=width - 1).to(m.dtype) - m[:, 0]
-    yhi = torch.clamp((sy + 1) * SUB - 1, max=height - 1).to(m.dtype) - m[:, 1]
-    q = _min_quadratic_over_rect(con[:, 0], con[:, 1], con[:, 2], xlo, xhi, ylo, yhi)
-    limit = 2.0 * torch.log(torch.clamp_min(opacity[splat] / ALPHA_MIN, 1e-30))
-    keep = q <= limit + 1e-3
-    splat, subtile = splat[keep], (sy * sx_n + sx)[keep]
+    keep, subtile = _kernels["keep"](mean2d, conic, opacity, splat, local, wdt, sx0, sy0, width, height)
+    splat, subtile = splat[keep], subtile[keep]
     depth_rank = torch.empty(v, dtype=torch.int64, device=dev)
     depth_rank[torch.sort(depth, stable=True).indices] = torch.arange(v, device=dev)
     order = torch.sort(subtile * max(v, 1) + depth_rank[splat]).indices
