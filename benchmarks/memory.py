@@ -117,7 +117,8 @@ def play_child(bundle: str, audio: str, out: str, every: int) -> None:
             samples.append((state["frames"], proc_status_mb(), time.perf_counter() - t0))
             if state["frames"] % (10 * every) == 0:
                 f, m, s = samples[-1]
-                print(f"  frame {f}: RSS {m:.1f} MB at {s:.0f} s", file=sys.stderr, flush=True)
+                # a line of its own: the progress bar's last update has no newline
+                print(f"\n  frame {f}: RSS {m:.1f} MB at {s:.0f} s", file=sys.stderr, flush=True)
 
     output.Mp4Output.write = counted
     code = main([bundle, "--audio", audio, "--out", out])
