@@ -4,9 +4,10 @@ avatar on a dataset from pdgs-prepare (docs/training.md)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from pdgs.errors import PdgsError, exit_code_of
-from pdgs.trainer.config import PRESETS, with_overrides
+from pdgs.trainer.config import PRESETS, SpeedConfig, with_overrides
 from pdgs.trainer.motion import FUSIONS
 
 
@@ -30,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--checkpoint-every", type=int, metavar="N",
                     help="steps between checkpoints (default: the preset's); a killed run resumes from the last")
     ap.add_argument("--no-compile", action="store_true", help="do not torch.compile the rasterizer")
+    ap.add_argument("--original-schedule", action="store_true",
+                    help="without the preset's speed settings (full size, full frames, no shape buckets)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -52,6 +55,8 @@ def _run(args: argparse.Namespace) -> int:
                          compile=False if args.no_compile else None, **{"motion.fusion": args.fusion})
     if args.lpips_weights:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
+    if args.original_schedule:
+        cfg = dataclasses.replace(cfg, speed=SpeedConfig())
     trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
                       resume=args.resume, progress=not args.quiet, init_from=args.init_from)
     last = trainer.run()
