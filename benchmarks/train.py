@@ -1,10 +1,11 @@
 """Training speed of the quick preset: the original schedule (baseline) against the speed settings
-(SpeedConfig: shape buckets, coarse early Stage 1, Stage 2 face region), in one run.
+(SpeedConfig) of the presets quick (exact: shape buckets, compiled intersection) and quick-fast
+(also the coarse early Stage 1 and the Stage 2 face region), in one run.
 
     .venv/bin/python benchmarks/train.py /tmp/obama_ds [--steps 200] [--warmup 10] [--block 10] [--threads N]
 
 Each variant runs in a process of its own with an empty inductor cache (both compile from cold) on
-the dataset at the quick preset's settings; the two take turns, a block of steps each, so that a
+the dataset at the quick preset's settings; they take turns, a block of steps each, so that a
 change of the machine's load falls on both. Each is timed at four points of the schedule:
   s1_start   Stage 1 at its first steps (the seeded Gaussians; coarse size where the variant has it)
   s1_coarse  Stage 1 at the Gaussian budget, still in the coarse steps (variants with them)
@@ -32,17 +33,17 @@ import sys
 import tempfile
 import time
 
-VARIANTS = ("baseline", "new")
+VARIANTS = ("baseline", "quick", "quick-fast")  # baseline: the quick preset's original schedule
 PRESET_PREVIEW_EVERY = PRESET_CHECKPOINT_EVERY = 250  # the quick preset's, read in _config
 RAMP_END = 1000  # the step by which a real quick run reaches its Gaussian budget (assumed)
 
 
 def _config(variant: str):
-    """The quick preset (new) or it with the original schedule (baseline); no previews or checkpoints
+    """A preset ("quick", "quick-fast") or the quick preset's original schedule ("baseline"); no previews or checkpoints
     inside the timed phases (they are timed on their own)."""
     from pdgs.trainer.config import PRESETS, SpeedConfig
 
-    cfg = PRESETS["quick"]
+    cfg = PRESETS["quick" if variant == "baseline" else variant]
     global PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY
     PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY = cfg.preview_every, cfg.checkpoint_every
     if variant == "baseline":
@@ -242,28 +243,29 @@ def main() -> None:
         serve(args.worker, args.dataset)
         return
     results = measure(args)
-    base, new = results["baseline"], results["new"]
+    base = results["baseline"]
+    others = [v for v in VARIANTS if v != "baseline"]
     print(f"\n## Training steps, quick preset on {args.dataset} ({base['threads']} threads, "
           f"{blocks_of(args)} timed steps per phase after {args.warmup}, in alternating blocks of {args.block})\n")
-    print("| phase | baseline s/step (steps/s) | new s/step (steps/s) | Gaussians (base / new) | speed-up |")
-    print("|---|---|---|---|---|")
+    print("seconds per step (steps per second); speed-up over the baseline\n")
+    print("| phase | Gaussians | baseline | " + " | ".join(others) + " |")
+    print("|---|---|---|" + "---|" * len(others))
     for name in ("s1_start", "s1_coarse", "s1_full", "s2"):
         a = base["phases"].get(name, base["phases"]["s1_full"] if name == "s1_coarse" else None)
-        b = new["phases"].get(name)
-        if a is None or b is None:
-            continue
-        print(f"| {name} | {a['step_s']:.3f} ({1 / a['step_s']:.2f}) | {b['step_s']:.3f} ({1 / b['step_s']:.2f}) "
-              f"| {a['n']} / {b['n']} | {a['step_s'] / b['step_s']:.2f}x |")
-    pa, pb = project(base), project(new)
-    print("\n## Projected wall time of the whole preset, seconds\n")
-    print("| part | baseline | new | ratio |")
-    print("|---|---|---|---|")
+        cells = []
+        for v in others:
+            b = results[v]["phases"].get(name, results[v]["phases"]["s1_full"] if name == "s1_coarse" else None)
+            cells.append(f"{b['step_s']:.3f} ({1 / b['step_s']:.2f}) {a['step_s'] / b['step_s']:.2f}x")
+        print(f"| {name} | {a['n']} | {a['step_s']:.3f} ({1 / a['step_s']:.2f}) | " + " | ".join(cells) + " |")
+    proj = {v: project(results[v]) for v in VARIANTS}
+    print("\n## Projected wall time of the whole preset, seconds (speed-up over the baseline)\n")
+    print("| part | baseline | " + " | ".join(others) + " |")
+    print("|---|---|" + "---|" * len(others))
     for k in ("stage1_s", "stage2_s", "compile_s", "previews_checkpoints_s", "total_s"):
-        ratio = f"{pa[k] / pb[k]:.2f}x" if pb[k] > 0 else "-"
-        print(f"| {k[:-2]} | {pa[k]:.0f} | {pb[k]:.0f} | {ratio} |")
-    print(f"\nCompile time measured: baseline {base['compile_s']:.1f} s, new {new['compile_s']:.1f} s "
-          "(the first compile and every recompile inside the timed phases).")
-
+        pa = proj["baseline"][k]
+        cells = [f"{proj[v][k]:.0f} ({pa / proj[v][k]:.2f}x)" if proj[v][k] > 0 else "0" for v in others]
+        print(f"| {k[:-2]} | {pa:.0f} | " + " | ".join(cells) + " |")
+    print("\nCompile time: the first compile and every recompile inside the timed phases.")
 
 if __name__ == "__main__":
     main()

@@ -87,7 +87,12 @@ class TrainConfig:
 
 PRESETS = {
     # This 2-core CPU: a 30 s clip in well under an hour.
-    "quick": TrainConfig(speed=SpeedConfig(shape_buckets=True, coarse_steps=1000, face_region=True)),
+    # Exact speed-ups only (the same images and gradients up to summation order).
+    "quick": TrainConfig(speed=SpeedConfig(shape_buckets=True)),
+    # The quick preset with the approximate ones too: half size for the first 1000 Stage 1 steps,
+    # Stage 2 on the face region (docs/training.md "Speed": faster, and a little lower test PSNR).
+    "quick-fast": TrainConfig(preset="quick-fast", speed=SpeedConfig(shape_buckets=True, coarse_steps=1000,
+                                                                     face_region=True)),
     # The paper: 512x512, 30k canonical + 100k joint iterations, on a GPU.
     "paper": TrainConfig(
         preset="paper", resolution=512, canonical_steps=30_000, joint_steps=100_000, compile=False,

@@ -106,3 +106,34 @@ def test_stage2_variants_start_from_one_stage1_checkpoint(obama, tmp_path):
     with pytest.raises(Exception, match="past Stage 1"):
         Trainer(obama, tmp_path / "x", tiny(canonical=4, joint=2), progress=False,
                 init_from=tmp_path / "gated" / "checkpoint.pt")
+
+
+def test_quick_fast_speed_settings_train_and_resume_exactly(obama, tmp_path, monkeypatch):
+    import dataclasses
+
+    from pdgs.trainer import train as train_module
+    from pdgs.trainer.config import PRESETS
+
+    cfg = dataclasses.replace(tiny(canonical=4, joint=3), speed=dataclasses.replace(PRESETS["quick-fast"].speed,
+                                                                                   coarse_steps=2))
+    sizes, regions = [], []
+    real_render = train_module.render
+
+    def spy(*args, **kw):
+        sizes.append(kw["camera"].width)
+        regions.append(kw["region"])
+        return real_render(*args, **kw)
+
+    monkeypatch.setattr(train_module, "render", spy)
+    full = Trainer(obama, tmp_path / "full", cfg, progress=False)
+    full.run()
+    assert sizes[:3] == [32, 32, 64]  # the first 2 Stage 1 steps at half size
+    assert regions[:4] == [None] * 4 and all(r is not None for r in regions[4:7])  # Stage 2: the face
+    assert all(np.isfinite(r["loss"]) for r in full.history)
+    part = Trainer(obama, tmp_path / "part", cfg, progress=False)
+    part.run(max_steps=5)
+    del part
+    resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
+    resumed.run()
+    for k in Avatar.PARAMS:
+        torch.testing.assert_close(getattr(resumed.avatar, k), getattr(full.avatar, k), rtol=0, atol=0)
