@@ -75,13 +75,14 @@ def long_speech(path: Path, minutes: float) -> float:
     """Concatenate the shared speech files (16 kHz mono) until `minutes`; -> seconds written."""
     from pdgs.features import load_audio
     from pdgs.features.audio import write_wav16
+    from pdgs.timebase import SAMPLE_RATE
 
     files = sorted(p for p in SPEECH.iterdir() if p.suffix in (".wav", ".flac"))
     if not files:
         raise SystemExit(f"no speech in {SPEECH}")
-    pieces = [load_audio(p, sr=16000) for p in files]
-    gap = np.zeros(8000, np.float32)  # 0.5 s between clips
-    want = int(minutes * 60 * 16000)
+    pieces = [load_audio(p, sr=SAMPLE_RATE) for p in files]
+    gap = np.zeros(SAMPLE_RATE // 2, np.float32)  # 0.5 s between clips
+    want = int(minutes * 60 * SAMPLE_RATE)
     out, have, i = [], 0, 0
     while have < want:
         piece = np.concatenate([pieces[i % len(pieces)], gap])[: want - have]
@@ -89,7 +90,7 @@ def long_speech(path: Path, minutes: float) -> float:
         have += piece.size
         i += 1
     write_wav16(path, np.concatenate(out))
-    return have / 16000
+    return have / SAMPLE_RATE
 
 
 def play_child(bundle: str, audio: str, out: str, every: int) -> None:
