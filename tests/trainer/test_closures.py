@@ -14,8 +14,6 @@ from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.track import gaussian_smooth, smooth_landmarks
 from pdgs.trainer.seed import INNER_LIP, _open_frame, mouth_triangles, seed_avatar
 
-from media import needs_shared
-
 
 def _face(n_frames: int, gap_px: np.ndarray, seed: int = 0) -> np.ndarray:
     """A synthetic 478-point track [T, 478, 3] (pixels): a fixed random face whose inner lips 13 / 14
@@ -124,7 +122,6 @@ def test_mouth_triangles_span_the_opening_between_upper_and_lower_lip():
         assert set(tri) & (upper | {78, 308}) and set(tri) & (lower | {78, 308})
 
 
-@needs_shared
 def test_prepared_neutral_is_closed_and_mouth_gaussians_fold_behind_the_lips(obama):
     ds = load_dataset(obama)
     rest_info = ds.manifest["info"]["face"]["rest"]
