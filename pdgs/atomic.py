@@ -112,3 +112,23 @@ def remove_leftovers(folder: str | os.PathLike, names: Iterable[str] | None = No
             p.unlink(missing_ok=True)
         removed.append(p)
     return removed
+
+
+class AtomicWriter:
+    """A writer whose output exists only once it is closed: used as a context manager it closes on
+    success and aborts (removing what it wrote) on an exception. Subclasses define close and abort."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is None:
+            self.close()
+        else:
+            self.abort()

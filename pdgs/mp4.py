@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pdgs.atomic import remove_leftovers, temporary_file_beside
+from pdgs.atomic import AtomicWriter, remove_leftovers, temporary_file_beside
 from pdgs.errors import PdgsError
 from pdgs.lifetime import child_preexec
 from pdgs.pixels import to_rgb8
 
 
-class Mp4Writer:
+class Mp4Writer(AtomicWriter):
     """`write(frame)` per frame ([H, W, 3] float in [0, 1] or uint8), then `close()`; `abort()` (or
     an exception inside a `with`) removes the partial file. Memory stays flat whatever the length.
 
@@ -93,12 +93,3 @@ class Mp4Writer:
     def _cleanup(self) -> None:
         self._tmp.unlink(missing_ok=True)
         self._log.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, exc, tb):
-        if kind is None:
-            self.close()
-        else:
-            self.abort()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pdgs.atomic import AtomicWriter
 from pdgs.errors import PdgsError
 from pdgs.mp4 import Mp4Writer
 from pdgs.png import write_png
@@ -21,7 +22,7 @@ class Mp4Output(Mp4Writer):
         super().__init__(path, width, height, fps, audio_path)
 
 
-class FramesOutput:
+class FramesOutput(AtomicWriter):
     """frame_000000.png, ... in `folder`, each written atomically; abort() removes this run's frames
     (and the folder when this run created it)."""
 
@@ -51,12 +52,3 @@ class FramesOutput:
                 self.path.rmdir()
             except OSError:  # someone else put files there meanwhile: leave them
                 pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, exc, tb):
-        if kind is None:
-            self.close()
-        else:
-            self.abort()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pdgs.atomic import AtomicWriter
 from pdgs.errors import PdgsError
 from pdgs.mp4 import Mp4Writer
 
@@ -24,7 +25,7 @@ def side_by_side(real: np.ndarray, rendered: np.ndarray) -> np.ndarray:
     return np.concatenate([a, b, diff], axis=1)
 
 
-class SideBySideWriter:
+class SideBySideWriter(AtomicWriter):
     """`write(real, rendered)` per frame; `close()` finishes the mp4 (h264, yuv420p, AAC audio if an
     audio file was given, cut to the shorter of video and audio) and renames it to `path`. Used as a
     context manager, an exception leaves no file at `path`. The frame size comes from the first pair."""
@@ -59,18 +60,9 @@ class SideBySideWriter:
             raise PdgsError(f"no frames written to {self.path}")
         self._video.close()
 
-    def _abort(self) -> None:
+    def abort(self) -> None:
         if self._video is not None:
             self._video.abort()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self._abort()
 
 
 def side_by_side_writer(path: str | os.PathLike, fps: float, audio_path: str | os.PathLike | None = None
