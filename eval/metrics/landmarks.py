@@ -55,7 +55,20 @@ def _mesh_pixels(result, h: int, w: int) -> np.ndarray | None:
     return np.stack([a[:, 0] * w - 0.5, a[:, 1] * h - 0.5], 1)
 
 
-class MediapipeLips:
+class _ClosesMesh:
+    """A tracker that owns a face mesh (`self._mesh`) to be closed with it; a context manager."""
+
+    def close(self) -> None:
+        self._mesh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class MediapipeLips(_ClosesMesh):
     """Mediapipe face mesh (refined, one face) on RGB uint8 frames [H, W, 3] -> the 40 lip points.
 
     `video=True` tracks across calls (the frames must be one clip, in order); `video=False` detects
@@ -95,15 +108,6 @@ class MediapipeLips:
         return MouthTrack(np.array(pts, np.float32).reshape(-1, len(MP_LIPS), 2), np.array(det, bool),
                           np.array(gaps, np.float32))
 
-    def close(self) -> None:
-        self._mesh.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
 
 def dlib_predictor_path() -> str | None:
     """The 68-point model file inside `face_recognition_models`, found without importing that package
@@ -125,7 +129,7 @@ def dlib_unavailable() -> NotComputed | None:
     return None
 
 
-class DlibMouth:
+class DlibMouth(_ClosesMesh):
     """dlib's 68-point shape predictor, points 48-67, on RGB uint8 frames [H, W, 3]. The face box comes
     from mediapipe's mesh (a square of DLIB_BOX_SCALE x the mesh's width around its centre), which is
     10x faster than dlib's HOG detector and never misses a frame the mesh finds.
@@ -162,15 +166,6 @@ class DlibMouth:
             pts.append([(shape.part(i).x, shape.part(i).y) for i in DLIB_MOUTH])
             det.append(True)
         return MouthTrack(np.array(pts, np.float32).reshape(-1, len(DLIB_MOUTH), 2), np.array(det, bool))
-
-    def close(self) -> None:
-        self._mesh.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def lmd(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) -> float | NotComputed:
