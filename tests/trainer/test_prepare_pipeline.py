@@ -97,7 +97,9 @@ def test_phoneme_track_has_bilabials(hdtf):
     assert labels & set(BILABIALS)
     assert set(ds.phone_tokens.tolist()) & {phone_to_id(p) for p in BILABIALS}
     info = json.loads((hdtf / "phonemes" / "phonemes.json").read_text())["info"]
-    assert info["source"] in ("asr_alignment", "phone_recognition", "asr_alignment_words")
+    # Whisper hears this espeak fixture poorly (confidence ~0.5) and not the same words on every machine
+    # (CI once got words that did not align and fell back to Whisper's word times): every source is a phone track
+    assert info["source"] in ("asr_alignment", "asr_alignment_words", "asr_words", "phone_recognition")
 
 
 def test_rerun_skips_every_stage_and_force_redoes_one(hdtf, clip, capsys):
