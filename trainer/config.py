@@ -35,6 +35,12 @@ class LossConfig:
     lip_gap_weight: float = 2.0  # inner-lip gap term: upper-minus-lower lip offsets vs tracked, cm
     phoneme_branch_weight: float = 0.5  # the phoneme branch alone (gated LFM) vs the tracked lips, cm
     motion_batch: int = 16  # frames per step for the landmark and mesh losses (no rendering)
+    # The image loss's gradient into the motion generator, relative (the Gaussians always learn from
+    # the rendered predicted motion). 1: the paper's joint training; 0: the motion generator learns
+    # only from the tracked geometry terms above, which keeps its closures on new speech.
+    image_to_motion: float = 1.0
+    mouth_weight: float = 0.0  # extra L1 weight on the box around the frame's lip landmarks (sharp lips)
+    mouth_margin: float = 0.25  # that box's margin on each side, a fraction of the mouth width
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ or one file with both), and training falls back to D-SSIM when none is given.
 from __future__ import annotations
 
 import functools
+import math
 import os
 
 import torch
@@ -19,6 +20,26 @@ from pdgs.errors import PdgsError
 
 def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return (pred - target).abs().mean()
+
+
+def mouth_l1(pred: torch.Tensor, target: torch.Tensor, lips: torch.Tensor, margin: float) -> torch.Tensor:
+    """L1 of images [R, R, 3] inside the box around lip landmarks lips [L, 2] (pixels), widened by
+    `margin` x the mouth width (the landmarks' x extent) on each side; 0 when the box is empty."""
+    r = pred.shape[0]
+    lo, hi = lips.min(0).values, lips.max(0).values
+    pad = margin * float(hi[0] - lo[0])
+    x0, y0 = (min(max(math.floor(float(v) - pad), 0), r) for v in lo)  # [x0, x1) x [y0, y1)
+    x1, y1 = (min(max(math.ceil(float(v) + pad), 0), r) for v in hi)
+    if x1 <= x0 or y1 <= y0:
+        return pred.new_zeros(())
+    return l1(pred[y0:y1, x0:x1], target[y0:y1, x0:x1])
+
+
+def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """x in the forward pass; its gradient times `scale` in the backward pass."""
+    if scale == 1.0:
+        return x
+    return x.detach() if scale == 0.0 else x * scale + x.detach() * (1.0 - scale)
 
 
 @functools.lru_cache(maxsize=4)

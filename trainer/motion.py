@@ -31,8 +31,14 @@ class MotionConfig:
     phoneme_dim: int = 64  # size of the phoneme embedding e_t
     expression_hidden: int = 64  # hidden size of the expression stream
     fusion: str = "gated"  # gated (the LFM) | concat | none (audio only)
+    # Generalising to new speech (docs/training.md "Keeping closures"); training only, the export is the same:
+    audio_dropout: float = 0.0  # share of training windows with the audio context h zeroed (phonemes alone)
+    feature_dropout: float = 0.0  # dropout on the normalised audio features of both streams
+    expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
+            raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
 
@@ -118,6 +124,11 @@ class MotionGenerator(nn.Module):
         for head in (self.exp_head, self.lip_decoder[-1]):
             nn.init.zeros_(head.weight)
             nn.init.zeros_(head.bias)
+        keep = torch.ones(num_vertices, 1)  # [V, 1] where D_exp applies
+        if not cfg.expression_on_lips:
+            keep[self.lip_vertices] = 0.0
+        self.register_buffer("expression_mask", keep, persistent=False)  # from the config, not saved
+        self.feature_drop = nn.Dropout(cfg.feature_dropout)
 
     @property
     def receptive_field(self) -> int:
@@ -129,11 +140,13 @@ class MotionGenerator(nn.Module):
         """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],
         exp_weights [B,T,K], d_lip [B,T,L,3], d_exp [B,T,V,3]."""
         b, t, _ = audio.shape
-        audio = (audio - self.feature_mean) / self.feature_std
+        audio = self.feature_drop((audio - self.feature_mean) / self.feature_std)
         exp_in = torch.cat([audio, blink[..., None].to(audio.dtype)], -1)
         exp_weights = self.exp_head(self.exp_encoder(exp_in))
-        d_exp = torch.einsum("btk,kvc->btvc", exp_weights, self.expression_basis)
+        d_exp = torch.einsum("btk,kvc->btvc", exp_weights, self.expression_basis) * self.expression_mask
         h = self.audio_encoder(audio)
+        if self.training and self.cfg.audio_dropout > 0:  # modality dropout: whole windows without audio
+            h = h * (torch.rand(b, 1, 1, device=h.device) >= self.cfg.audio_dropout).to(h.dtype)
         e = self.phoneme_context(self.phoneme_embedding(phonemes))
         f, g = self.fusion(h, e)
         d_lip = self.lip_decoder(f).reshape(b, t, -1, 3)

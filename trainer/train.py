@@ -29,6 +29,8 @@ from pdgs.trainer.losses import (
     l1,
     lip_gap_loss,
     lip_landmark_loss,
+    mouth_l1,
+    scale_gradient,
     weighted_mean,
 )
 from pdgs.trainer.motion import MotionGenerator
@@ -206,7 +208,12 @@ class Trainer:
         -> deform [B, V, 3], gate [B]."""
         w = self.cfg.window
         audio, ph, blink = self.data.windows(frames, w, lo, hi)
-        deform, gate = self.motion(audio, ph, blink)
+        was = self.motion.training
+        self.motion.eval()  # as exported: no dropout
+        try:
+            deform, gate = self.motion(audio, ph, blink)
+        finally:
+            self.motion.train(was)
         return deform[:, w], gate[:, w]
 
     # -- one step ----------------------------------------------------------------------------
@@ -245,7 +252,7 @@ class Trainer:
         if joint:
             batch = np.concatenate([[t], self.rng.choice(d.train_ids, lc.motion_batch - 1)])
             deform_b, extra, terms = self.motion_losses(batch)
-            deform = deform_b[0]
+            deform = scale_gradient(deform_b[0], lc.image_to_motion)
             logs.update(terms)
         else:
             deform = d.residuals[t]
@@ -255,12 +262,15 @@ class Trainer:
         region = face_region(d, t, deform, sp.face_margin) if joint and sp.face_region else None
         img, out = self.render_frame(t, deform, d, region)
         gt, mask, alpha_img, share = d.frame(t), d.person_mask(t), out.alpha, 1.0
+        mouth = 0.0  # on the full-size images: the mouth is inside any face region
+        if lc.mouth_weight > 0:
+            mouth = lc.mouth_weight * mouth_l1(img, gt, d.lips[t], lc.mouth_margin)
         if region is not None:
             (img, gt, mask, alpha_img), share = crop_to_region([img, gt, mask, alpha_img], region, d.res)
         image = (1 - lc.ssim_weight) * l1(img, gt) + lc.ssim_weight * dssim(img, gt)
         if self.lpips is not None and lc.lpips_weight > 0:
             image = image + lc.lpips_weight * self.lpips(img, gt)
-        image = share * image
+        image = share * image + mouth
         alpha = share * l1(alpha_img, mask)
         loss = image + lc.alpha_weight * alpha + extra
         self.gopt.zero_grad(set_to_none=True)

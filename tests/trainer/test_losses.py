@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pdgs.errors import PdgsError
-from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss, ssim
+from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss, mouth_l1, scale_gradient, ssim
 
 
 def test_ssim_known_answers():
@@ -47,3 +47,23 @@ def test_lip_landmark_loss_is_the_pixel_distance():
     assert float(loss) == pytest.approx(5.0 / 128, rel=1e-5)
     loss.backward()
     assert verts.grad.abs().sum() > 0
+
+
+def test_mouth_l1_is_the_l1_of_the_box_around_the_lips():
+    pred, target = torch.zeros(32, 32, 3), torch.zeros(32, 32, 3)
+    target[9:14, 8:20] = 1.0  # exactly the box of these lips with margin 0.25 (width 8 -> 2 px a side)
+    lips = torch.tensor([[10.0, 12.0], [18.0, 12.0], [14.0, 11.0], [14.0, 12.0]])
+    assert float(mouth_l1(pred, target, lips, 0.25)) == pytest.approx(1.0)
+    assert float(mouth_l1(pred, target, lips, 1.0)) < 1.0  # a wider box holds zeros too
+    target[0, 0] = 5.0  # outside the box: no effect
+    assert float(mouth_l1(pred, target, lips, 0.25)) == pytest.approx(1.0)
+    assert float(mouth_l1(pred, target, lips + 100, 0.25)) == 0.0  # off the image
+
+
+def test_scale_gradient_keeps_the_value_and_scales_the_gradient():
+    for scale in (0.0, 0.3, 1.0):
+        x = torch.tensor([1.0, -2.0], requires_grad=True)
+        y = scale_gradient(x, scale)
+        assert torch.equal(y.detach(), x.detach())
+        (3 * y + 0 * x).sum().backward()  # 0 * x: x is in the graph at every scale
+        assert torch.allclose(x.grad, torch.full((2,), 3.0 * scale))

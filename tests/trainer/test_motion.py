@@ -89,3 +89,23 @@ def test_receptive_field_is_what_the_output_depends_on():
             changed[0, c + offset] += 5.0
             out, _ = m(changed, phonemes, blink)
             assert bool((out[0, c] - ref[0, c]).abs().max() > 1e-6) == moves, offset
+
+
+def test_generalisation_options_train_only_and_lips_left_to_the_articulation_stream():
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    cfg = MotionConfig(hidden=32, audio_dropout=0.5, feature_dropout=0.2, expression_on_lips=False)
+    m = MotionGenerator(cfg, audio_dim=20, vocab_size=41, num_vertices=40, lip_vertices=lips,
+                        expression_basis=torch.randn(6, 40, 3))
+    _nonzero_heads(m)
+    x = _inputs(t=9, b=8)
+    s = m.streams(*x)
+    assert (s["d_exp"][:, :, lips] == 0).all() and s["d_exp"][:, :, 0].abs().sum() > 0
+    m.eval()  # as exported: no dropout, the same output every time
+    a, b = m(*x)[0], m(*x)[0]
+    assert torch.equal(a, b)
+    m.train()
+    assert not torch.equal(m(*x)[0], a)  # training: dropped features and audio contexts
+    assert "expression_mask" not in m.state_dict()  # derived from the config: old checkpoints load
+    with pytest.raises(ValueError):
+        MotionConfig(audio_dropout=1.0)

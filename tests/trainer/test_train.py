@@ -137,3 +137,34 @@ def test_quick_fast_speed_settings_train_and_resume_exactly(obama, tmp_path, mon
     resumed.run()
     for k in Avatar.PARAMS:
         torch.testing.assert_close(getattr(resumed.avatar, k), getattr(full.avatar, k), rtol=0, atol=0)
+
+
+def test_image_to_motion_zero_leaves_the_motion_to_the_geometry_terms(obama, tmp_path):
+    """loss.image_to_motion = 0: the motion generator's gradient is the geometry terms' alone (the
+    same as with an image loss of weight 0), while the Gaussians still learn from the image."""
+    import dataclasses
+
+    def grads(scale):
+        cfg = tiny(canonical=0, joint=3)
+        cfg = dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, image_to_motion=scale, mouth_weight=1.0))
+        tr = Trainer(obama, tmp_path / f"s{scale}", cfg, progress=False)
+        with torch.no_grad():  # heads away from zero, so that the image loss reaches the motion at step 1
+            tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
+        tr.train_step()
+        motion = torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
+        return motion, tr.avatar.sh_dc.grad.abs().sum()
+
+    joint, sh_joint = grads(1.0)  # each Trainer seeds torch and numpy from the config
+    geometry, sh_geometry = grads(0.0)
+    assert sh_joint > 0 and sh_geometry > 0
+    assert not torch.allclose(joint, geometry)  # the image loss does reach it at 1
+    cfg = tiny(canonical=0, joint=3)
+    tr = Trainer(obama, tmp_path / "geometry_only", cfg, progress=False)
+    with torch.no_grad():
+        tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
+    ids = tr.data.train_ids  # the frames train_step draws
+    batch = np.concatenate([[int(tr.rng.choice(ids))], tr.rng.choice(ids, cfg.loss.motion_batch - 1)])
+    _, total, _ = tr.motion_losses(batch)
+    total.backward()
+    alone = torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
+    torch.testing.assert_close(geometry, alone)

@@ -1,0 +1,180 @@
+"""The motion generator alone, trained on a dataset's tracked mesh motion and measured on the mesh:
+a cheap ablation of the articulation losses and model options (minutes per variant, no Gaussians).
+
+    .venv/bin/python -P benchmarks/motion_ablation.py DATASET --speech F [--speech F ...] \
+        [--variant NAME=key=value,key=value ...] [--seeds 0 1] [--steps N] [--out results.json]
+
+Each variant trains a fresh motion generator for the quick preset's Stage 2 steps (or --steps) with
+the Stage 2 motion terms only (landmark, mesh, lip gap, phoneme branch, each frame weighted by its
+closure weight; trainer.train.Trainer.motion_losses), none of the image loss (which in a real run
+also reaches the motion generator through the render). Then the mesh it predicts - neutral + D_total,
+projected with the frame's camera - is measured like pdgs-eval measures a rendered frame
+(eval.metrics.closure on the mediapipe-numbered mesh points): the closure rate of /p b m/, the
+median segment minimum, the rest gap and the open-vowel gap,
+  tracked   the dataset's tracked mesh on the training frames (the target: what the model can reach)
+  train     the model on its own training speech (the same frames)
+  new       the model on each --speech (its transcript beside it, a still pose), pooled over files
+A variant is NAME=key=value,...: dotted TrainConfig keys (loss.lip_gap_weight=0, motion.fusion=none).
+"base" (the preset as it is) runs first (unless --no-base), after any --checkpoint (a trained run, measured the
+same way: the joint training's motion generator against the motion-only one). Times on a shared CPU are inflated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROWS = ("tracked", "train", "new")
+KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap")
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    """'NAME=key=value,key=value' -> (NAME, {key: value}); values as JSON where they parse."""
+    name, _, rest = text.partition("=")
+    changes = {}
+    for item in filter(None, rest.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"motion_ablation: --variant {text!r}: {item!r} is not key=value")
+        try:
+            changes[key] = json.loads(value)
+        except json.JSONDecodeError:
+            changes[key] = value
+    return name, changes
+
+
+def mesh_track(ds, deform: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(gap [T], width [T]) of the mesh neutral + deform [T, V, 3] seen at poses [T, 4, 4]."""
+    from pdgs.eval.metrics import closure
+
+    v = np.asarray(ds.neutral, np.float64)[None] + deform
+    cam = np.einsum("tij,tvj->tvi", poses[:, :3, :3], v) + poses[:, None, :3, 3]
+    pts = np.stack([ds.fx * cam[..., 0] / cam[..., 2] + ds.cx, ds.fy * cam[..., 1] / cam[..., 2] + ds.cy], -1)
+    return closure.lip_measures(pts)
+
+
+def _pooled(stats: list[dict]) -> dict:
+    """Segment-weighted closure rate, plain medians of the others (over the files that have them)."""
+    out = {}
+    n = sum(s["n_segments"] for s in stats if isinstance(s["closure_rate"], float))
+    out["closure_rate"] = (sum(s["closure_rate"] * s["n_segments"] for s in stats
+                               if isinstance(s["closure_rate"], float)) / n) if n else None
+    for k in KEYS[1:]:
+        vals = [s[k] for s in stats if isinstance(s[k], float)]
+        out[k] = statistics.median(vals) if vals else None
+    out["n_segments"] = n
+    return out
+
+
+def _floats(stats: dict) -> dict:
+    return {k: (float(v) if isinstance(v, (float, int)) and not isinstance(v, bool) else None)
+            for k, v in stats.items() if k in (*KEYS, "n_segments")}
+
+
+def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, speech: list, work: Path,
+                checkpoint: Path | None = None) -> dict:
+    import torch
+
+    from pdgs.eval.metrics import closure
+    from pdgs.timebase import FPS
+    from pdgs.trainer.config import PRESETS, with_overrides
+    from pdgs.trainer.train import Trainer
+
+    cfg = with_overrides(PRESETS["quick"], seed=seed, compile=False, **changes)
+    if steps is not None:
+        cfg = with_overrides(cfg, joint_steps=steps)
+    tr = Trainer(dataset, work, cfg, device="cpu", progress=False)
+    d, ds = tr.data, tr.ds
+    tr.step = cfg.canonical_steps
+    start = time.perf_counter()
+    if checkpoint is not None:  # measure a trained run's motion generator instead
+        from pdgs.trainer.checkpoint import load_checkpoint
+        from pdgs.trainer.motion import MotionConfig, MotionGenerator
+
+        state = load_checkpoint(checkpoint)
+        tr.motion = MotionGenerator(MotionConfig(**state["motion_config"]), **state["motion_args"])
+        tr.motion.load_state_dict(state["motion"])
+    for _ in range(0 if checkpoint is not None else cfg.joint_steps):
+        batch = tr.rng.choice(d.train_ids, cfg.loss.motion_batch)
+        _, loss, _ = tr.motion_losses(batch)
+        tr.mopt.zero_grad(set_to_none=True)
+        loss.backward()
+        tr.mopt.step()
+        tr.step += 1
+    seconds = time.perf_counter() - start
+    tr.motion.eval()
+    lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
+    poses = np.asarray(ds.head_pose, np.float64)[lo:hi]
+    with torch.no_grad():
+        deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
+    ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
+    rows = {}
+    for row, dfm in (("tracked", np.asarray(ds.residuals)[lo:hi]), ("train", deform)):
+        gap, width = mesh_track(ds, dfm, poses)
+        rows[row] = closure.closure_stats(gap, ivs, FPS, width)
+    new = []
+    pose = poses[0]
+    for features, intervals, tokens in speech:
+        t = len(features)
+        a = torch.as_tensor(np.asarray(features, np.float32).reshape(t, -1))[None]
+        with torch.no_grad():
+            dn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))[0][0].numpy()
+        gap, width = mesh_track(ds, dn, np.repeat(pose[None], t, 0))
+        new.append(closure.closure_stats(gap, intervals, FPS, width))
+    rows = {k: _floats(v) for k, v in rows.items()}
+    rows["new"] = _pooled(new) if new else None
+    return {"rows": rows, "train_seconds": round(seconds, 1)}
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("dataset", type=Path)
+    ap.add_argument("--speech", type=Path, action="append", default=[], help="new speech (a .txt beside it)")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME=key=value,...")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--steps", type=int, help="motion steps (default: the quick preset's joint_steps)")
+    ap.add_argument("--out", type=Path, help="write the results as JSON here")
+    ap.add_argument("--no-base", action="store_true", help="leave out the base variant")
+    ap.add_argument("--checkpoint", type=Path, action="append", default=[],
+                    help="also measure this trained run's motion generator (a checkpoint.pt; repeatable)")
+    args = ap.parse_args(argv)
+
+    import tempfile
+
+    from pdgs.eval.ladder import speech_inputs
+
+    speech = []
+    for s in args.speech:
+        tr = s.with_suffix(".txt")
+        features, intervals, tokens, _ = speech_inputs(s, tr if tr.is_file() else None)
+        speech.append((features, intervals, tokens))
+    variants = [(str(c), {}, c) for c in args.checkpoint]
+    named = [("base", {})] * (not args.no_base) + [parse_variant(v) for v in args.variant]
+    variants += [(n, ch, None) for n, ch in named]
+    results = {}
+    for name, changes, ckpt in variants:
+        for seed in args.seeds[:1] if ckpt else args.seeds:
+            with tempfile.TemporaryDirectory() as work:
+                r = run_variant(args.dataset, changes, seed, args.steps, speech, Path(work), ckpt)
+            results.setdefault(name, {"changes": changes, "seeds": {}})["seeds"][seed] = r
+            rows = r["rows"]
+            cells = "  ".join(f"{row}: " + " ".join(_fmt((rows[row] or {}).get(k)) for k in KEYS) for row in ROWS)
+            print(f"{name:>18} seed {seed}  {cells}  ({r['train_seconds']} s)", flush=True)
+            if args.out:
+                args.out.write_text(json.dumps(results, indent=1))
+    print("columns per row: " + ", ".join(KEYS))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
