@@ -7,7 +7,7 @@ import argparse
 import dataclasses
 
 from pdgs.errors import PdgsError, exit_code_of
-from pdgs.trainer.config import PRESETS, SpeedConfig, with_overrides
+from pdgs.trainer.config import PRESETS, SpeedConfig, parse_setting, with_overrides
 from pdgs.trainer.motion import FUSIONS
 
 
@@ -33,6 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-compile", action="store_true", help="do not torch.compile the rasterizer")
     ap.add_argument("--original-schedule", action="store_true",
                     help="without the preset's speed settings (full size, full frames, no shape buckets)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="settings",
+                    help="any setting of trainer/config.py, e.g. loss.mouth_weight=1 (repeatable; after the above)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -57,6 +59,10 @@ def _run(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
     if args.original_schedule:
         cfg = dataclasses.replace(cfg, speed=SpeedConfig())
+    try:
+        cfg = with_overrides(cfg, **dict(parse_setting(s) for s in args.settings))
+    except (TypeError, ValueError) as exc:
+        raise PdgsError(f"--set: {exc}") from None
     trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
                       resume=args.resume, progress=not args.quiet, init_from=args.init_from)
     last = trainer.run()

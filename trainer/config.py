@@ -148,3 +148,26 @@ def with_overrides(cfg: TrainConfig, **changes) -> TrainConfig:
     for head, fields in nested.items():
         top[head] = dataclasses.replace(getattr(cfg, head), **fields)
     return dataclasses.replace(cfg, **top)
+
+
+def parse_setting(text: str) -> tuple[str, object]:
+    """'loss.mouth_weight=1.5' -> ('loss.mouth_weight', 1.5): the value as JSON (numbers, true /
+    false) where it parses, else the text; the key checked against TrainConfig's fields."""
+    import json
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ValueError(f"{text!r} is not KEY=VALUE")
+    head, _, tail = key.partition(".")
+    top = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    if head not in top:
+        raise ValueError(f"{key!r}: no such setting (TrainConfig has {', '.join(sorted(top))})")
+    if tail:
+        sub = getattr(TrainConfig(), head)
+        names = {f.name for f in dataclasses.fields(sub)} if dataclasses.is_dataclass(sub) else set()
+        if tail not in names:
+            raise ValueError(f"{key!r}: no such setting ({head} has {', '.join(sorted(names)) or 'no fields'})")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value

@@ -168,3 +168,16 @@ def test_image_to_motion_zero_leaves_the_motion_to_the_geometry_terms(obama, tmp
     total.backward()
     alone = torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
     torch.testing.assert_close(geometry, alone)
+
+
+def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, capsys):
+    from pdgs.trainer.config import PRESETS, parse_setting, with_overrides
+
+    cfg = with_overrides(PRESETS["quick"], **dict(map(parse_setting, ["loss.mouth_weight=1.5", "seed=3",
+                                                                      "motion.expression_on_lips=false"])))
+    assert cfg.loss.mouth_weight == 1.5 and cfg.seed == 3 and cfg.motion.expression_on_lips is False
+    for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2"):
+        assert main([str(obama), "--out", str(tmp_path / "r"), "--set", bad, "--quiet"]) != 0
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("pdgs-train: error: --set"), err
+    assert not (tmp_path / "r" / "checkpoint.pt").exists()
