@@ -19,7 +19,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, speech_pairs
-from pdgs.eval.metrics import articulation, image, landmarks, quality
+from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
@@ -87,6 +87,12 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
                                     for a, b in zip(rendered.frames, real, strict=True)]))
     m["ssim_face"] = float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box))
                                     for a, b in zip(rendered.frames, real, strict=True)]))
+    masks = []
+    for t in ids:
+        person, face = (resize_square(ds.mask(k, t), res) for k in ("person", "face"))
+        masks.append(regions.region_masks(person, face, np.asarray(ds.lip_landmarks[t]) * scale + (scale - 1) / 2))
+    for name, value in regions.region_psnr(rendered.frames, real, masks).items():
+        m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
     m["lmd_mediapipe"] = landmarks.lmd(ren_lips.points, real_lips.points)

@@ -20,6 +20,9 @@ REPORT_VERSION = 1
 DESCRIPTIONS = {
     "psnr_full": ("PSNR full frame (dB)", "higher", "10 log10(1/MSE) over the whole composited frame"),
     "psnr_face": ("PSNR face crop (dB)", "higher", "same, on the square face crop around the real landmarks"),
+    "psnr_mouth": ("PSNR mouth box (dB)", "higher", "on the lip landmarks' box, 1/4 mouth width margin"),
+    "psnr_torso": ("PSNR torso (dB)", "higher", "person mask outside the (dilated) face hull"),
+    "psnr_edge": ("PSNR silhouette band (dB)", "higher", "6 px either side of the person mask's edge"),
     "ssim_full": ("SSIM full frame", "higher", "Gaussian 11x11, sigma 1.5, mean over channels"),
     "ssim_face": ("SSIM face crop", "higher", "same, on the face crop"),
     "lpips": ("LPIPS (AlexNet)", "lower", "inputs in [-1, 1], user-supplied weights"),

@@ -1,0 +1,65 @@
+"""PSNR by region of the frame, where the avatar's realism is won or lost (issue 11): the mouth, the
+torso and neck below the face, and the band along the person's silhouette.
+
+Masks at the evaluation size R, from the dataset's own per-frame masks and lip landmarks (the real
+frame's, so that every avatar is scored on the same pixels):
+  mouth  the box around the 40 lip landmarks widened by MOUTH_MARGIN x the mouth width on each side
+         (the box the trainer's loss.mouth_weight uses)
+  torso  the person mask outside the face hull dilated by FACE_DILATE x R (neck, shoulders, clothes)
+  edge   the band of EDGE_BAND_PX pixels on either side of the person mask's edge (silhouette, plate)
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pdgs.eval.metrics.image import psnr
+
+REGIONS = ("mouth", "torso", "edge")
+MOUTH_MARGIN = 0.25
+FACE_DILATE = 0.02  # of the frame size: the jaw line belongs to the face
+EDGE_BAND_PX = 6
+THRESHOLD = 128  # a mask pixel is in when >= this (uint8 masks)
+
+
+def mouth_box(lips: np.ndarray, size: int, margin: float = MOUTH_MARGIN) -> np.ndarray:
+    """[R, R] bool: the box around lip points lips [L, 2] (pixels), widened by `margin` x the mouth width."""
+    lo, hi = lips.min(0), lips.max(0)
+    pad = margin * float(hi[0] - lo[0])
+    x0, y0 = (int(np.clip(np.floor(v - pad), 0, size)) for v in lo)
+    x1, y1 = (int(np.clip(np.ceil(v + pad), 0, size)) for v in hi)
+    m = np.zeros((size, size), bool)
+    m[y0:y1, x0:x1] = True
+    return m
+
+
+def torso_mask(person: np.ndarray, face: np.ndarray) -> np.ndarray:
+    """[R, R] bool: person and not the (dilated) face, from uint8 masks [R, R]."""
+    r = person.shape[0]
+    k = max(1, int(round(FACE_DILATE * r))) * 2 + 1
+    face = cv2.dilate((face >= THRESHOLD).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    return (person >= THRESHOLD) & ~face
+
+
+def edge_band(person: np.ndarray, width: int = EDGE_BAND_PX) -> np.ndarray:
+    """[R, R] bool: pixels within `width` px of the person mask's edge, on either side."""
+    m = (person >= THRESHOLD).astype(np.uint8)
+    k = np.ones((2 * width + 1, 2 * width + 1), np.uint8)
+    return cv2.dilate(m, k) != cv2.erode(m, k)
+
+
+def region_masks(person: np.ndarray, face: np.ndarray, lips: np.ndarray) -> dict[str, np.ndarray]:
+    """Uint8 person and face masks [R, R] and lip points [L, 2] at that size -> {region: [R, R] bool}."""
+    size = person.shape[0]
+    return {"mouth": mouth_box(lips, size), "torso": torso_mask(person, face), "edge": edge_band(person)}
+
+
+def region_psnr(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, float | None]:
+    """Mean over frames of the PSNR in each region (frames where a region is empty are left out;
+    None when it is empty in all)."""
+    out = {}
+    for name in REGIONS:
+        vals = [psnr(a, b, m[name]) for a, b, m in zip(frames, real, masks, strict=True) if m[name].any()]
+        out[name] = float(np.mean(vals)) if vals else None
+    return out

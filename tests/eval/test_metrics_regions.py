@@ -1,0 +1,42 @@
+"""Region masks and their PSNR on synthetic frames with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pdgs.eval.metrics import regions
+
+
+def _person_and_face(size=64):
+    person = np.zeros((size, size), np.uint8)
+    person[20:, 16:48] = 255  # a block from row 20 down
+    face = np.zeros((size, size), np.uint8)
+    face[20:40, 20:44] = 255
+    return person, face
+
+
+def test_masks_cover_what_they_say():
+    person, face = _person_and_face()
+    lips = np.array([[26.0, 34.0], [38.0, 34.0], [32.0, 32.0], [32.0, 37.0]])
+    m = regions.region_masks(person, face, lips)
+    assert m["mouth"][29:40, 23:41].all() and m["mouth"].sum() == 11 * 18  # width 12: 3 px on every side
+    assert not (m["torso"] & (face > 0)).any() and m["torso"][60, 17] and not m["torso"][10, 30]
+    assert m["edge"][20, 30] and m["edge"][25, 16] and not m["edge"][50, 32] and not m["edge"][0, 0]
+    assert m["edge"].sum() > 0 and not m["edge"][40, 32]  # the inside, 8 px from every edge
+
+
+def test_region_psnr_sees_only_its_pixels():
+    person, face = _person_and_face()
+    lips = np.array([[26.0, 34.0], [38.0, 34.0], [32.0, 32.0], [32.0, 37.0]])
+    masks = [regions.region_masks(person, face, lips)]
+    real = np.full((64, 64, 3), 100, np.uint8)
+    ren = real.copy()
+    ren[masks[0]["mouth"]] = 110  # an error in the mouth box only
+    p = regions.region_psnr([ren], [real], masks)
+    assert p["mouth"] == pytest.approx(10 * math.log10(255.0 ** 2 / 100.0))
+    assert p["torso"] == math.inf and p["edge"] == math.inf
+    empty = [{k: np.zeros((64, 64), bool) for k in regions.REGIONS}]
+    assert regions.region_psnr([ren], [real], empty) == {k: None for k in regions.REGIONS}
