@@ -14,6 +14,8 @@ median segment minimum, the rest gap and the open-vowel gap,
   tracked   the dataset's tracked mesh on the training frames (the target: what the model can reach)
   train     the model on its own training speech (the same frames)
   new       the model on each --speech (its transcript beside it, a still pose), pooled over files
+  new_adapted  the same with the features' speech mean matched to the training speech's
+            (pdgs.features.adapt, as pdgs-play does with a bundle that carries the mean)
 A variant is NAME=key=value,...: dotted TrainConfig keys (loss.lip_gap_weight=0, motion.fusion=none).
 "base" (the preset as it is) runs first (unless --no-base), after any --checkpoint (a trained run, measured the
 same way: the joint training's motion generator against the motion-only one). Times on a shared CPU are inflated.
@@ -30,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROWS = ("tracked", "train", "new")
+ROWS = ("tracked", "train", "new", "new_adapted")
 KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap")
 
 
@@ -100,9 +102,11 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
         state = load_checkpoint(checkpoint)
         tr.motion = MotionGenerator(MotionConfig(**state["motion_config"]), **state["motion_args"])
         tr.motion.load_state_dict(state["motion"])
+    last: list[dict] = []
     for _ in range(0 if checkpoint is not None else cfg.joint_steps):
         batch = tr.rng.choice(d.train_ids, cfg.loss.motion_batch)
-        _, loss, _ = tr.motion_losses(batch)
+        _, loss, terms = tr.motion_losses(batch)
+        last.append(terms)
         tr.mopt.zero_grad(set_to_none=True)
         loss.backward()
         tr.mopt.step()
@@ -118,18 +122,23 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     for row, dfm in (("tracked", np.asarray(ds.residuals)[lo:hi]), ("train", deform)):
         gap, width = mesh_track(ds, dfm, poses)
         rows[row] = closure.closure_stats(gap, ivs, FPS, width)
-    new = []
+    from pdgs.features.adapt import match_speech_mean, speech_mean
+
+    reference = speech_mean(np.asarray(ds.features)[lo:hi])
     pose = poses[0]
-    for features, intervals, tokens in speech:
-        t = len(features)
-        a = torch.as_tensor(np.asarray(features, np.float32).reshape(t, -1))[None]
-        with torch.no_grad():
-            dn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))[0][0].numpy()
-        gap, width = mesh_track(ds, dn, np.repeat(pose[None], t, 0))
-        new.append(closure.closure_stats(gap, intervals, FPS, width))
     rows = {k: _floats(v) for k, v in rows.items()}
-    rows["new"] = _pooled(new) if new else None
-    return {"rows": rows, "train_seconds": round(seconds, 1)}
+    for row, ref in (("new", None), ("new_adapted", reference)):
+        new = []
+        for features, intervals, tokens in speech:
+            t = len(features)
+            a = torch.as_tensor(match_speech_mean(features, ref).reshape(t, -1))[None]
+            with torch.no_grad():
+                dn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))[0][0].numpy()
+            gap, width = mesh_track(ds, dn, np.repeat(pose[None], t, 0))
+            new.append(closure.closure_stats(gap, intervals, FPS, width))
+        rows[row] = _pooled(new) if new else None
+    final = {k: round(statistics.mean(t[k] for t in last[-50:]), 4) for k in last[-1]} if last else {}
+    return {"rows": rows, "train_seconds": round(seconds, 1), "final_terms": final}
 
 
 def _fmt(v) -> str:
@@ -169,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
             results.setdefault(name, {"changes": changes, "seeds": {}})["seeds"][seed] = r
             rows = r["rows"]
             cells = "  ".join(f"{row}: " + " ".join(_fmt((rows[row] or {}).get(k)) for k in KEYS) for row in ROWS)
-            print(f"{name:>18} seed {seed}  {cells}  ({r['train_seconds']} s)", flush=True)
+            print(f"{name:>18} seed {seed}  {cells}  ({r['train_seconds']} s) {r['final_terms']}", flush=True)
             if args.out:
                 args.out.write_text(json.dumps(results, indent=1))
     print("columns per row: " + ", ".join(KEYS))
