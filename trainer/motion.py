@@ -35,8 +35,11 @@ class MotionConfig:
     audio_dropout: float = 0.0  # share of training windows with the audio context h zeroed (phonemes alone)
     feature_dropout: float = 0.0  # dropout on the normalised audio features of both streams
     expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
+    feature_augment: float = 0.0  # strength of the other-voice augmentation of the features (augment_features)
 
     def __post_init__(self) -> None:
+        if self.feature_augment < 0:
+            raise ValueError("feature_augment must be >= 0")
         if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
             raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
         if self.fusion not in FUSIONS:
@@ -63,6 +66,35 @@ class TemporalEncoder(nn.Module):
         for conv in self.convs:
             y = y + self.act(conv(y))
         return y.transpose(1, 2)
+
+
+FEATURE_CHANNELS = 81  # pdgs.features: 80 log-mel + log-energy per row
+MEL_SHIFT_BINS = 3.0  # the largest mel-axis shift at strength 1 (vocal tract length perturbation)
+
+
+def augment_features(audio: torch.Tensor, strength: float, rows: int = 4,
+                     channels: int = FEATURE_CHANNELS) -> torch.Tensor:
+    """Another voice and microphone for each training window, on raw features audio [B, T, rows *
+    channels] (pdgs.features: `channels - 1` log-mel channels, then log-energy): the mel axis shifted
+    by up to MEL_SHIFT_BINS x strength bins (a longer or shorter vocal tract, linear interpolation,
+    edges held), and a gain and spectral tilt of N(0, strength) in natural-log power units (about
+    4 dB at strength 1) added to the log-mel channels, the gain to the log-energy too."""
+    b, t, _ = audio.shape
+    x = audio.reshape(b, t, rows, channels)
+    mel, energy = x[..., :-1], x[..., -1:]
+    n = channels - 1
+    dev = audio.device
+    shift = (torch.rand(b, device=dev) * 2 - 1) * MEL_SHIFT_BINS * strength
+    pos = (torch.arange(n, device=dev, dtype=audio.dtype)[None] - shift[:, None]).clamp(0, n - 1)  # [B, n]
+    lo = pos.floor().long().clamp(max=n - 2)
+    w = (pos - lo.to(pos.dtype))[:, None, None, :]
+    idx = lo[:, None, None, :].expand(b, t, rows, n)
+    mel = torch.gather(mel, 3, idx) * (1 - w) + torch.gather(mel, 3, idx + 1) * w
+    gain, tilt = torch.randn(2, b, device=dev, dtype=audio.dtype) * strength
+    ramp = torch.linspace(-1, 1, n, device=dev, dtype=audio.dtype)
+    mel = mel + (gain[:, None] + tilt[:, None] * ramp[None])[:, None, None, :]
+    energy = energy + gain[:, None, None, None]
+    return torch.cat([mel, energy], -1).reshape(b, t, rows * channels)
 
 
 def _mlp(c_in: int, c_hidden: int, c_out: int) -> nn.Sequential:
@@ -129,6 +161,8 @@ class MotionGenerator(nn.Module):
             keep[self.lip_vertices] = 0.0
         self.register_buffer("expression_mask", keep, persistent=False)  # from the config, not saved
         self.feature_drop = nn.Dropout(cfg.feature_dropout)
+        if cfg.feature_augment > 0 and audio_dim % FEATURE_CHANNELS:
+            raise ValueError(f"feature_augment needs rows of {FEATURE_CHANNELS} channels, got {audio_dim} features")
 
     @property
     def receptive_field(self) -> int:
@@ -140,6 +174,8 @@ class MotionGenerator(nn.Module):
         """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],
         exp_weights [B,T,K], d_lip [B,T,L,3], d_exp [B,T,V,3]."""
         b, t, _ = audio.shape
+        if self.training and self.cfg.feature_augment > 0:
+            audio = augment_features(audio, self.cfg.feature_augment, audio.shape[-1] // FEATURE_CHANNELS)
         audio = self.feature_drop((audio - self.feature_mean) / self.feature_std)
         exp_in = torch.cat([audio, blink[..., None].to(audio.dtype)], -1)
         exp_weights = self.exp_head(self.exp_encoder(exp_in))

@@ -109,3 +109,25 @@ def test_generalisation_options_train_only_and_lips_left_to_the_articulation_str
     assert "expression_mask" not in m.state_dict()  # derived from the config: old checkpoints load
     with pytest.raises(ValueError):
         MotionConfig(audio_dropout=1.0)
+
+
+def test_feature_augmentation_moves_the_voice_not_the_timing():
+    from pdgs.trainer.motion import augment_features
+
+    torch.manual_seed(3)
+    b, t = 64, 5
+    x = torch.zeros(b, t, 4, 81)
+    x[..., 40] = 10.0  # one formant-like peak at mel bin 40, the same in every frame
+    x[..., 80] = torch.arange(t, dtype=torch.float32)[None, :, None]  # energy rising over time
+    flat = x.reshape(b, t, -1)
+    assert torch.equal(augment_features(flat, 0.0), flat)
+    y = augment_features(flat, 1.0).reshape(b, t, 4, 81)
+    mel, energy = y[..., :80], y[..., 80]
+    peaks = (mel - mel.median(-1, keepdim=True).values).argmax(-1)  # [B, T, 4]
+    assert (peaks == peaks[:, :1, :1]).all()  # one shift per window: every frame and row alike
+    assert 1 < len(peaks[:, 0, 0].unique()) and ((peaks - 40).abs() <= 3).all()
+    rise = energy - energy[:, :1]  # a gain per window: the energy's course over time is kept
+    torch.testing.assert_close(rise, x[..., 80] - x[:, :1, :, 80])
+    with pytest.raises(ValueError):
+        MotionGenerator(MotionConfig(hidden=32, feature_augment=1.0), audio_dim=20, vocab_size=41, num_vertices=40,
+                        lip_vertices=torch.tensor([1, 3]), expression_basis=torch.randn(6, 40, 3))
