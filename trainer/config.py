@@ -39,7 +39,7 @@ class LossConfig:
     # the rendered predicted motion). 1: the paper's joint training; 0: the motion generator learns
     # only from the tracked geometry terms above, which keeps its closures on new speech.
     image_to_motion: float = 1.0
-    mouth_weight: float = 0.0  # extra L1 weight on the box around the frame's lip landmarks (sharp lips)
+    mouth_weight: float = 1.0  # extra L1 weight on the box around the frame's lip landmarks (sharp lips; 0: off)
     mouth_margin: float = 0.25  # that box's margin on each side, a fraction of the mouth width
 
 
@@ -114,8 +114,14 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
+# Settings added after checkpoints were first written, with the value that reproduces the training
+# of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
+LEGACY = {"loss": {"mouth_weight": 0.0}}
+
+
 def from_dict(d: dict) -> TrainConfig:
-    """Inverse of to_dict; unknown keys are errors."""
+    """Inverse of to_dict; unknown keys are errors; keys missing from an older config take their
+    LEGACY value (else the default)."""
     sub = {"seeding": SeedConfig, "loss": LossConfig, "optim": OptimConfig, "densify": DensifyConfig,
            "motion": MotionConfig, "speed": SpeedConfig}
     known = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -129,7 +135,7 @@ def from_dict(d: dict) -> TrainConfig:
             bad = set(v) - fields
             if bad:
                 raise ValueError(f"unknown {k} config keys: {', '.join(sorted(bad))}")
-            v = sub[k](**v)
+            v = sub[k](**{**{n: x for n, x in LEGACY.get(k, {}).items() if n not in v}, **v})
         kwargs[k] = v
     return TrainConfig(**kwargs)
 

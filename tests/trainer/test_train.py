@@ -181,3 +181,14 @@ def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, cap
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pdgs-train: error: --set"), err
     assert not (tmp_path / "r" / "checkpoint.pt").exists()
+
+
+def test_an_older_config_resumes_without_the_settings_added_since():
+    from pdgs.trainer.config import LEGACY, PRESETS, from_dict, to_dict
+
+    d = to_dict(PRESETS["quick"])
+    assert from_dict(d) == PRESETS["quick"]  # a config of today round-trips
+    for section, keys in LEGACY.items():
+        for key, value in keys.items():
+            del d[section][key]
+            assert getattr(getattr(from_dict(d), section), key) == value
