@@ -36,8 +36,12 @@ class MotionConfig:
     feature_dropout: float = 0.0  # dropout on the normalised audio features of both streams
     expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
     feature_augment: float = 0.0  # strength of the other-voice augmentation of the features (augment_features)
+    viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
+    phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.phoneme_noise < 1.0:
+            raise ValueError("phoneme_noise must be in [0, 1)")
         if self.feature_augment < 0:
             raise ValueError("feature_augment must be >= 0")
         if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
@@ -152,6 +156,11 @@ class MotionGenerator(nn.Module):
         self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2))
         self.fusion = LinguisticFusion(cfg.hidden, cfg.phoneme_dim, cfg.fusion)
         self.lip_decoder = _mlp(cfg.hidden, cfg.hidden, lip_vertices.numel() * 3)
+        # Visemes: one lip offset per phoneme, whatever its neighbours (a closure for every /p b m/,
+        # also in contexts the training clip never had); zero at the start like the heads.
+        self.visemes = nn.Embedding(vocab_size, lip_vertices.numel() * 3) if cfg.viseme_table else None
+        if self.visemes is not None:
+            nn.init.zeros_(self.visemes.weight)
         # Start from the canonical avatar: no motion until the losses ask for it.
         for head in (self.exp_head, self.lip_decoder[-1]):
             nn.init.zeros_(head.weight)
@@ -183,9 +192,16 @@ class MotionGenerator(nn.Module):
         h = self.audio_encoder(audio)
         if self.training and self.cfg.audio_dropout > 0:  # modality dropout: whole windows without audio
             h = h * (torch.rand(b, 1, 1, device=h.device) >= self.cfg.audio_dropout).to(h.dtype)
-        e = self.phoneme_context(self.phoneme_embedding(phonemes))
+        context = phonemes  # the neighbours the context encoder sees; the visemes keep each frame's own
+        if self.training and self.cfg.phoneme_noise > 0:
+            swap = torch.rand(phonemes.shape, device=phonemes.device) < self.cfg.phoneme_noise
+            context = torch.where(swap, torch.randint_like(phonemes, self.phoneme_embedding.num_embeddings), phonemes)
+        e = self.phoneme_context(self.phoneme_embedding(context))
         f, g = self.fusion(h, e)
-        d_lip = self.lip_decoder(f).reshape(b, t, -1, 3)
+        d_lip = self.lip_decoder(f)
+        if self.visemes is not None:
+            d_lip = d_lip + self.visemes(phonemes)
+        d_lip = d_lip.reshape(b, t, -1, 3)
         return {"h": h, "e": e, "g": g, "f": f, "exp_weights": exp_weights, "d_lip": d_lip, "d_exp": d_exp}
 
     def phoneme_branch(self, phonemes: torch.Tensor) -> torch.Tensor | None:
@@ -196,7 +212,10 @@ class MotionGenerator(nn.Module):
             return None
         b, t = phonemes.shape
         e = self.phoneme_context(self.phoneme_embedding(phonemes))
-        return self.lip_decoder(self.fusion.phoneme(e)).reshape(b, t, -1, 3)
+        d = self.lip_decoder(self.fusion.phoneme(e))
+        if self.visemes is not None:
+            d = d + self.visemes(phonemes)
+        return d.reshape(b, t, -1, 3)
 
     def forward(self, audio: torch.Tensor, phonemes: torch.Tensor, blink: torch.Tensor):
         """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T]."""

@@ -131,3 +131,40 @@ def test_feature_augmentation_moves_the_voice_not_the_timing():
     with pytest.raises(ValueError):
         MotionGenerator(MotionConfig(hidden=32, feature_augment=1.0), audio_dim=20, vocab_size=41, num_vertices=40,
                         lip_vertices=torch.tensor([1, 3]), expression_basis=torch.randn(6, 40, 3))
+
+
+def test_viseme_table_moves_the_lips_of_its_phoneme_in_any_context():
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    cfg = MotionConfig(hidden=32, viseme_table=True, phoneme_noise=0.3)
+    m = MotionGenerator(cfg, audio_dim=20, vocab_size=41, num_vertices=40, lip_vertices=lips,
+                        expression_basis=torch.randn(6, 40, 3)).eval()
+    audio, ph, blink = _inputs(t=9, b=1)
+    assert torch.equal(m(audio, ph, blink)[0], torch.zeros(1, 9, 40, 3))  # zero at the start
+    with torch.no_grad():
+        m.visemes.weight[7] = 1.0  # token 7: every lip coordinate +1
+    for context in (ph, torch.randint(0, 41, ph.shape)):
+        c = context.clone()
+        c[0, 4] = 7
+        d = m(audio, c, blink)[0][0]
+        with_7 = (c[0] == 7)
+        assert torch.equal(d[with_7][:, lips], torch.ones(int(with_7.sum()), 6, 3))
+        assert (d[~with_7] == 0).all() and (d[:, [0, 2, 4]] == 0).all()
+    assert m.phoneme_branch(c)[0, 4].eq(1).all()  # the phoneme branch carries the visemes too
+    plain = MotionGenerator(MotionConfig(hidden=32), audio_dim=20, vocab_size=41, num_vertices=40, lip_vertices=lips,
+                            expression_basis=torch.randn(6, 40, 3))
+    assert not any(k.startswith("visemes") for k in plain.state_dict())  # older checkpoints load unchanged
+
+
+def test_phoneme_noise_is_training_only():
+    m = _model()
+    _nonzero_heads(m)
+    m.cfg = MotionConfig(hidden=32, phoneme_noise=0.5)
+    x = _inputs(t=11, b=4)
+    m.eval()
+    assert torch.equal(m(*x)[0], m(*x)[0])
+    m.train()
+    torch.manual_seed(1)
+    assert not torch.equal(m(*x)[0], m.eval()(*x)[0])
+    with pytest.raises(ValueError):
+        MotionConfig(phoneme_noise=1.0)
