@@ -38,8 +38,11 @@ class MotionConfig:
     feature_augment: float = 0.0  # strength of the other-voice augmentation of the features (augment_features)
     viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
     phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
+    closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.closure_blend <= 1.0:
+            raise ValueError("closure_blend must be in [0, 1]")
         if not 0.0 <= self.phoneme_noise < 1.0:
             raise ValueError("phoneme_noise must be in [0, 1)")
         if self.feature_augment < 0:
@@ -134,7 +137,11 @@ class MotionGenerator(nn.Module):
 
     def __init__(self, cfg: MotionConfig, audio_dim: int, vocab_size: int, num_vertices: int,
                  lip_vertices: torch.Tensor, expression_basis: torch.Tensor,
-                 feature_mean: torch.Tensor | None = None, feature_std: torch.Tensor | None = None):
+                 feature_mean: torch.Tensor | None = None, feature_std: torch.Tensor | None = None,
+                 closure_pose: torch.Tensor | None = None, closure_tokens: torch.Tensor | None = None):
+        """closure_pose [L, 3]: the speaker's closed lips (tracked motion of the lip/jaw vertices on
+        closed /p b m/ frames, `closure_pose_of`), closure_tokens [n]: the /p b m/ token ids; both
+        needed when cfg.closure_blend > 0."""
         super().__init__()
         self.cfg = cfg
         k = expression_basis.shape[0]
@@ -170,6 +177,12 @@ class MotionGenerator(nn.Module):
             keep[self.lip_vertices] = 0.0
         self.register_buffer("expression_mask", keep, persistent=False)  # from the config, not saved
         self.feature_drop = nn.Dropout(cfg.feature_dropout)
+        if cfg.closure_blend > 0:
+            if closure_pose is None or closure_tokens is None:
+                raise ValueError("motion.closure_blend needs the closure pose and the /p b m/ tokens")
+            assert closure_pose.shape == (lip_vertices.numel(), 3), closure_pose.shape
+            self.register_buffer("closure_pose", closure_pose.float().clone())  # [L, 3]
+            self.register_buffer("closure_tokens", closure_tokens.long().clone())  # [n]
         if cfg.feature_augment > 0 and audio_dim % FEATURE_CHANNELS:
             raise ValueError(f"feature_augment needs rows of {FEATURE_CHANNELS} channels, got {audio_dim} features")
 
@@ -217,8 +230,23 @@ class MotionGenerator(nn.Module):
             d = d + self.visemes(phonemes)
         return d.reshape(b, t, -1, 3)
 
+    def closure_weights(self, phonemes: torch.Tensor) -> torch.Tensor:
+        """[B, T] in [0, 1]: 1 on /p b m/ frames, 1/2 on the frames beside them (a closure that
+        lands between two frame centres still shows), 0 elsewhere."""
+        on = (phonemes[..., None] == self.closure_tokens).to(torch.float32).sum(-1)  # [B, T]
+        kernel = torch.tensor([[[0.5, 1.0, 0.5]]], dtype=on.dtype, device=on.device)
+        return torch.nn.functional.conv1d(on[:, None], kernel, padding=1)[:, 0].clamp(max=1.0)
+
     def forward(self, audio: torch.Tensor, phonemes: torch.Tensor, blink: torch.Tensor):
-        """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T]."""
+        """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T].
+        With closure_blend a: on the lip/jaw vertices (1 - a w_t) D_total + a w_t closure_pose, w_t
+        the closure weights of the frame's phonemes."""
         s = self.streams(audio, phonemes, blink)
         d_lip_full = torch.zeros_like(s["d_exp"]).index_add(2, self.lip_vertices, s["d_lip"])
-        return d_lip_full + s["d_exp"], s["g"].mean(-1)
+        deform = d_lip_full + s["d_exp"]
+        if self.cfg.closure_blend > 0:
+            w = (self.cfg.closure_blend * self.closure_weights(phonemes))[..., None, None]  # [B, T, 1, 1]
+            lips = deform[:, :, self.lip_vertices]
+            pull = w * (self.closure_pose - lips)  # [B, T, L, 3]
+            deform = deform.index_add(2, self.lip_vertices, pull)
+        return deform, s["g"].mean(-1)

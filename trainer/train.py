@@ -40,6 +40,7 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
+from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
@@ -109,6 +110,11 @@ class Trainer:
             "audio_dim": int(self.data.audio.shape[1]), "vocab_size": VOCAB_SIZE,
             "num_vertices": int(self.data.neutral.shape[0]), "lip_vertices": self.data.articulation_ids.cpu(),
             "expression_basis": self.data.basis.cpu(), "feature_mean": mean.cpu(), "feature_std": std.cpu()}
+        if cfg.motion.closure_blend > 0:  # the speaker's closed lips (trainer/visemes.py)
+            bilabial = [phone_to_id(p) for p in BILABIALS]
+            pose, self.closure_info = closure_pose_of(self.ds.neutral, self.ds.residuals, self.ds.phone_tokens,
+                                                      self.data.train_ids, self.ds.articulation_ids, bilabial)
+            self.motion_args.update(closure_pose=torch.as_tensor(pose), closure_tokens=torch.tensor(bilabial))
         with torch.random.fork_rng():  # the same initial weights whatever Stage 1 consumed
             torch.manual_seed(cfg.seed + 1)
             self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)

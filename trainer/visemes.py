@@ -1,0 +1,39 @@
+"""The speaker's closed lips, for the closure blend of the motion generator (motion.closure_blend):
+the mean tracked motion of the lip/jaw vertices on the training frames whose phoneme is /p b m/ and
+whose tracked lips are among the most closed of them.
+
+Shapes: neutral [V, 3], residuals [T, V, 3] (tracked mesh motion, metres), tokens [T] int, frames
+[N] int (the training frames), articulation_ids [L] -> closure pose [L, 3] float32.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdgs.errors import PdgsError
+
+UPPER_INNER, LOWER_INNER = 13, 14  # mediapipe mesh: inner-lip midpoints (the closure measure's)
+MOUTH_CORNERS = (61, 291)  # mediapipe mesh: mouth corners (the gap's scale)
+CLOSED_SHARE = 1 / 3  # the most closed third of the /p b m/ frames makes the pose
+
+
+def relative_gaps(meshes: np.ndarray) -> np.ndarray:
+    """Inner-lip gap over mouth width [N] of meshes [N, V, 3] (in 3-D, head coordinates)."""
+    gap = np.linalg.norm(meshes[:, UPPER_INNER] - meshes[:, LOWER_INNER], axis=1)
+    width = np.linalg.norm(meshes[:, MOUTH_CORNERS[0]] - meshes[:, MOUTH_CORNERS[1]], axis=1)
+    return gap / np.maximum(width, 1e-9)
+
+
+def closure_pose_of(neutral: np.ndarray, residuals: np.ndarray, tokens: np.ndarray, frames: np.ndarray,
+                    articulation_ids: np.ndarray, bilabial_ids) -> tuple[np.ndarray, dict]:
+    """-> (closure pose [L, 3] float32, {"frames": how many made it, "gap": their median relative gap})."""
+    frames = np.asarray(frames)
+    sel = frames[np.isin(np.asarray(tokens)[frames], list(bilabial_ids))]
+    if sel.size == 0:
+        raise PdgsError("motion.closure_blend needs /p b m/ in the training frames, and this clip has none "
+                        "(train with --set motion.closure_blend=0)")
+    res = np.asarray(residuals, np.float64)[sel]
+    gaps = relative_gaps(np.asarray(neutral, np.float64)[None] + res)
+    keep = gaps <= np.quantile(gaps, CLOSED_SHARE)
+    pose = res[keep][:, np.asarray(articulation_ids)].mean(0)
+    return pose.astype(np.float32), {"frames": int(keep.sum()), "gap": round(float(np.median(gaps[keep])), 4)}
