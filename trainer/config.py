@@ -83,7 +83,8 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     densify: DensifyConfig = field(default_factory=lambda: DensifyConfig(
         start=300, stop=1800, interval=100, opacity_reset_interval=0, budget=30_000))
-    motion: MotionConfig = field(default_factory=MotionConfig)
+    # The speaker's closed lips on /p b m/ frames (motion.closure_blend, docs/training.md).
+    motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0))
     speed: SpeedConfig = field(default_factory=SpeedConfig)
 
     @property
