@@ -13,6 +13,11 @@ works and the ONNX export has a free T axis (`receptive_field` computes each fro
   expression:      kernel 3, dilations 1, 2, 4, 8 -> receptive field 31 frames (+-15, the model's)
   audio context:   kernel 3, dilations 1, 2, 4, 1 -> receptive field 17 frames (+-8, +-320 ms)
   phoneme context: kernel 3, dilations 1, 2       -> receptive field  7 frames (+-3, +-120 ms)
+  closure blend:   kernel 3 over the /p b m/ tokens -> 3 frames (+-1), inside the above
+
+The closure blend (cfg.closure_blend, docs/training.md "Keeping closures") pulls the lip/jaw vertices
+onto the speaker's closed lips on /p b m/ frames; the training-only options (dropouts, feature
+augmentation, phoneme noise) leave the exported graph as it is.
 """
 
 from __future__ import annotations
