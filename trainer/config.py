@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from pdgs.mouth_box import MOUTH_MARGIN
 from pdgs.trainer.densify import DensifyConfig
 from pdgs.trainer.motion import MotionConfig
 
@@ -40,7 +41,7 @@ class LossConfig:
     # only from the tracked geometry terms above, which keeps its closures on new speech.
     image_to_motion: float = 1.0
     mouth_weight: float = 1.0  # extra L1 weight on the box around the frame's lip landmarks (sharp lips; 0: off)
-    mouth_margin: float = 0.25  # that box's margin on each side, a fraction of the mouth width
+    mouth_margin: float = MOUTH_MARGIN  # that box's margin on each side, a fraction of the mouth width (pdgs.mouth_box)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@ or one file with both), and training falls back to D-SSIM when none is given.
 from __future__ import annotations
 
 import functools
-import math
 import os
 
 import torch
@@ -16,6 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pdgs.errors import PdgsError
+from pdgs.mouth_box import mouth_box
 
 
 def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -24,12 +24,8 @@ def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 def mouth_l1(pred: torch.Tensor, target: torch.Tensor, lips: torch.Tensor, margin: float) -> torch.Tensor:
     """L1 of images [R, R, 3] inside the box around lip landmarks lips [L, 2] (pixels), widened by
-    `margin` x the mouth width (the landmarks' x extent) on each side; 0 when the box is empty."""
-    r = pred.shape[0]
-    lo, hi = lips.min(0).values, lips.max(0).values
-    pad = margin * float(hi[0] - lo[0])
-    x0, y0 = (min(max(math.floor(float(v) - pad), 0), r) for v in lo)  # [x0, x1) x [y0, y1)
-    x1, y1 = (min(max(math.ceil(float(v) + pad), 0), r) for v in hi)
+    `margin` x the mouth width on each side (pdgs.mouth_box); 0 when the box is empty."""
+    x0, y0, x1, y1 = mouth_box(lips.detach().cpu().numpy(), pred.shape[0], margin)
     if x1 <= x0 or y1 <= y0:
         return pred.new_zeros(())
     return l1(pred[y0:y1, x0:x1], target[y0:y1, x0:x1])

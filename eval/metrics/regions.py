@@ -3,8 +3,8 @@ torso and neck below the face, and the band along the person's silhouette.
 
 Masks at the evaluation size R, from the dataset's own per-frame masks and lip landmarks (the real
 frame's, so that every avatar is scored on the same pixels):
-  mouth  the box around the 40 lip landmarks widened by MOUTH_MARGIN x the mouth width on each side
-         (the box the trainer's loss.mouth_weight uses)
+  mouth  the box around the 40 lip landmarks widened by a quarter of the mouth width on each side
+         (pdgs.mouth_box, the box of the trainer's loss.mouth_weight)
   torso  the person mask outside the face hull dilated by FACE_DILATE x R (neck, shoulders, clothes)
   edge   the band of EDGE_BAND_PX pixels on either side of the person mask's edge (silhouette, plate)
 """
@@ -15,20 +15,17 @@ import cv2
 import numpy as np
 
 from pdgs.eval.metrics.image import psnr
+from pdgs.mouth_box import MOUTH_MARGIN, mouth_box
 
 REGIONS = ("mouth", "torso", "edge")
-MOUTH_MARGIN = 0.25
 FACE_DILATE = 0.02  # of the frame size: the jaw line belongs to the face
 EDGE_BAND_PX = 6
 THRESHOLD = 128  # a mask pixel is in when >= this (uint8 masks)
 
 
-def mouth_box(lips: np.ndarray, size: int, margin: float = MOUTH_MARGIN) -> np.ndarray:
-    """[R, R] bool: the box around lip points lips [L, 2] (pixels), widened by `margin` x the mouth width."""
-    lo, hi = lips.min(0), lips.max(0)
-    pad = margin * float(hi[0] - lo[0])
-    x0, y0 = (int(np.clip(np.floor(v - pad), 0, size)) for v in lo)
-    x1, y1 = (int(np.clip(np.ceil(v + pad), 0, size)) for v in hi)
+def mouth_mask(lips: np.ndarray, size: int, margin: float = MOUTH_MARGIN) -> np.ndarray:
+    """[R, R] bool: the box around lip points lips [L, 2] (pixels), pdgs.mouth_box."""
+    x0, y0, x1, y1 = mouth_box(lips, size, margin)
     m = np.zeros((size, size), bool)
     m[y0:y1, x0:x1] = True
     return m
@@ -52,7 +49,7 @@ def edge_band(person: np.ndarray, width: int = EDGE_BAND_PX) -> np.ndarray:
 def region_masks(person: np.ndarray, face: np.ndarray, lips: np.ndarray) -> dict[str, np.ndarray]:
     """Uint8 person and face masks [R, R] and lip points [L, 2] at that size -> {region: [R, R] bool}."""
     size = person.shape[0]
-    return {"mouth": mouth_box(lips, size), "torso": torso_mask(person, face), "edge": edge_band(person)}
+    return {"mouth": mouth_mask(lips, size), "torso": torso_mask(person, face), "edge": edge_band(person)}
 
 
 def region_psnr(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, float | None]:
