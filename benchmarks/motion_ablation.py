@@ -15,7 +15,7 @@ median segment minimum, the rest gap and the open-vowel gap,
   train     the model on its own training speech (the same frames)
   new       the model on each --speech (its transcript beside it, a still pose), pooled over files
   new_adapted  the same with the features' speech mean matched to the training speech's
-            (pdgs.features.adapt, as pdgs-play does with a bundle that carries the mean)
+            (pdgs.features.adapt; an experiment: pdgs-play does not do it)
 A variant is NAME=key=value,...: dotted TrainConfig keys (loss.lip_gap_weight=0, motion.fusion=none).
 "base" (the preset as it is) runs first (unless --no-base), after any --checkpoint (a trained run, measured the
 same way: the joint training's motion generator against the motion-only one). Times on a shared CPU are inflated.
@@ -37,18 +37,14 @@ KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap")
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
-    """'NAME=key=value,key=value' -> (NAME, {key: value}); values as JSON where they parse."""
+    """'NAME=key=value,key=value' -> (NAME, {key: value}), each item as pdgs-train --set reads it."""
+    from pdgs.trainer.config import parse_setting
+
     name, _, rest = text.partition("=")
-    changes = {}
-    for item in filter(None, rest.split(",")):
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"motion_ablation: --variant {text!r}: {item!r} is not key=value")
-        try:
-            changes[key] = json.loads(value)
-        except json.JSONDecodeError:
-            changes[key] = value
-    return name, changes
+    try:
+        return name, dict(parse_setting(item) for item in filter(None, rest.split(",")))
+    except ValueError as exc:
+        raise SystemExit(f"motion_ablation: --variant {text!r}: {exc}") from None
 
 
 def mesh_track(ds, deform: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
