@@ -1,7 +1,7 @@
 """Speaker and channel adaptation of the features: the per-channel mean over the speech frames of new
 speech moved onto the training speech's (cepstral mean normalisation in log-mel terms). An
 experiment, measured by benchmarks/motion_ablation.py (its "new_adapted" row): it moved the closure
-rate on new speech by -0.11 to +0.05 on the shared Obama clip (nine models), so pdgs-play does not apply it.
+rate on new speech by -0.11 to +0.05 on the shared Obama clip (ten models), so pdgs-play does not apply it.
 
 Log-mel features carry the microphone, the room and the voice as an additive offset per channel; a
 motion generator trained on one 30 s clip learns that offset as part of "speech" and gives another
