@@ -31,8 +31,10 @@ def _read_soundfile(path: Path) -> tuple[np.ndarray, int] | None:
 
 
 def _read_ffmpeg(path: Path, sr: int) -> np.ndarray:
-    cmd = [ffmpeg_exe(), "-nostdin", "-v", "error", "-i", str(path), "-vn", "-ac", "1", "-ar", str(sr),
-           "-f", "f32le", "-"]
+    # first_pts=0: audio that starts after the container's start (a video whose audio stream begins
+    # late) is padded with silence at the front, so sample 0 is the first video frame's time
+    cmd = [ffmpeg_exe(), "-nostdin", "-v", "error", "-i", str(path), "-vn", "-ac", "1", "-af", "aresample=first_pts=0",
+           "-ar", str(sr), "-f", "f32le", "-"]
     try:
         proc = subprocess.run(cmd, check=True, capture_output=True)
     except subprocess.CalledProcessError as exc:

@@ -53,7 +53,6 @@ def compute_features(audio_16k_mono: np.ndarray, n_frames: int | None = None) ->
     rows sit symmetrically around the frame's centre time (t + 0.5) / 25. Channels 0..79: ln(mel power
     + 1e-6) with samples in [-1, 1]; channel 80: ln(mean squared sample in the window + 1e-6). Audio
     outside [0, N) counts as silence. T defaults to ceil(N / 640); pass n_frames to pad or cut."""
-    global _FB
     x = np.asarray(audio_16k_mono, np.float32)
     if x.ndim != 1:
         raise ValueError(f"compute_features wants mono audio of shape [N], got {x.shape}")
@@ -69,6 +68,19 @@ def compute_features(audio_16k_mono: np.ndarray, n_frames: int | None = None) ->
     padded[left:left + src.size] = src
     frames = np.lib.stride_tricks.as_strided(
         padded, shape=(n_rows, WIN), strides=(padded.strides[0] * HOP, padded.strides[0]), writeable=False)
+    out = np.empty((n_rows, N_CHANNELS), np.float32)
+    for a in range(0, n_rows, ROW_BLOCK):  # in blocks: memory flat in the audio's length
+        out[a:a + ROW_BLOCK] = window_rows(frames[a:a + ROW_BLOCK])
+    return out.reshape(t, ROWS_PER_FRAME, N_CHANNELS)
+
+
+ROW_BLOCK = 2048  # feature rows per block (~20 s of audio)
+
+
+def window_rows(frames: np.ndarray) -> np.ndarray:
+    """Feature rows [n, 81] float32 of analysis windows [n, 400] float32 (the samples of each row's
+    25 ms window, silence outside the audio)."""
+    global _FB
     win = np.hanning(WIN + 2)[1:-1].astype(np.float32)  # symmetric Hann without its two zero end points
     spec = np.fft.rfft(frames * win, n=N_FFT, axis=1)
     power = (spec.real ** 2 + spec.imag ** 2).astype(np.float32)
@@ -76,8 +88,7 @@ def compute_features(audio_16k_mono: np.ndarray, n_frames: int | None = None) ->
         _FB = mel_filterbank()
     mel = power @ _FB.T
     energy = np.mean(frames.astype(np.float32) ** 2, axis=1, keepdims=True)
-    out = np.log(np.concatenate([mel, energy], axis=1) + LOG_FLOOR).astype(np.float32)
-    return out.reshape(t, ROWS_PER_FRAME, N_CHANNELS)
+    return np.log(np.concatenate([mel, energy], axis=1) + LOG_FLOOR).astype(np.float32)
 
 
 def feature_info() -> dict:

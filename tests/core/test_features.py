@@ -40,6 +40,15 @@ def test_features_are_local_in_time():
     assert np.allclose(a[:12], b[:12], atol=1e-4)  # a frame only sees +-20 ms of its window
 
 
+def test_features_in_blocks_equal_one_pass(monkeypatch):
+    # compute_features works in blocks of rows (memory flat in the length): block edges change nothing
+    from pdgs.features import mel
+    x = np.random.default_rng(1).normal(0, 0.1, 16000).astype(np.float32)
+    whole = compute_features(x)
+    monkeypatch.setattr(mel, "ROW_BLOCK", 7)  # 100 rows: 14 full blocks and a short one
+    np.testing.assert_allclose(compute_features(x), whole, rtol=0, atol=1e-5)
+
+
 def test_load_audio_rates_and_channels(tmp_path):
     sr = 44100
     t = np.arange(sr) / sr
@@ -70,3 +79,19 @@ def test_load_audio_errors(tmp_path):
 def test_load_audio_from_video_container():
     y = load_audio(FACE_VIDEO)  # AAC, 22.05 kHz mono, inside an mp4
     assert abs(y.size / 16000 - 4.4) < 0.05 and np.abs(y).max() > 0.1
+
+
+def test_load_audio_pads_an_audio_stream_that_starts_late(tmp_path):
+    # the same mp4 with its audio stream shifted 0.4 s later (stream copy): the audio must still
+    # start at the video's time 0 (silence first) and span the video, not be 0.4 s early and short
+    import subprocess
+
+    from pdgs.features.audio import ffmpeg_exe
+    late = tmp_path / "late.mp4"
+    subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(FACE_VIDEO), "-itsoffset", "0.4", "-i", str(FACE_VIDEO),
+                    "-map", "0:v", "-map", "1:a", "-c", "copy", "-shortest", str(late)], check=True)
+    y, ref = load_audio(late), load_audio(FACE_VIDEO)
+    assert abs(y.size - ref.size) < 640  # within a frame of the original length
+    assert np.abs(y[:5600]).max() < 1e-4  # the first 0.35 s (0.4 s less AAC priming) silent
+    lag = int(np.argmax(np.correlate(y[:16000], ref[:8000], "valid")))
+    assert abs(lag - 6400) < 1000  # the speech 0.4 s later than in the original

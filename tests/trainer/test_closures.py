@@ -48,6 +48,26 @@ def test_smoothing_of_a_still_face_is_the_identity_and_zero_sigma_copies():
     assert out is not lm and np.array_equal(out, lm)
 
 
+def test_smoothing_and_face_model_do_not_depend_on_their_blocks(monkeypatch):
+    # both work a block of points (or frames) at a time so that memory stays flat in the video's
+    # length: one point per block, a block that covers everything, and the default must agree
+    gap = np.abs(np.sin(np.arange(30) / 3.0)) * 8
+    lm = _face(30, gap).astype(np.float32)
+    ref = smooth_landmarks(lm, 0.7, topology.RIGID_IDS, topology.sharp_ids(), block=478)
+    np.testing.assert_array_equal(smooth_landmarks(lm, 0.7, topology.RIGID_IDS, topology.sharp_ids(), block=1), ref)
+    f, c = facemodel.focal_for_fov(256, 20.0), 127.5
+    whole = facemodel.build_face_model(ref, f, c, 1.5, 4, rest_ids=np.arange(5))
+    monkeypatch.setattr(facemodel, "VERTEX_BLOCK", 5)
+    monkeypatch.setattr(facemodel, "FRAME_BLOCK", 4)
+    small = facemodel.build_face_model(ref, f, c, 1.5, 4, rest_ids=np.arange(5))
+    for key in ("neutral", "residuals", "head_pose"):
+        np.testing.assert_array_equal(small[key], whole[key])
+    np.testing.assert_allclose(np.abs(small["weights"]), np.abs(whole["weights"]), atol=1e-6)  # signs of PCA axes
+    err = facemodel.reprojection_errors(ref, whole["head_pose"], f, c,
+                                        lambda fr: whole["neutral"] + whole["residuals"][fr], block=7)
+    assert err.shape == (30, 478) and err.max() < 1e-3  # the residuals give back the track exactly
+
+
 def test_rest_frames_are_closed_pause_frames_else_the_smallest_gaps():
     t = 100
     gap = np.full(t, 0.15)

@@ -15,18 +15,25 @@ def focal_for_fov(size: int, fov_deg: float) -> float:
     return 0.5 * size / np.tan(np.radians(fov_deg) / 2)
 
 
-def lift_to_3d(lm: np.ndarray, f: float, c: float, depth_sigma: float) -> np.ndarray:
-    """Camera-space points [T, 478, 3] (metres) from landmarks [T, 478, 3] (u, v, z in pixels).
+def face_depth(lm: np.ndarray, f: float, depth_sigma: float) -> np.ndarray:
+    """The face's camera depth [T] (metres) from the outer-eye-corner distance (in 3D mediapipe
+    units, so it does not shrink when the head turns) against a nominal 9 cm, smoothed in time."""
+    eye = np.linalg.norm(np.asarray(lm[:, EYE_OUTER[0]], np.float64) - lm[:, EYE_OUTER[1]], axis=1)  # [T] px
+    return gaussian_smooth(f * NOMINAL_EYE_DISTANCE_M / np.maximum(eye, 1e-3), depth_sigma)
 
-    The face's depth comes from the outer-eye-corner distance (in 3D mediapipe units, so it does not
-    shrink when the head turns) against a nominal 9 cm; each point then sits at that depth plus its own
-    relative z, and is back-projected through its pixel, so it reprojects exactly onto the landmark."""
-    eye = np.linalg.norm(lm[:, EYE_OUTER[0]] - lm[:, EYE_OUTER[1]], axis=1)  # [T] pixels
-    z_face = gaussian_smooth(f * NOMINAL_EYE_DISTANCE_M / np.maximum(eye, 1e-3), depth_sigma)
+
+def back_project(lm: np.ndarray, z_face: np.ndarray, f: float, c: float) -> np.ndarray:
+    """Camera-space points [T, n, 3] (metres, float64) of landmarks [T, n, 3] (u, v, z in pixels):
+    each point sits at the face's depth plus its own relative z and is back-projected through its
+    pixel, so it reprojects exactly onto the landmark."""
+    lm = np.asarray(lm, np.float64)
     z = z_face[:, None] + lm[:, :, 2] * (z_face[:, None] / f)
-    x = (lm[:, :, 0] - c) * z / f
-    y = (lm[:, :, 1] - c) * z / f
-    return np.stack([x, y, z], -1).astype(np.float64)
+    return np.stack([(lm[:, :, 0] - c) * z / f, (lm[:, :, 1] - c) * z / f, z], -1)
+
+
+def lift_to_3d(lm: np.ndarray, f: float, c: float, depth_sigma: float) -> np.ndarray:
+    """Camera-space points [T, 478, 3] (metres) from landmarks [T, 478, 3] (u, v, z in pixels)."""
+    return back_project(lm, face_depth(lm, f, depth_sigma), f, c)
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -39,11 +46,12 @@ def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r, md - r @ ms
 
 
-def fit_poses(cam_pts: np.ndarray, neutral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame head->camera pose (R [T,3,3], t [T,3]) aligning the neutral's rigid points."""
+def fit_poses(cam_rigid: np.ndarray, neutral_rigid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame head->camera pose (R [T,3,3], t [T,3]) aligning the neutral's rigid points
+    [R, 3] to the camera-space rigid points [T, R, 3]."""
     rs, ts = [], []
-    for p in cam_pts:
-        r, t = kabsch(neutral[RIGID_IDS], p[RIGID_IDS])
+    for p in cam_rigid:
+        r, t = kabsch(neutral_rigid, p)
         rs.append(r)
         ts.append(t)
     return np.array(rs), np.array(ts)
@@ -71,50 +79,85 @@ def smooth_poses(rs: np.ndarray, ts: np.ndarray, sigma: float) -> tuple[np.ndarr
     return smooth_rotations(rs, sigma), gaussian_smooth(ts, sigma)
 
 
+VERTEX_BLOCK = 48  # points per block of the per-point passes (memory: [T, block, 3] float64)
+FRAME_BLOCK = 1024  # frames per block of the PCA passes
+
+
+def _blocks(n: int, size: int):
+    return (slice(a, min(n, a + size)) for a in range(0, n, size))
+
+
 def build_face_model(lm: np.ndarray, f: float, c: float, pose_sigma: float, n_basis: int,
                      rest_ids: np.ndarray | None = None) -> dict:
-    """Everything of the face model from landmarks [T, 478, 3] (smoothed, gap-free).
+    """Everything of the face model from landmarks [T, 478, 3] (smoothed, gap-free; any float dtype,
+    a memory map will do).
 
     rest_ids: the frames of the speaker's rest face (`rest.rest_frames`); the neutral is their
     per-vertex median (None: all frames). Returns neutral [478,3], residuals [T,478,3] (head coords),
     head_pose [T,4,4] (head->camera), basis [K,478,3], weights [T,K], explained (variance share of
-    the K components), rigid_rms (m)."""
-    rest = np.arange(len(lm)) if rest_ids is None or len(rest_ids) == 0 else np.asarray(rest_ids)
-    cam = lift_to_3d(lm, f, c, pose_sigma)
-    neutral = cam[rest[0]] - cam[rest[0]][RIGID_IDS].mean(0)
+    the K components), rigid_rms (m).
+
+    Memory: apart from the float32 residuals, the work is done in blocks of points (poses, medians,
+    residuals) or of frames (PCA), so a long video needs little more than its residuals."""
+    t_frames, n_pts = lm.shape[:2]
+    rest = np.arange(t_frames) if rest_ids is None or len(rest_ids) == 0 else np.asarray(rest_ids)
+    z_face = face_depth(lm, f, pose_sigma)
+
+    def cam(frames, pts):  # camera-space points [len(frames), n, 3] of some frames and points
+        return back_project(lm[:, pts][frames], z_face[frames], f, c)
+
+    def median_head(rs, ts):  # per-point median of the rest frames in head coordinates [N, 3]
+        out = np.empty((n_pts, 3))
+        for pts in _blocks(n_pts, VERTEX_BLOCK):
+            out[pts] = np.median(to_head(cam(rest, pts), rs[rest], ts[rest]), axis=0)
+        return out
+
+    cam_rigid = cam(slice(None), RIGID_IDS)
+    neutral = cam(rest[:1], slice(None))[0]
+    neutral = neutral - neutral[RIGID_IDS].mean(0)
     for _ in range(3):  # alternate pose and shape so the neutral is not biased to one frame
-        rs, ts = fit_poses(cam, neutral)
-        neutral = np.median(to_head(cam[rest], rs[rest], ts[rest]), axis=0)
+        rs, ts = fit_poses(cam_rigid, neutral[RIGID_IDS])
+        neutral = median_head(rs, ts)
     a, o = canonical_frame(neutral)
     neutral = (neutral - o) @ a.T
-    rs, ts = fit_poses(cam, neutral)
+    rs, ts = fit_poses(cam_rigid, neutral[RIGID_IDS])
     rs, ts = smooth_poses(rs, ts, pose_sigma)
-    head = to_head(cam, rs, ts)
-    neutral = np.median(head[rest], axis=0)  # the rest face: per-vertex median over the rest frames
-    residuals = head - neutral
-    rigid_rms = float(np.sqrt(np.mean(residuals[:, RIGID_IDS] ** 2)))
-    flat = residuals.reshape(len(residuals), -1)
+    neutral = median_head(rs, ts)  # the rest face: per-vertex median over the rest frames
+    residuals = np.empty((t_frames, n_pts, 3), np.float32)
+    rigid_sq = 0.0
+    rigid = np.zeros(n_pts, bool)
+    rigid[RIGID_IDS] = True
+    for pts in _blocks(n_pts, VERTEX_BLOCK):
+        res = to_head(cam(slice(None), pts), rs, ts) - neutral[pts]
+        rigid_sq += float(np.sum(res[:, rigid[pts]] ** 2))
+        residuals[:, pts] = res
+    rigid_rms = float(np.sqrt(rigid_sq / (t_frames * len(RIGID_IDS) * 3)))
+    flat = residuals.reshape(t_frames, -1)
+    dim = flat.shape[1]
     # uncentred PCA: zero weights give back the neutral face. With fewer frames than coordinates the
     # eigenvectors come from the [T, T] Gram matrix (much cheaper than the 1434 x 1434 scatter matrix).
-    t_frames, dim = flat.shape
     if n_basis <= t_frames < dim:
-        evals, u = np.linalg.eigh(flat @ flat.T)
+        flat64 = flat.astype(np.float64)
+        evals, u = np.linalg.eigh(flat64 @ flat64.T)
         evals, u = np.maximum(evals[::-1], 0.0), u[:, ::-1][:, :n_basis]
-        basis = u.T @ flat / np.sqrt(np.maximum(evals[:n_basis], 1e-30))[:, None]
+        basis = u.T @ flat64 / np.sqrt(np.maximum(evals[:n_basis], 1e-30))[:, None]
         basis = np.linalg.qr(basis.T)[0].T  # exactly orthonormal rows even where the rank is below K
     else:
-        evals, evecs = np.linalg.eigh(flat.T @ flat)
+        scatter = np.zeros((dim, dim))
+        for fr in _blocks(t_frames, FRAME_BLOCK):
+            chunk = flat[fr].astype(np.float64)
+            scatter += chunk.T @ chunk
+        evals, evecs = np.linalg.eigh(scatter)
         evals, basis = evals[::-1], evecs[:, ::-1][:, :n_basis].T  # [K, 1434] orthonormal rows
-    order = np.arange(n_basis)
-    weights = flat @ basis.T
+    weights = np.concatenate([flat[fr].astype(np.float64) @ basis.T for fr in _blocks(t_frames, FRAME_BLOCK)])
     total = float(np.sum(evals)) or 1.0
     pose = np.tile(np.eye(4), (len(rs), 1, 1))
     pose[:, :3, :3] = rs
     pose[:, :3, 3] = ts
     return {
-        "neutral": neutral.astype(np.float32), "residuals": residuals.astype(np.float32),
+        "neutral": neutral.astype(np.float32), "residuals": residuals,
         "head_pose": pose, "basis": basis.reshape(-1, *neutral.shape).astype(np.float32),
-        "weights": weights.astype(np.float32), "explained": float(np.sum(evals[order]) / total),
+        "weights": weights.astype(np.float32), "explained": float(np.sum(evals[:n_basis]) / total),
         "rigid_rms": rigid_rms,
     }
 
@@ -141,3 +184,15 @@ def project(points_head: np.ndarray, pose: np.ndarray, f: float, c: float) -> np
     """Pixels [..., N, 2] of head-coordinate points [..., N, 3] under head->camera pose [..., 4, 4]."""
     cam = np.einsum("...ij,...nj->...ni", pose[..., :3, :3], points_head) + pose[..., None, :3, 3]
     return f * cam[..., :2] / cam[..., 2:3] + c
+
+
+def reprojection_errors(lm: np.ndarray, pose: np.ndarray, f: float, c: float, points_of,
+                        block: int = FRAME_BLOCK) -> np.ndarray:
+    """Pixel distance [T, N] (float32) between landmarks [T, N, 2|3] and head-coordinate points
+    projected with their frame's pose; `points_of(frames)` gives the points [n, N, 3] of a slice of
+    frames, so only a block of frames is ever in float64."""
+    out = np.empty(lm.shape[:2], np.float32)
+    for fr in _blocks(len(lm), block):
+        proj = project(np.asarray(points_of(fr), np.float64), pose[fr], f, c)
+        out[fr] = np.linalg.norm(proj - lm[fr, :, :2], axis=-1)
+    return out

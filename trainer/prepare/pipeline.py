@@ -145,7 +145,7 @@ def intrinsics(cfg: PrepareConfig) -> dict:
 
 def run_face(ctx: Context) -> dict:
     cfg = ctx.cfg
-    lm = np.load(ctx.out / "track" / "landmarks.npy").astype(np.float64)
+    lm = np.load(ctx.out / "track" / "landmarks.npy", mmap_mode="r")  # [T, 478, 3] float32, never whole in float64
     intr = intrinsics(cfg)
     f, c = intr["fx"], intr["cx"]
     gap = rest.lip_gap(lm)
@@ -153,29 +153,26 @@ def run_face(ctx: Context) -> dict:
                                cfg.FPS)
     rest_ids, rest_source = rest.rest_frames(gap, pauses)
     model = facemodel.build_face_model(lm, f, c, cfg.pose_sigma, cfg.n_basis, rest_ids)
-    neutral = model["neutral"]
-    head = neutral[None] + model["residuals"]
-    openness = facemodel.eye_openness(head)
+    neutral, residuals, pose = model["neutral"], model["residuals"], model["head_pose"]
+    openness = facemodel.eye_openness(neutral[None] + residuals)  # float32 [T, 478, 3]
     blink = facemodel.blink_signal(openness)
     tris = topology.oriented_triangles(neutral)
     lips = topology.lip_ids()
-    proj = facemodel.project(head.astype(np.float64), model["head_pose"], f, c)
-    err = np.linalg.norm(proj - lm[:, :, :2], axis=-1)
-    recon = neutral[None] + np.einsum("tk,knd->tnd", model["weights"], model["basis"])
-    err_pca = np.linalg.norm(facemodel.project(recon.astype(np.float64), model["head_pose"], f, c)
-                             - lm[:, :, :2], axis=-1)
+    err = facemodel.reprojection_errors(lm, pose, f, c, lambda fr: neutral + residuals[fr])
+    err_pca = facemodel.reprojection_errors(lm, pose, f, c, lambda fr: neutral + np.einsum(
+        "tk,knd->tnd", model["weights"][fr], model["basis"]))
     with atomic_dir(ctx.out / "face") as tmp:
         np.save(tmp / "neutral.npy", neutral)
         np.save(tmp / "triangles.npy", tris)
-        np.save(tmp / "residuals.npy", model["residuals"])
+        np.save(tmp / "residuals.npy", residuals)
         np.save(tmp / "basis.npy", model["basis"])
         np.save(tmp / "weights.npy", model["weights"])
-        np.save(tmp / "head_pose.npy", model["head_pose"])
+        np.save(tmp / "head_pose.npy", pose)
         np.save(tmp / "articulation_ids.npy", topology.articulation_ids(neutral))
         np.save(tmp / "blink.npy", blink)
         np.save(tmp / "eye_openness.npy", openness)
     with atomic_dir(ctx.out / "lips") as tmp:
-        np.save(tmp / "landmarks2d.npy", lm[:, lips, :2].astype(np.float32))
+        np.save(tmp / "landmarks2d.npy", np.asarray(lm[:, lips, :2], np.float32))
         np.save(tmp / "vertex_ids.npy", lips)
     atomic_write_text(ctx.out / "camera.json", json.dumps(intr, indent=1) + "\n")
     return {"triangles": len(tris), "basis_explained": round(model["explained"], 4),
@@ -185,7 +182,7 @@ def run_face(ctx: Context) -> dict:
             "blinks": int(np.sum(np.diff((blink > 0.5).astype(int)) == 1)),
             "rest": {"source": rest_source, "frames": len(rest_ids), "pause_frames": int(pauses.sum()),
                      "neutral_gap": round(float(rest.lip_gap(facemodel.project(
-                         neutral[None].astype(np.float64), model["head_pose"][rest_ids[:1]], f, c))[0]), 4)}}
+                         neutral[None].astype(np.float64), pose[rest_ids[:1]], f, c))[0]), 4)}}
 
 
 def run_masks(ctx: Context) -> dict:

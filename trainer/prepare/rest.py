@@ -21,9 +21,11 @@ FALLBACK_SHARE = 0.05  # the fallback takes this share of all frames (at least M
 def lip_gap(points: np.ndarray) -> np.ndarray:
     """Inner-lip gap over mouth width [T], |p13 - p14| / |p61 - p291|, from mesh points [T, 478, 2|3]
     (only u, v are used: the measure of docs/metrics.md)."""
-    p = np.asarray(points, np.float64)[..., :2]
-    gap = np.linalg.norm(p[:, UPPER_INNER] - p[:, LOWER_INNER], axis=1)
-    width = np.linalg.norm(p[:, MOUTH_CORNERS[0]] - p[:, MOUTH_CORNERS[1]], axis=1)
+    def pt(i):  # one point's u, v [T, 2]: no float64 copy of all 478
+        return np.asarray(points[:, i, :2], np.float64)
+
+    gap = np.linalg.norm(pt(UPPER_INNER) - pt(LOWER_INNER), axis=1)
+    width = np.linalg.norm(pt(MOUTH_CORNERS[0]) - pt(MOUTH_CORNERS[1]), axis=1)
     return gap / np.maximum(width, 1e-9)
 
 

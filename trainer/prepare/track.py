@@ -45,7 +45,8 @@ def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.
     return s, r, md - s * r @ ms
 
 
-def smooth_landmarks(lm: np.ndarray, sigma: float, rigid_ids: np.ndarray, sharp_ids: np.ndarray) -> np.ndarray:
+def smooth_landmarks(lm: np.ndarray, sigma: float, rigid_ids: np.ndarray, sharp_ids: np.ndarray,
+                     block: int = 48) -> np.ndarray:
     """Temporal smoothing [T, N, 3] -> [T, N, 3] that keeps short closures.
 
     Each frame is split into a similarity pose (scale, rotation, translation fitted on `rigid_ids`
@@ -53,23 +54,32 @@ def smooth_landmarks(lm: np.ndarray, sigma: float, rigid_ids: np.ndarray, sharp_
     a Gaussian of `sigma` frames (log scale, rotation vector, translation), so is the shape of every
     point except `sharp_ids` (lips, eyelids), whose shape is kept frame by frame; the frames are then
     recomposed. A static head's lips are therefore exactly the tracked ones, and a one-frame closure
-    stays closed; only the head's jitter and the slow points are filtered."""
+    stays closed; only the head's jitter and the slow points are filtered.
+
+    Memory: the points are done `block` at a time (every step after the pose is per point), so the
+    float64 work arrays are [T, block, 3], not [T, N, 3]: flat in N and a small share of T x N."""
     if sigma <= 0 or len(lm) < 2:
         return lm.copy()
-    x = np.asarray(lm, np.float64)
-    ref = np.median(x[:, rigid_ids], axis=0)
-    poses = [similarity(ref, f[rigid_ids]) for f in x]
+    rigid = np.asarray(lm[:, rigid_ids], np.float64)
+    ref = np.median(rigid, axis=0)
+    poses = [similarity(ref, f) for f in rigid]
     s = np.array([p[0] for p in poses])
     rs = np.array([p[1] for p in poses])
     ts = np.array([p[2] for p in poses])
-    local = np.einsum("tji,tnj->tni", rs, x - ts[:, None]) / s[:, None, None]  # R^T (X - t) / s
-    smooth = gaussian_smooth(local, sigma)
-    smooth[:, sharp_ids] = local[:, sharp_ids]
     s2 = np.exp(gaussian_smooth(np.log(s), sigma))
     rs2 = smooth_rotations(rs, sigma)
     ts2 = gaussian_smooth(ts, sigma)
-    out = s2[:, None, None] * np.einsum("tij,tnj->tni", rs2, smooth) + ts2[:, None]
-    return out.astype(lm.dtype)
+    sharp = np.zeros(lm.shape[1], bool)
+    sharp[np.asarray(sharp_ids)] = True
+    out = np.empty_like(lm)
+    for a in range(0, lm.shape[1], block):
+        x = np.asarray(lm[:, a:a + block], np.float64)
+        local = np.einsum("tji,tnj->tni", rs, x - ts[:, None]) / s[:, None, None]  # R^T (X - t) / s
+        smooth = gaussian_smooth(local, sigma)
+        keep = sharp[a:a + block]
+        smooth[:, keep] = local[:, keep]
+        out[:, a:a + block] = s2[:, None, None] * np.einsum("tij,tnj->tni", rs2, smooth) + ts2[:, None]
+    return out
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -139,16 +149,6 @@ class FaceTracker:
     def count_faces(self, rgb: np.ndarray) -> int:
         res = self._detector.process(rgb)
         return len(res.detections or [])
-
-    def face_box(self, rgb: np.ndarray) -> tuple[float, float, float] | None:
-        """(centre x, centre y, size) in pixels of the largest detected face."""
-        res = self._detector.process(rgb)
-        if not res.detections:
-            return None
-        h, w = rgb.shape[:2]
-        boxes = [d.location_data.relative_bounding_box for d in res.detections]
-        b = max(boxes, key=lambda b: b.width * b.height)
-        return ((b.xmin + b.width / 2) * w, (b.ymin + b.height / 2) * h, max(b.width * w, b.height * h))
 
     def close(self):
         self._mesh.close()
