@@ -48,7 +48,7 @@ def bench(bundle, speech, frames: int) -> dict:
     out: dict[str, float] = {}
     t0 = time.perf_counter()
     poses, blink = playback_tracks(bundle, speech.num_frames)
-    deform, _ = MotionModel(bundle.motion_path, bundle.receptive_field).run(speech.features, speech.tokens, blink)
+    deform, _ = MotionModel.of(bundle).run(speech.features, speech.tokens, blink)
     out["motion, whole speech (ms total)"] = 1000 * (time.perf_counter() - t0)
     player = BundlePlayer(bundle, timing=True)
     n = min(frames, speech.num_frames)

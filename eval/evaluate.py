@@ -51,7 +51,7 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
 
     bundle = load_bundle(bundle_path)
     player = BundlePlayer(bundle)
-    deform, gate = MotionModel(bundle.motion_path, bundle.receptive_field).run(
+    deform, gate = MotionModel.of(bundle).run(
         np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids])
     poses = np.asarray(ds.head_pose, np.float32)[ids]
     player.frame(deform[0], poses[0])  # compiles the pipelines: not part of the frame rate

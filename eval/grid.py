@@ -65,7 +65,7 @@ def avatar_cells(bundle_path: Path, utterances: list[tuple], picks: dict, cell: 
 
     bundle = load_bundle(bundle_path)
     player = BundlePlayer(bundle)
-    model = MotionModel(bundle.motion_path, bundle.receptive_field)
+    model = MotionModel.of(bundle)
     pose = playback_tracks(bundle, 1, "still")[0][0]
     rest = to_rgb8(player.frame(None, pose))
     with MediapipeLips(video=False) as mp:

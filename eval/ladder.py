@@ -81,7 +81,7 @@ class _Renderer:
 
         self.bundle = load_bundle(bundle_path)
         self.player = BundlePlayer(self.bundle)
-        self.motion = MotionModel(self.bundle.motion_path, self.bundle.receptive_field)
+        self.motion = MotionModel.of(self.bundle)
 
     def frames(self, deform, poses) -> list[np.ndarray]:
         """RGB uint8 frames of deform [T, V, 3] (or None: no deformation) at poses [T, 4, 4]."""

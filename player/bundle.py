@@ -53,6 +53,16 @@ class Bundle:
         """Frames of context the motion model sees, as the export read it off the model."""
         return int(self.manifest["motion"]["receptive_field"])
 
+    @property
+    def lookahead(self) -> int:
+        """Future frames one motion output depends on (symmetric models: receptive_field // 2)."""
+        return int(self.manifest["motion"].get("lookahead", self.receptive_field // 2))
+
+    @property
+    def history(self) -> int:
+        """Past frames one motion output depends on."""
+        return int(self.manifest["motion"].get("history", self.receptive_field // 2))
+
 
 def _npz(path: Path, keys: dict[str, tuple]) -> dict[str, np.ndarray]:
     try:

@@ -15,9 +15,11 @@ BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call
 class MotionModel:
     """motion.onnx: (audio [1, T, F], phonemes [1, T], blink [1, T]) -> (deform [1, T, V, 3], gate [1, T])."""
 
-    def __init__(self, path: str | os.PathLike, receptive_field: int, threads: int | None = None):
+    def __init__(self, path: str | os.PathLike, receptive_field: int, threads: int | None = None,
+                 history: int | None = None, lookahead: int | None = None):
         """receptive_field: frames of context of the model, from the bundle's manifest (the export
-        reads it off the model); never assumed here."""
+        reads it off the model); never assumed here. history / lookahead: the past / future frames
+        one output depends on (bundle.history / bundle.lookahead; default receptive_field // 2)."""
         import onnxruntime as ort
         from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
 
@@ -37,15 +39,21 @@ class MotionModel:
             raise FormatError(f"{path}: inputs {sorted(names)}, expected audio, phonemes, blink")
         audio_input = next(i for i in self.session.get_inputs() if i.name == "audio")
         self.feature_dim = audio_input.shape[2]  # an int, or a name if the model left it free
-        # Frames of context each side of a block: the receptive field's half, plus one for safety.
-        self.context = receptive_field // 2 + 1
+        # Frames of context before and after a block, plus one for safety.
+        self.history = (receptive_field // 2 if history is None else history) + 1
+        self.lookahead = (receptive_field // 2 if lookahead is None else lookahead) + 1
+
+    @classmethod
+    def of(cls, bundle, threads: int | None = None) -> "MotionModel":
+        """The motion model of a loaded bundle (player.bundle.Bundle), with its context sizes."""
+        return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead)
 
     def run(self, features: np.ndarray, tokens: np.ndarray, blink: np.ndarray,
             block: int = BLOCK_FRAMES) -> tuple[np.ndarray, np.ndarray]:
         """features [T, 4, 81] (or [T, F]), tokens [T], blink [T] -> deform [T, V, 3], gate [T] float32.
 
-        Blocks of `block` frames each see `context` frames more on both sides and keep their centre,
-        which equals one run over the whole sequence (the model is convolutional in time)."""
+        Blocks of `block` frames each see `history` frames more before and `lookahead` after and keep
+        their centre, which equals one run over the whole sequence (the model is convolutional in time)."""
         t = len(features)
         audio = np.ascontiguousarray(np.asarray(features, np.float32).reshape(t, -1))
         if isinstance(self.feature_dim, int) and audio.shape[1] != self.feature_dim:
@@ -58,7 +66,7 @@ class MotionModel:
         deforms, gates = [], []
         for start in range(0, max(t, 1), block):
             end = min(t, start + block)
-            lo, hi = max(0, start - self.context), min(t, end + self.context)
+            lo, hi = max(0, start - self.history), min(t, end + self.lookahead)
             d, g = self.session.run(["deform", "gate"], {"audio": audio[None, lo:hi], "phonemes": tokens[None, lo:hi],
                                                          "blink": blink[None, lo:hi]})
             deforms.append(d[0, start - lo:end - lo])

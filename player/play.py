@@ -97,7 +97,7 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
         perf.add("motion", time.perf_counter() - t0)
         t = speech.num_frames
         return np.zeros((t, bundle.num_vertices, 3), np.float32), poses, np.zeros(t, np.float32)
-    model = MotionModel(bundle.motion_path, bundle.receptive_field)
+    model = MotionModel.of(bundle)
     deform, gate = model.run(speech.features, speech.tokens, blink)
     if deform.shape[1:] != (bundle.num_vertices, 3):
         raise FormatError(f"{bundle.motion_path}: deform has {deform.shape[1:]} per frame, the manifest says "

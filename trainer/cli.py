@@ -18,6 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", choices=sorted(PRESETS), default="quick",
                     help="quick: this CPU, reduced resolution and steps; paper: 512x512, 30k + 100k steps")
     ap.add_argument("--fusion", choices=FUSIONS, help="articulation-stream fusion (default gated, the LFM)")
+    ap.add_argument("--lookahead", type=int, metavar="L",
+                    help="a live bundle: the motion generator sees at most L future frames (40 ms each;"
+                         " default: symmetric windows, 15 frames)")
     ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--init-from", metavar="CKPT",
@@ -51,10 +54,13 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise PdgsError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
+    if args.lookahead is not None and args.lookahead < 1:
+        raise PdgsError(f"--lookahead must be at least 1 frame, got {args.lookahead}")
     cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
                          joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
                          checkpoint_every=args.checkpoint_every,
-                         compile=False if args.no_compile else None, **{"motion.fusion": args.fusion})
+                         compile=False if args.no_compile else None,
+                         **{"motion.fusion": args.fusion, "motion.lookahead": args.lookahead})
     if args.lpips_weights:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
     if args.original_schedule:

@@ -9,7 +9,9 @@ K expression basis size, H hidden size):
   -> deform [B, T, V, 3] float (head coordinates, metres), gate [B, T] (mean gate per frame)
 
 Temporal context comes from dilated 1-D convolutions with "same" padding, so any sequence length
-works and the ONNX export has a free T axis (`receptive_field` computes each from the layers):
+works and the ONNX export has a free T axis (`receptive_field` computes each from the layers; with
+cfg.lookahead L the windows shift into the past so no output sees more than L future frames, the
+live player's bound, `lookahead` / `history`):
   expression:      kernel 3, dilations 1, 2, 4, 8 -> receptive field 31 frames (+-15, the model's)
   audio context:   kernel 3, dilations 1, 2, 4, 1 -> receptive field 17 frames (+-8, +-320 ms)
   phoneme context: kernel 3, dilations 1, 2       -> receptive field  7 frames (+-3, +-120 ms)
@@ -44,6 +46,8 @@ class MotionConfig:
     viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
     phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
     closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
+    # Live playback: at most this many future frames seen by every stream (None: symmetric windows)
+    lookahead: int | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.closure_blend <= 1.0:
@@ -54,18 +58,32 @@ class MotionConfig:
             raise ValueError("feature_augment must be >= 0")
         if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
             raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
+        if self.lookahead is not None and self.lookahead < 1:
+            raise ValueError("lookahead must be >= 1 frame (the closure blend looks one frame ahead)")
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
 
 
 class TemporalEncoder(nn.Module):
-    """[B, T, C_in] -> [B, T, C_out] by residual dilated convolutions over time."""
+    """[B, T, C_in] -> [B, T, C_out] by residual dilated convolutions over time.
 
-    def __init__(self, c_in: int, c_out: int, dilations: tuple[int, ...]):
+    lookahead None: every convolution is centred ("same" padding, edges replicated). lookahead L:
+    the taps are shifted into the past so that the whole stack sees at most L future frames (the
+    first layers keep what they can of their symmetric window, the later ones become causal); the
+    parameters are the same, only the padding moves (`pads`: the (past, future) padding per layer)."""
+
+    def __init__(self, c_in: int, c_out: int, dilations: tuple[int, ...], lookahead: int | None = None):
         super().__init__()
         self.inp = nn.Linear(c_in, c_out)
-        self.convs = nn.ModuleList(
-            nn.Conv1d(c_out, c_out, 3, padding=d, dilation=d, padding_mode="replicate") for d in dilations)
+        self.convs = nn.ModuleList(nn.Conv1d(c_out, c_out, 3, dilation=d) for d in dilations)
+        budget = sum(dilations) if lookahead is None else int(lookahead)
+        if budget < 0:
+            raise ValueError("lookahead must be >= 0 frames")
+        self.pads = []
+        for d in dilations:
+            future = min(d, budget)
+            budget -= future
+            self.pads.append((2 * d - future, future))
         self.act = nn.GELU()
 
     @property
@@ -73,10 +91,15 @@ class TemporalEncoder(nn.Module):
         """Frames of input one output frame depends on: 1 + sum over the convolutions of (k - 1) * d."""
         return 1 + sum((c.kernel_size[0] - 1) * c.dilation[0] for c in self.convs)
 
+    @property
+    def lookahead(self) -> int:
+        """Future frames one output frame depends on."""
+        return sum(future for _, future in self.pads)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.act(self.inp(x)).transpose(1, 2)  # [B, C, T]
-        for conv in self.convs:
-            y = y + self.act(conv(y))
+        for conv, pad in zip(self.convs, self.pads):
+            y = y + self.act(conv(nn.functional.pad(y, pad, mode="replicate")))
         return y.transpose(1, 2)
 
 
@@ -160,12 +183,12 @@ class MotionGenerator(nn.Module):
         self.register_buffer("feature_mean", mean.clone())  # [F]
         self.register_buffer("feature_std", std.clone())  # [F]
         # Expression stream.
-        self.exp_encoder = TemporalEncoder(audio_dim + 1, cfg.expression_hidden, (1, 2, 4, 8))
+        self.exp_encoder = TemporalEncoder(audio_dim + 1, cfg.expression_hidden, (1, 2, 4, 8), cfg.lookahead)
         self.exp_head = nn.Linear(cfg.expression_hidden, k)
         # Articulation stream.
-        self.audio_encoder = TemporalEncoder(audio_dim, cfg.hidden, (1, 2, 4, 1))
+        self.audio_encoder = TemporalEncoder(audio_dim, cfg.hidden, (1, 2, 4, 1), cfg.lookahead)
         self.phoneme_embedding = nn.Embedding(vocab_size, cfg.phoneme_dim)
-        self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2))
+        self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2), cfg.lookahead)
         self.fusion = LinguisticFusion(cfg.hidden, cfg.phoneme_dim, cfg.fusion)
         self.lip_decoder = _mlp(cfg.hidden, cfg.hidden, lip_vertices.numel() * 3)
         # Visemes: one lip offset per phoneme, whatever its neighbours (a closure for every /p b m/,
@@ -195,7 +218,21 @@ class MotionGenerator(nn.Module):
     def receptive_field(self) -> int:
         """Frames of input one output frame depends on (centre +- receptive_field // 2): the widest
         stream, since the fusion, heads and decoder work frame by frame. Read by the export."""
-        return max(enc.receptive_field for enc in (self.exp_encoder, self.audio_encoder, self.phoneme_context))
+        return max(enc.receptive_field for enc in self._encoders())
+
+    def _encoders(self):
+        return self.exp_encoder, self.audio_encoder, self.phoneme_context
+
+    @property
+    def lookahead(self) -> int:
+        """Future frames one output frame depends on (the closure blend's one frame included); with
+        symmetric windows receptive_field // 2. Read by the export, sizes the live player's buffer."""
+        return max(1 if self.cfg.closure_blend > 0 else 0, *(enc.lookahead for enc in self._encoders()))
+
+    @property
+    def history(self) -> int:
+        """Past frames one output frame depends on."""
+        return max(enc.receptive_field - 1 - enc.lookahead for enc in self._encoders())
 
     def streams(self, audio, phonemes, blink):
         """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],

@@ -95,3 +95,26 @@ def test_load_audio_pads_an_audio_stream_that_starts_late(tmp_path):
     assert np.abs(y[:5600]).max() < 1e-4  # the first 0.35 s (0.4 s less AAC priming) silent
     lag = int(np.argmax(np.correlate(y[:16000], ref[:8000], "valid")))
     assert abs(lag - 6400) < 1000  # the speech 0.4 s later than in the original
+
+
+def test_streamed_features_equal_the_offline_ones_in_any_chunking():
+    # issue 13: live playback computes the features as the samples arrive; in random chunk sizes
+    # (1 sample to 0.3 s) they are the offline features of the whole audio, frame by frame
+    from pdgs.features.stream import FeatureStream
+    rng = np.random.default_rng(3)
+    x = (rng.normal(0, 0.1, 16000 * 3 + 123) * np.sin(np.arange(16000 * 3 + 123) / 900.0)).astype(np.float32)
+    offline = compute_features(x)
+    for trial in range(3):
+        stream, got, pos = FeatureStream(), [], 0
+        while pos < x.size:
+            n = int(rng.integers(1, 4800)) if trial else 1 + pos % 7  # trial 0: tiny chunks
+            got.append(stream.push(x[pos:pos + n]))
+            pos = min(x.size, pos + n)
+            ready = sum(len(g) for g in got)
+            assert ready == stream.frames_out and (ready == 0 or stream.ready_after(ready - 1) <= pos)
+            assert stream.ready_after(ready) > pos  # nothing held back that could have come out
+        got.append(stream.flush())
+        streamed = np.concatenate(got)
+        assert streamed.shape == offline.shape
+        np.testing.assert_allclose(streamed, offline, rtol=0, atol=1e-5)
+    assert FeatureStream().flush().shape == (0, 4, 81)

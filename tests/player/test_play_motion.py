@@ -20,7 +20,7 @@ def test_blocks_with_context_equal_one_run(tiny_bundle):
     speech = prepare_speech(SPEECH / "peter.flac", transcript=SPEECH / "peter.txt")
     t = speech.num_frames
     assert t == -(-speech.audio.size // 640)
-    model = MotionModel(b.motion_path, b.receptive_field)
+    model = MotionModel.of(b)
     blink = np.linspace(0, 1, t, dtype=np.float32)
     whole, gate_whole = model.run(speech.features, speech.tokens, blink, block=10_000)
     blocks, gate_blocks = model.run(speech.features, speech.tokens, blink, block=7)

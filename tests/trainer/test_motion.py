@@ -168,3 +168,38 @@ def test_phoneme_noise_is_training_only():
     assert not torch.equal(m(*x)[0], m.eval()(*x)[0])
     with pytest.raises(ValueError):
         MotionConfig(phoneme_noise=1.0)
+
+
+@pytest.mark.parametrize("lookahead", [1, 4, 8])
+def test_lookahead_bounds_the_future_frames_an_output_depends_on(lookahead):
+    """A live model (`pdgs-train --lookahead L`): the centre frame's output moves when an input L
+    frames ahead changes (audio or phoneme) and not when one L + 1 ahead does; the past keeps its
+    reach (history); same parameters as the symmetric model."""
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    m = MotionGenerator(MotionConfig(hidden=32, lookahead=lookahead), audio_dim=20, vocab_size=41,
+                        num_vertices=40, lip_vertices=lips, expression_basis=torch.randn(6, 40, 3)).eval()
+    _nonzero_heads(m)
+    assert m.lookahead == lookahead and m.history == m.receptive_field - 1 - min(lookahead, 15) == 30 - lookahead
+    assert set(m.state_dict()) == set(_model().state_dict())
+    t, c = 81, 40
+    audio, phonemes, blink = _inputs(t, b=1)
+    with torch.no_grad():
+        ref, _ = m(audio, phonemes, blink)
+        for offset, moves in ((lookahead, True), (lookahead + 1, False), (lookahead + 5, False),
+                              (-m.history, True), (-(m.history + 1), False)):
+            changed = audio.clone()
+            changed[0, c + offset] += 5.0
+            out, _ = m(changed, phonemes, blink)
+            assert bool((out[0, c] - ref[0, c]).abs().max() > 1e-6) == moves, ("audio", offset)
+        ph = phonemes.clone()
+        ph[0, c + lookahead + 1] = (ph[0, c + lookahead + 1] + 7) % 41
+        out, _ = m(audio, ph, blink)
+        assert (out[0, c] - ref[0, c]).abs().max() == 0
+
+
+def test_symmetric_model_reports_half_its_window_each_side_and_refuses_zero_lookahead():
+    m = _model()
+    assert m.lookahead == m.history == m.receptive_field // 2 == 15
+    with pytest.raises(ValueError, match="lookahead"):
+        MotionConfig(lookahead=0)

@@ -1,0 +1,143 @@
+"""Phonemes as the speech arrives, with a bounded delay: pocketsphinx's phone recogniser decodes
+each chunk of 16 kHz samples as it comes (the same decoder as `sphinx.recognize_phones`), and a
+phone is final, never revised, up to `commit_delay_s` before the newest sample. Frame t
+gets its token by the frame-centre rule once the final phones reach its centre (t + 0.5) / 25 s.
+
+The utterance is restarted in a pause (a final SIL of at least `pause_s`) or after `max_utterance_s`,
+so decoding cost and memory stay flat on endless input. The delay of each frame's token (newest
+sample time minus the frame's centre, when the token is given) is recorded in `delays_s`: about
+commit_delay_s plus the chunk, whatever the phone's length, since a phone still running at the
+horizon is final up to it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdgs.phonemes.intervals import Interval, clean_intervals
+from pdgs.phonemes.sphinx import FRAME_S, PAD_S, _decoder, _ps
+from pdgs.phonemes.vocab import SIL, SP, phone_to_id
+from pdgs.timebase import FPS, SAMPLE_RATE
+
+COMMIT_DELAY_S = 0.2  # a phone ending this long before the newest sample is final
+PAUSE_S = 0.3  # a final silence this long ends the utterance
+MAX_UTTERANCE_S = 10.0  # ... as does this much speech without one (at the next phone boundary)
+DITHER = 3e-5  # exact digital zeros upset the acoustic model (as sphinx.to_pcm)
+
+
+class LivePhones:
+    """push(samples) then tokens() -> the tokens [k] int16 of the frames that became final."""
+
+    def __init__(self, commit_delay_s: float = COMMIT_DELAY_S, pause_s: float = PAUSE_S,
+                 max_utterance_s: float = MAX_UTTERANCE_S, seed: int = 0):
+        ps = _ps()
+        self._dec = _decoder(lm=None, allphone=f"{ps.get_model_path()}/en-us/en-us-phone.lm.bin",
+                             beam=1e-20, pbeam=1e-20, lw=2.0)
+        self.commit_delay_s, self.pause_s, self.max_utterance_s = commit_delay_s, pause_s, max_utterance_s
+        self._rng = np.random.default_rng(seed)
+        self.samples_in = 0
+        self._utt_start = 0  # sample where the current utterance began
+        self._in_utt = False
+        self._ended = False
+        self._recent = np.zeros(0, np.float32)  # the newest samples (dithered), to decode again after a restart
+        self.final: list[Interval] = []  # final phones, tiling [0, final_s)
+        self.final_s = 0.0
+        self.frames_out = 0
+        self.delays_s: list[float] = []
+
+    @property
+    def now_s(self) -> float:
+        return self.samples_in / SAMPLE_RATE
+
+    def push(self, samples: np.ndarray) -> None:
+        x = np.asarray(samples, np.float32).reshape(-1)
+        if x.size == 0:
+            return
+        if self._ended:
+            raise RuntimeError("LivePhones: push after flush")
+        pcm = np.clip(x + self._rng.normal(0.0, DITHER, x.size).astype(np.float32), -1.0, 1.0)
+        keep = int(2 * (self.commit_delay_s + 0.5) * SAMPLE_RATE)
+        self._recent = np.concatenate([self._recent, pcm])[-keep:]
+        if not self._in_utt:  # the stream's start: a lead-in of silence, as the offline pass pads
+            self._dec.start_utt()
+            self._in_utt = True
+            lead = int(PAD_S * SAMPLE_RATE)
+            self._utt_start = -lead
+            self._decode(self._rng.normal(0.0, DITHER, lead).astype(np.float32))
+        self._decode(pcm)
+        self.samples_in += x.size
+        segs = self._segments()
+        horizon = self.now_s - self.commit_delay_s
+        # final: everything before the horizon, a phone still running there up to it (bounded delay)
+        self._commit([(a, min(b, horizon), lab) for a, b, lab in segs if a < horizon])
+        utt_s = (self.samples_in - self._utt_start) / SAMPLE_RATE
+        last = self.final[-1] if self.final else None
+        in_pause = last is not None and last[2] in (SIL, SP) and last[1] - last[0] >= self.pause_s
+        if ((in_pause and utt_s >= 1.0) or utt_s >= self.max_utterance_s) and self.final_s > self._utt_start / SAMPLE_RATE:
+            self._restart()
+
+    def flush(self) -> None:
+        """The end of the input: every phone is final, up to the newest sample."""
+        if self._in_utt:
+            self._dec.end_utt()
+            self._in_utt = False
+            self._commit(self._segments(), until=self.now_s)
+        self._ended = True
+
+    def _decode(self, pcm: np.ndarray) -> None:
+        self._dec.process_raw((pcm * 32767.0).astype("<i2").tobytes(), no_search=False, full_utt=False)
+
+    def tokens(self) -> np.ndarray:
+        """Tokens of the frames whose centre the final phones now cover (frame-centre rule, the
+        offline tokens_for_frames on the final phones), in order from the last call on."""
+        out = []
+        while (self.frames_out + 0.5) / FPS < self.final_s - 1e-9 or (
+                self._ended and self.frames_out < -(-self.samples_in // (SAMPLE_RATE // FPS))):
+            centre = (self.frames_out + 0.5) / FPS
+            out.append(self._label_at(centre))
+            self.delays_s.append(self.now_s - centre)
+            self.frames_out += 1
+        return np.array([phone_to_id(lab) for lab in out], np.int16)
+
+    def _label_at(self, t: float) -> str:
+        for s, e, lab in reversed(self.final):
+            if s <= t < e:
+                return lab
+            if e <= t:
+                break
+        return SIL
+
+    def _segments(self) -> list[Interval]:
+        """The decoder's current best phones of this utterance, in seconds of the stream."""
+        if self._dec.hyp() is None:
+            return []
+        t0 = self._utt_start / SAMPLE_RATE
+        return [(t0 + s.start_frame * FRAME_S, t0 + (s.end_frame + 1) * FRAME_S, s.word) for s in self._dec.seg()]
+
+    def _commit(self, segs: list[Interval], until: float | None = None) -> None:
+        """Append the phones after final_s (the decoder may still move earlier ones: they stay)."""
+        new = [(max(s, self.final_s), e, lab) for s, e, lab in segs if e > self.final_s + 1e-6]
+        end = max([e for _, e, _ in new] + [self.final_s if until is None else until])
+        if end <= self.final_s + 1e-6:
+            return
+        cleaned = clean_intervals([(s - self.final_s, e - self.final_s, lab) for s, e, lab in new], end - self.final_s)
+        # merge a silence with the final one before it (clean_intervals works per piece)
+        for s, e, lab in cleaned:
+            s, e = s + self.final_s, e + self.final_s
+            if self.final and lab in (SIL, SP) and self.final[-1][2] in (SIL, SP):
+                self.final[-1] = (self.final[-1][0], e, SIL)
+            else:
+                self.final.append((s, e, lab))
+        self.final_s = end
+        if len(self.final) > 64:  # only the recent phones are looked up
+            del self.final[:-32]
+
+    def _restart(self) -> None:
+        """End the utterance at the final phones' end and start the next one there: the samples
+        after it (at most commit_delay_s and a chunk) are decoded again in the new utterance."""
+        self._dec.end_utt()
+        self._commit([s for s in self._segments() if s[1] <= self.final_s + 1e-6])
+        tail = min(self._recent.size, max(0, self.samples_in - int(round(self.final_s * SAMPLE_RATE))))
+        self._utt_start = self.samples_in - tail
+        self._dec.start_utt()
+        if tail > 0:
+            self._decode(self._recent[self._recent.size - tail:])

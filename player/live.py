@@ -1,0 +1,127 @@
+"""Live playback's motion: 16 kHz samples in as they arrive, per-frame deformations out with a
+bounded delay. The features (pdgs.features.stream) and the phonemes (pdgs.phonemes.live) are
+computed incrementally; frame t's motion is computed once the inputs of frame t + lookahead are
+in (the bundle's `motion.lookahead`: 15 frames for a symmetric model, L for `pdgs-train
+--lookahead L`), on a window of `history` frames before it, so it equals the offline motion of the
+same features and tokens (the model is convolutional in time; both replicate the first frame).
+
+Shapes: samples [n] float32; frames come out as LiveFrame(index, deform [V, 3], pose [4, 4],
+ready_s) in order. Memory: the last history + lookahead frames of inputs."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from pdgs.features.stream import FeatureStream
+from pdgs.player.motion import MotionModel
+
+
+def loop_index(t: int, first: int, end: int) -> int:
+    """Frame t of the training tracks played back and forth (motion.ping_pong's t-th index)."""
+    n = end - first
+    if n <= 1:
+        return first
+    k = t % (2 * (n - 1))
+    return first + (k if k < n else 2 * (n - 1) - k)
+
+
+@dataclass
+class LiveFrame:
+    index: int
+    deform: np.ndarray  # [V, 3] float32
+    pose: np.ndarray  # [4, 4] float64
+    ready_s: float  # perf_counter time the frame's motion was ready
+
+
+class TokenSource:
+    """What LiveMotion needs of a phone source: push(samples), flush(), tokens() -> [k] int16
+    (pdgs.phonemes.live.LivePhones; tests give the offline tokens through `GivenTokens`)."""
+
+
+class GivenTokens(TokenSource):
+    """Tokens known in advance (a TextGrid, or the offline pipeline), released frame by frame as the
+    samples of each frame's centre arrive: for tests and for measuring the motion stage alone."""
+
+    def __init__(self, tokens: np.ndarray):
+        self._tokens = np.asarray(tokens, np.int16)
+        self.samples_in = 0
+        self.frames_out = 0
+        self._ended = False
+
+    def push(self, samples: np.ndarray) -> None:
+        self.samples_in += int(np.asarray(samples).size)
+
+    def flush(self) -> None:
+        self._ended = True
+
+    def tokens(self) -> np.ndarray:
+        n = len(self._tokens) if self._ended else min(len(self._tokens), (self.samples_in - 320) // 640 + 1)
+        out = self._tokens[self.frames_out:max(self.frames_out, n)]
+        self.frames_out += len(out)
+        return out
+
+
+class LiveMotion:
+    """push(samples) -> [LiveFrame] of the frames whose inputs are complete; flush() -> the rest."""
+
+    def __init__(self, bundle, model: MotionModel | None = None, phones: TokenSource | None = None,
+                 pose_mode: str = "loop"):
+        if phones is None:
+            from pdgs.phonemes.live import LivePhones
+            phones = LivePhones()
+        self.bundle = bundle
+        self.model = model or MotionModel.of(bundle, threads=1)
+        self.phones = phones
+        self.features = FeatureStream()
+        self.lookahead, self.history = bundle.lookahead, bundle.history
+        self.pose_mode = pose_mode
+        self._feats: list[np.ndarray] = []  # [4, 81] per frame from _base on
+        self._tokens: list[int] = []
+        self._base = 0  # stream index of _feats[0]
+        self.frames_out = 0
+        self._ended = False
+
+    def _pose_blink(self, t: int) -> tuple[np.ndarray, float]:
+        if self.pose_mode == "still":
+            return self.bundle.reference_pose.astype(np.float64), 0.0
+        k = loop_index(t, *self.bundle.train_frames)
+        return self.bundle.head_pose[k].astype(np.float64), float(self.bundle.blink[k])
+
+    def push(self, samples: np.ndarray) -> list[LiveFrame]:
+        x = np.asarray(samples, np.float32).reshape(-1)
+        self._feats += list(self.features.push(x))
+        self.phones.push(x)
+        self._tokens += [int(v) for v in self.phones.tokens()]
+        return self._emit()
+
+    def flush(self) -> list[LiveFrame]:
+        self._feats += list(self.features.flush())
+        self.phones.flush()
+        self._tokens += [int(v) for v in self.phones.tokens()]
+        self._ended = True
+        return self._emit()
+
+    def _emit(self) -> list[LiveFrame]:
+        known = self._base + min(len(self._feats), len(self._tokens))  # frames with both inputs
+        last = known if self._ended else known - self.lookahead  # frames [frames_out, last) can be made
+        if last <= self.frames_out:
+            return []
+        lo = max(self._base, self.frames_out - self.history - 1)
+        hi = known if self._ended else min(known, last + self.lookahead + 1)
+        i0, i1 = lo - self._base, hi - self._base
+        feats = np.stack(self._feats[i0:i1])
+        toks = np.array(self._tokens[i0:i1], np.int64)
+        blink = np.array([self._pose_blink(t)[1] for t in range(lo, hi)], np.float32)
+        deform, _ = self.model.run(feats, toks, blink, block=max(1, hi - lo))
+        now = time.perf_counter()
+        out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0], now) for t in range(self.frames_out, last)]
+        self.frames_out = last
+        # keep only what later frames can still see
+        drop = max(0, self.frames_out - self.history - 1 - self._base)
+        drop = min(drop, len(self._feats), len(self._tokens))
+        del self._feats[:drop], self._tokens[:drop]
+        self._base += drop
+        return out

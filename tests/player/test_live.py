@@ -1,0 +1,109 @@
+"""Live playback's motion (issue 13): samples in any chunking -> the same deformations as offline,
+each frame out as soon as the inputs of frame t + lookahead are in; a bundle trained with
+--lookahead records it and the live path waits only that long; the live phone recogniser's delay is
+bounded and its tokens follow the offline recogniser."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pdgs.features import compute_features, load_audio
+from pdgs.phonemes import BILABIALS, clean_intervals, phone_to_id, tokens_for_frames
+from pdgs.player.bundle import load_bundle
+from pdgs.player.live import GivenTokens, LiveMotion, loop_index
+from pdgs.player.motion import MotionModel, ping_pong, playback_tracks
+
+from media import SPEECH
+
+
+@pytest.fixture(scope="module")
+def lookahead_bundle(obama, tmp_path_factory):
+    """A tiny run trained with `--lookahead 3` (pdgs-train's motion.lookahead) and its bundle."""
+    import torch
+
+    from pdgs.trainer.export import export_bundle
+    from pdgs.trainer.train import Trainer
+
+    from tiny_config import tiny
+
+    cfg = tiny(canonical=2, joint=2)
+    cfg = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, lookahead=3))
+    root = tmp_path_factory.mktemp("lookahead_bundle")
+    trainer = Trainer(obama, root / "run", cfg, progress=False)
+    trainer.run()
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in trainer.motion.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=gen))
+    trainer.save()
+    return export_bundle(root / "run", root / "bundle")
+
+
+def _stream(live: LiveMotion, audio: np.ndarray, rng) -> tuple[list, list[int]]:
+    """Push audio in random chunks; -> frames, and for each frame the samples in when it came out."""
+    frames, arrived, pos = [], [], 0
+    while pos < audio.size:
+        n = int(rng.integers(50, 3000))
+        got = live.push(audio[pos:pos + n])
+        pos = min(audio.size, pos + n)
+        frames += got
+        arrived += [pos] * len(got)
+    got = live.flush()
+    return frames + got, arrived + [audio.size] * len(got)
+
+
+@pytest.mark.parametrize("which", ["symmetric", "lookahead"])
+def test_live_motion_equals_offline_and_waits_only_for_the_lookahead(which, tiny_bundle, lookahead_bundle):
+    b = load_bundle(tiny_bundle[1] if which == "symmetric" else lookahead_bundle)
+    assert (b.lookahead, b.history) == ((15, 15) if which == "symmetric" else (3, 27))
+    audio = load_audio(SPEECH / "peter.flac")
+    feats = compute_features(audio)
+    t = len(feats)
+    tokens = (np.arange(t) * 7 % 41).astype(np.int16)  # any tokens: the motion path is under test
+    _, blink = playback_tracks(b, t, "loop")
+    offline, _ = MotionModel.of(b).run(feats, tokens, blink)
+    frames, arrived = _stream(LiveMotion(b, phones=GivenTokens(tokens)), audio, np.random.default_rng(0))
+    assert [f.index for f in frames] == list(range(t))
+    live = np.stack([f.deform for f in frames])
+    assert np.abs(offline).max() > 1e-4
+    np.testing.assert_allclose(live, offline, rtol=0, atol=1e-5)
+    # frame i comes out once frame i + lookahead's features are complete (640 (i + L) + 760 samples)
+    # and the token of its centre has arrived; no later than one chunk after that
+    for f, pos in zip(frames, arrived):
+        need = min(audio.size, 640 * (f.index + b.lookahead) + 760)
+        assert pos >= need or pos == audio.size, (f.index, pos, need)
+        assert pos < need + 3000 or pos == audio.size
+
+
+def test_loop_index_is_ping_pong():
+    idx = ping_pong(100, 3, 11)
+    assert [loop_index(k, 3, 11) for k in range(100)] == idx.tolist()
+    assert loop_index(7, 4, 5) == 4
+
+
+def test_live_phones_have_a_bounded_delay_and_follow_offline_recognition():
+    from pdgs.phonemes.live import LivePhones
+    from pdgs.phonemes.sphinx import recognize_phones
+
+    audio = load_audio(SPEECH / "peter.flac")
+    t = -(-audio.size // 640)
+    offline = tokens_for_frames(clean_intervals(recognize_phones(audio), audio.size / 16000), t)
+    phones = LivePhones(commit_delay_s=0.2)
+    got = []
+    for pos in range(0, audio.size, 640):  # 40 ms chunks, as a microphone delivers them
+        phones.push(audio[pos:pos + 640])
+        got.append(phones.tokens())
+    phones.flush()
+    got.append(phones.tokens())
+    live = np.concatenate(got)
+    assert len(live) == t
+    delays = np.array(phones.delays_s[: t - 10])  # the last frames come at flush
+    assert delays.max() <= 0.2 + 0.04 + 0.02 + 1e-6  # the commit delay, a chunk, the frame's half
+    # measured 0.48: live decoding normalises the cepstra as it goes, the offline pass over the whole
+    # utterance (docs/live.md); all-silence tokens would agree on ~0.2, random ones on ~0.03
+    assert np.mean(live == offline) > 0.4
+    bilabial = [phone_to_id(p) for p in BILABIALS]
+    assert np.isin(live, bilabial).any()  # "Peter Piper picked ..." has its /p/s live too
