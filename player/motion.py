@@ -44,7 +44,7 @@ class MotionModel:
         self.lookahead = (receptive_field // 2 if lookahead is None else lookahead) + 1
 
     @classmethod
-    def of(cls, bundle, threads: int | None = None) -> "MotionModel":
+    def of(cls, bundle, threads: int | None = None) -> MotionModel:
         """The motion model of a loaded bundle (player.bundle.Bundle), with its context sizes."""
         return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead)
 

@@ -98,7 +98,7 @@ class TemporalEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.act(self.inp(x)).transpose(1, 2)  # [B, C, T]
-        for conv, pad in zip(self.convs, self.pads):
+        for conv, pad in zip(self.convs, self.pads, strict=True):
             y = y + self.act(conv(nn.functional.pad(y, pad, mode="replicate")))
         return y.transpose(1, 2)
 

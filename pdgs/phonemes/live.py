@@ -72,7 +72,8 @@ class LivePhones:
         utt_s = (self.samples_in - self._utt_start) / SAMPLE_RATE
         last = self.final[-1] if self.final else None
         in_pause = last is not None and last[2] in (SIL, SP) and last[1] - last[0] >= self.pause_s
-        if ((in_pause and utt_s >= 1.0) or utt_s >= self.max_utterance_s) and self.final_s > self._utt_start / SAMPLE_RATE:
+        restart = (in_pause and utt_s >= 1.0) or utt_s >= self.max_utterance_s
+        if restart and self.final_s > self._utt_start / SAMPLE_RATE:
             self._restart()
 
     def flush(self) -> None:

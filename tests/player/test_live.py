@@ -72,7 +72,7 @@ def test_live_motion_equals_offline_and_waits_only_for_the_lookahead(which, tiny
     np.testing.assert_allclose(live, offline, rtol=0, atol=1e-5)
     # frame i comes out once frame i + lookahead's features are complete (640 (i + L) + 760 samples)
     # and the token of its centre has arrived; no later than one chunk after that
-    for f, pos in zip(frames, arrived):
+    for f, pos in zip(frames, arrived, strict=True):
         need = min(audio.size, 640 * (f.index + b.lookahead) + 760)
         assert pos >= need or pos == audio.size, (f.index, pos, need)
         assert pos < need + 3000 or pos == audio.size
