@@ -93,3 +93,24 @@ class Mp4Writer(AtomicWriter):
     def _cleanup(self) -> None:
         self._tmp.unlink(missing_ok=True)
         self._log.close()
+
+
+def remux_with_audio(video: str | os.PathLike, audio: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """`path` := the video stream of `video` (copied) with `audio` as AAC, through a temporary file
+    renamed into place."""
+    import imageio_ffmpeg
+
+    path = Path(path)
+    tmp = temporary_file_beside(path, ".partial")
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-nostdin", "-i", str(video),
+           "-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "128k",
+           "-movflags", "+faststart", "-f", "mp4", str(tmp)]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, preexec_fn=child_preexec())
+        if proc.returncode != 0:
+            msg = proc.stderr.decode("utf-8", "replace").strip().splitlines()
+            raise PdgsError(f"ffmpeg failed writing {path}: {msg[-1] if msg else proc.returncode}")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

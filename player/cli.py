@@ -2,6 +2,7 @@
 
     pdgs-play BUNDLE --audio SPEECH.wav --out OUT.mp4            make an avatar bundle speak
     pdgs-play BUNDLE --audio SPEECH.wav --frames DIR | --window  ... to PNGs, or live with sound
+    pdgs-play BUNDLE --live - --out OUT.mp4 < speech.s16le        as the speech arrives (or the microphone)
     pdgs-play SCENE.ply --camera CAMERA.json --out FRAME.png     render any 3DGS PLY headless
     pdgs-play SCENE.ply --orbit N --out DIR_OR.mp4               a turntable around it
 
@@ -19,7 +20,7 @@ def _bundle_mode(argv: list[str]) -> bool:
     """A positional that is a bundle folder, or --audio given: bundle mode; otherwise a PLY scene."""
     from pdgs.bundle_format import is_bundle
 
-    if any(a == "--audio" or a.startswith("--audio=") for a in argv):
+    if any(a in ("--audio", "--live") or a.startswith(("--audio=", "--live=")) for a in argv):
         return True
     return any(not a.startswith("-") and is_bundle(a) for a in argv)
 

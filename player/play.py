@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pdgs.errors import FormatError, exit_code_of
+from pdgs.errors import FormatError, PdgsError, exit_code_of
 from pdgs.player.bundle import Bundle, load_bundle
 from pdgs.timebase import FPS
 
@@ -194,7 +194,11 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bundle", help="avatar bundle folder (pdgs-export output, docs/bundle-format.md)")
-    parser.add_argument("--audio", required=True, help="speech to say: WAV, FLAC or any file ffmpeg reads")
+    speech = parser.add_mutually_exclusive_group(required=True)
+    speech.add_argument("--audio", help="speech to say: WAV, FLAC or any file ffmpeg reads")
+    speech.add_argument("--live", nargs="?", const="mic", metavar="-",
+                        help="speak as the speech arrives: from the microphone, or with `--live -` raw 16 kHz "
+                             "mono s16le PCM on stdin (docs/live.md); with --out or --frames")
     text = parser.add_mutually_exclusive_group()
     text.add_argument("--transcript", help="what is said, a text file: phonemes by forced alignment "
                       "(default: by speech recognition)")
@@ -224,8 +228,21 @@ def _output(args):
     return lambda bundle: Mp4Output(args.out, bundle.camera.width, bundle.camera.height, FPS, args.audio)
 
 
+def _live_output(args):
+    from pdgs.player.output import FramesOutput, LiveMp4Output
+
+    if args.window:
+        raise PdgsError("--live plays to --out or --frames (a live window is not built yet)")
+    if args.frames:
+        return lambda bundle: FramesOutput(args.frames)
+    return lambda bundle: LiveMp4Output(args.out, bundle.camera.width, bundle.camera.height, FPS)
+
+
 def run(args: argparse.Namespace) -> int:
     """Play as the parsed arguments say; 0 on success, 2 with one line on stderr on failure."""
+
+    if args.live is not None:
+        return exit_code_of("pdgs-play", lambda: _run_live(args))
 
     def go():
         perf = play(args.bundle, args.audio, _output(args), args.transcript, args.textgrid, args.pose,
@@ -236,6 +253,25 @@ def run(args: argparse.Namespace) -> int:
             print(args.out or args.frames)
 
     return exit_code_of("pdgs-play", go)
+
+
+def _run_live(args: argparse.Namespace) -> None:
+    from pdgs.player.live_play import live_play
+
+    if args.live not in ("-", "mic"):
+        raise PdgsError(f"--live takes '-' (PCM on stdin) or nothing (the microphone), got {args.live!r}")
+    if args.transcript or args.textgrid:
+        raise PdgsError("--live recognises the phones as they come: no --transcript or --textgrid")
+    perf = live_play(args.bundle, args.live, _live_output(args), args.pose)
+    lat = perf.extra["latency_ms"]
+    if "behind_own_audio" in lat:
+        print(f"pdgs-play: live: {perf.frames} frames, lips behind the speech p50 "
+              f"{lat['behind_own_audio']['p50']:.0f} ms, p95 {lat['behind_own_audio']['p95']:.0f} ms "
+              f"(lookahead {lat['lookahead_ms']:.0f} ms, phones {lat['phones_commit_ms']:.0f} ms); "
+              f"{perf.extra['rest_frames']} rest frames", file=sys.stderr)
+    if args.profile:
+        print(perf.table(), file=sys.stderr)
+    print(args.out or args.frames)
 
 
 def main(argv=None) -> int:

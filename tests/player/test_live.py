@@ -107,3 +107,55 @@ def test_live_phones_have_a_bounded_delay_and_follow_offline_recognition():
     assert np.mean(live == offline) > 0.4
     bilabial = [phone_to_id(p) for p in BILABIALS]
     assert np.isin(live, bilabial).any()  # "Peter Piper picked ..." has its /p/s live too
+
+
+class _PacedSource:
+    """Pushes `parts` (audio arrays) in 20 ms chunks at real-time pace with `pause_s` between them."""
+
+    def __init__(self, parts, pause_s):
+        import queue
+        import threading
+        import time
+
+        self.queue = queue.Queue()
+
+        def run():
+            t0, sent = time.perf_counter(), 0
+            for k, part in enumerate(parts):
+                for i in range(0, part.size, 320):
+                    self.queue.put(part[i:i + 320])
+                    sent += 320
+                    time.sleep(max(0.0, t0 + sent / 16000 - time.perf_counter()))
+                if k < len(parts) - 1:
+                    time.sleep(pause_s)
+                    t0 += pause_s
+            self.queue.put(None)
+
+        threading.Thread(target=run, daemon=True).start()
+
+
+def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bundle):
+    from pdgs.player.live_play import LiveLoop
+
+    b = load_bundle(tiny_bundle[1])
+    audio = load_audio(SPEECH / "peter.flac")[:16000 * 2]
+    t = 2 * 25
+    loop = LiveLoop(LiveMotion(b, phones=GivenTokens(np.full(200, 5, np.int16))), stall_s=0.25)
+    got = []
+    loop.run(_PacedSource([audio[:16000], audio[16000:]], pause_s=1.5),
+             lambda i, d, p, s: got.append((i, np.abs(d).max(), s)))
+    idx = [g[0] for g in got]
+    assert idx == list(range(len(got))) and len(got) >= t + 25  # the pause is on the timeline
+    moving = np.array([g[1] for g in got])
+    rest = np.array(loop.rest)
+    assert (rest == 0).sum() >= 20 and moving[rest == 0].max() == 0  # the rest face in the pause
+    assert moving[:20].min() > 0 and moving[-10:].max() > 0  # moving before, and again after
+    sound = np.concatenate([g[2] for g in got])
+    # each frame carries its own 640 samples: the speech, the inserted silence, the speech again
+    assert sound.size == 640 * len(got)
+    np.testing.assert_allclose(sound[:16000], audio[:16000], atol=1e-6)
+    lead = np.nonzero(audio[16000:])[0][0]  # the second part's own leading zeros
+    resume = 16000 + np.nonzero(sound[16000:])[0][0] - lead
+    assert resume >= 16000 * 2.0  # at least a second of inserted silence after the first second
+    np.testing.assert_allclose(sound[resume:resume + 8000], audio[16000:24000], atol=1e-6)
+    assert len(loop.latency_s) == len(got) and max(loop.latency_s) < 5.0

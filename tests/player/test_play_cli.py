@@ -162,3 +162,42 @@ def test_window_plays_in_real_time_under_xvfb(tiny_bundle, speech):
     seconds = load_audio(speech / "peter.flac").size / 16000
     took = re.search(r"window\s+([\d.]+)", r.stderr)
     assert took and abs(float(took.group(1)) / 1000 - seconds) < 1.0, r.stderr[-2000:]
+
+
+def test_live_from_stdin_to_mp4_with_a_stall(tiny_bundle, tmp_path):
+    """`pdgs-play BUNDLE --live - --out X.mp4` (issue 13): raw PCM on stdin at real-time pace with a
+    1.5 s stall; the mp4's sound is what was fed (speech, silence, speech), its frames cover it, the
+    stall showed the rest face, and the latency line is printed. Nothing but the mp4 is left."""
+    import time
+
+    audio = load_audio(SPEECH / "peter.flac")[:16000 * 2]
+    pcm = (np.clip(audio, -1, 1) * 32767).astype("<i2")
+    out = tmp_path / "live.mp4"
+    proc = subprocess.Popen([sys.executable, "-P", "-m", "pdgs.player.cli", str(tiny_bundle[1]), "--live", "-",
+                             "--out", str(out), "--pose", "still"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    for raw in proc.stderr:  # the player says when it listens: feed from then on, in real time
+        if b"waiting for speech" in raw:
+            break
+    t0, sent = time.perf_counter(), 0
+    for part, pause in ((pcm[:16000], 1.5), (pcm[16000:], 0.0)):
+        for i in range(0, part.size, 320):
+            proc.stdin.write(part[i:i + 320].tobytes())
+            proc.stdin.flush()
+            sent += 320
+            time.sleep(max(0.0, t0 + sent / 16000 - time.perf_counter()))
+        time.sleep(pause)
+        t0 += pause
+    proc.stdin.close()
+    err = proc.stderr.read().decode(errors="replace")
+    assert proc.wait(timeout=120) == 0, err[-2000:]
+    summary = [ln for ln in err.splitlines() if "lips behind the speech" in ln]
+    assert summary, err[-2000:]
+    assert int(summary[0].rsplit("; ", 1)[1].split()[0]) >= 15  # rest frames: the stall showed the rest face
+    frames, seconds, info = _probe(out)
+    assert 3.0 <= frames / 25 <= 4.0 and abs(seconds - frames / 25) <= 0.1  # 2 s of speech + the stall
+    assert re.search(r"Stream #0:\d.*Audio: aac", info)
+    sound = load_audio(out)
+    loud = np.abs(sound) > 0.02
+    assert loud[:16000].any() and loud[-12000:].any() and not loud[20000:32000].any()  # speech, silence, speech
+    assert [p.name for p in tmp_path.iterdir()] == ["live.mp4"]

@@ -1,0 +1,261 @@
+"""`pdgs-play BUNDLE --live [-]`: the avatar speaks as the speech arrives, from the microphone
+(sounddevice) or raw 16 kHz mono s16le PCM on stdin (`--live -`), to a window, an mp4 or frames.
+
+The loop is paced at 25 fps by the wall clock: each tick feeds the samples that arrived, up to the
+real-time position (a file piped in plays at its own speed, not faster). When the input stalls
+(nothing for `stall_s`), silence is fed in its place so the timeline goes on, and the avatar eases
+to its rest face (zero deformation, the closed-lip neutral) within a few frames; speech picks up
+where it resumes. The mp4's audio track is exactly what was fed (the speech and the inserted
+silence), so sound and lips stay in sync.
+
+Latency, per frame: from the moment the last sample it depends on (frame t + lookahead's last
+feature window, 640 (t + L) + 760 samples) entered the pipeline to the frame being written; the
+phone recogniser's commit delay comes on top of that for the tokens (pdgs.phonemes.live)."""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from pdgs.errors import PdgsError
+from pdgs.timebase import FPS, SAMPLE_RATE
+
+SAMPLES_PER_FRAME = SAMPLE_RATE // FPS  # 640
+STALL_S = 0.25  # no input for this long: silence is fed and the face rests
+REST_EASE = 0.5  # per frame, the share of the way to the rest face (or back to the motion)
+
+
+class PcmSource:
+    """Raw s16le mono 16 kHz from a binary stream (stdin), read by a thread into a queue of float32
+    chunks; None marks the end."""
+
+    def __init__(self, stream, chunk_samples: int = 320):
+        self.queue: queue.Queue = queue.Queue()
+        self._stream = stream
+        self._chunk = chunk_samples * 2
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        rest = b""
+        try:
+            while True:
+                buf = self._stream.read1(self._chunk) if hasattr(self._stream, "read1") else self._stream.read(
+                    self._chunk)
+                if not buf:
+                    break
+                buf = rest + buf
+                n = len(buf) // 2 * 2
+                rest = buf[n:]
+                if n:
+                    self.queue.put(np.frombuffer(buf[:n], "<i2").astype(np.float32) / 32768.0)
+        finally:
+            self.queue.put(None)
+
+    def close(self) -> None:
+        pass
+
+
+class MicrophoneSource:
+    """The default input device through sounddevice, 16 kHz mono, 20 ms blocks."""
+
+    def __init__(self):
+        try:
+            import sounddevice
+        except (ImportError, OSError) as exc:
+            raise PdgsError(f"--live needs sounddevice and PortAudio for the microphone ({exc}); "
+                            "or pipe 16 kHz s16le PCM into `--live -`") from None
+        self.queue: queue.Queue = queue.Queue()
+        try:
+            self._stream = sounddevice.InputStream(samplerate=SAMPLE_RATE, channels=1, dtype="float32",
+                                                   blocksize=320, callback=self._callback)
+            self._stream.start()
+        except Exception as exc:  # PortAudioError: no device, busy device
+            raise PdgsError(f"cannot open the microphone ({exc})") from None
+
+    def _callback(self, data, frames, time_info, status) -> None:
+        self.queue.put(data[:, 0].copy())
+
+    def close(self) -> None:
+        self._stream.stop()
+        self._stream.close()
+
+
+class LiveClock:
+    """Paces the feed: how many samples the pipeline should have had by now (real time, from the
+    first sample on), and whether the input is stalled."""
+
+    def __init__(self, stall_s: float = STALL_S):
+        self.start: float | None = None
+        self.stall_s = stall_s
+        self.last_input = 0.0
+
+    def due(self, now: float) -> int:
+        return 0 if self.start is None else int((now - self.start) * SAMPLE_RATE)
+
+
+class LiveLoop:
+    """The loop of live playback, independent of where frames go: run(source, write) feeds the
+    source's samples through a LiveMotion (player.live) and calls write(frame_index, deform, pose,
+    samples_of_frame) for every frame, in order. Records the per-frame latency and rest state."""
+
+    def __init__(self, live, stall_s: float = STALL_S, realtime: bool = True):
+        self.live = live
+        self.clock = LiveClock(stall_s)
+        self.realtime = realtime
+        self.fed = 0  # samples fed
+        self._fed_at: deque = deque()  # (samples fed after a push, time of the push)
+        self._audio = deque()  # fed samples not yet handed out with their frame
+        self._audio_base = 0  # sample index of the first sample in _audio
+        self.silent_frames: set[int] = set()  # frames whose samples were inserted silence
+        self.latency_s: list[float] = []  # per frame: from the last sample it depends on to written
+        self.behind_s: list[float] = []  # per frame: from its own audio (its last sample) to written
+        self.rest: list[float] = []  # per frame: 1 motion, 0 rest face
+        self._weight = 1.0
+
+    def _feed(self, x: np.ndarray, inserted: bool, now: float) -> list:
+        if inserted:
+            first, last = self.fed // SAMPLES_PER_FRAME, (self.fed + x.size - 1) // SAMPLES_PER_FRAME
+            self.silent_frames.update(range(first + (self.fed % SAMPLES_PER_FRAME > 0), last + 1))
+        self._audio.append(x)
+        self.fed += x.size
+        self._fed_at.append((self.fed, now))
+        return self.live.push(x)
+
+    def _arrival_of(self, sample: int) -> float:
+        """When sample `sample` (an index) had been fed (pushes before the frame's own audio are dropped)."""
+        for fed, when in self._fed_at:
+            if fed > sample:
+                return when
+        return self._fed_at[-1][1]
+
+    def _forget_before(self, sample: int) -> None:
+        while len(self._fed_at) > 1 and self._fed_at[1][0] <= sample:
+            self._fed_at.popleft()
+
+    def _frame_audio(self, index: int) -> np.ndarray:
+        need = (index + 1) * SAMPLES_PER_FRAME
+        buf = np.concatenate(list(self._audio)) if self._audio else np.zeros(0, np.float32)
+        lo = index * SAMPLES_PER_FRAME - self._audio_base
+        out = np.zeros(SAMPLES_PER_FRAME, np.float32)
+        got = buf[max(0, lo):need - self._audio_base]
+        out[:got.size] = got
+        keep = buf[need - self._audio_base:]
+        self._audio = deque([keep]) if keep.size else deque()
+        self._audio_base = need
+        return out
+
+    def _out(self, frames, write) -> None:
+        la = self.live.lookahead
+        for f in frames:
+            target = 0.0 if f.index in self.silent_frames else 1.0
+            self._weight += REST_EASE * (target - self._weight)
+            if abs(self._weight - target) < 0.02:
+                self._weight = target
+            self.silent_frames.discard(f.index)
+            own = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + 1)) - 1)
+            need = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + la) + 760) - 1)
+            write(f.index, f.deform * np.float32(self._weight), f.pose, self._frame_audio(f.index))
+            done = time.perf_counter()
+            self.latency_s.append(done - need)
+            self.behind_s.append(done - own)
+            self.rest.append(self._weight)
+            self._forget_before(SAMPLES_PER_FRAME * (f.index + 1))
+
+    def run(self, source, write, max_seconds: float | None = None) -> None:
+        pending = np.zeros(0, np.float32)
+        ended = False
+        tick = 0
+        while True:
+            now = time.perf_counter()
+            try:
+                while True:
+                    chunk = source.queue.get_nowait()
+                    if chunk is None:
+                        ended = True
+                        break
+                    if self.clock.start is None:
+                        self.clock.start = now
+                    self.clock.last_input = now
+                    pending = np.concatenate([pending, chunk])
+            except queue.Empty:
+                pass
+            due = self.clock.due(now) if self.realtime else self.fed + pending.size
+            take = min(pending.size, max(0, due - self.fed))  # never ahead of real time
+            if take:
+                self._out(self._feed(pending[:take], False, now), write)
+                pending = pending[take:]
+            if ended and pending.size == 0:
+                break
+            if (self.realtime and self.clock.start is not None and pending.size == 0
+                    and now - self.clock.last_input > self.clock.stall_s):
+                gap = due - int(self.clock.stall_s * SAMPLE_RATE) - self.fed  # keep the jitter allowance
+                if gap >= SAMPLES_PER_FRAME:
+                    gap = gap // SAMPLES_PER_FRAME * SAMPLES_PER_FRAME
+                    self._out(self._feed(np.zeros(gap, np.float32), True, now), write)
+            if max_seconds is not None and self.fed >= max_seconds * SAMPLE_RATE:
+                break
+            tick += 1
+            if self.realtime:
+                wait = (self.clock.start or now) + tick / FPS - time.perf_counter() if self.clock.start else 1 / FPS
+                time.sleep(min(max(0.0, wait), 1 / FPS))
+        self._out(self.live.flush(), write)
+
+
+def latency_summary(loop: LiveLoop, lookahead: int, commit_delay_s: float) -> dict:
+    """p50 / p95 / max in ms of both per-frame latencies of a finished loop, and the shares of the
+    lookahead and of the phone commit delay."""
+    out = {"lookahead_ms": 1000 * lookahead / FPS, "phones_commit_ms": 1000 * commit_delay_s}
+    for key, values in (("after_last_input", loop.latency_s), ("behind_own_audio", loop.behind_s)):
+        v = np.array(values) * 1000
+        if v.size:
+            out[key] = {"p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+    return out
+
+
+def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", stall_s: float = STALL_S,
+              log=None, max_seconds: float | None = None, commit_delay_s: float | None = None):
+    """Play live input through a bundle. source_name: "-" (PCM on stdin) or "mic". output: an
+    output.LiveMp4Output / FramesOutput factory `make(bundle) -> sink`. -> Performance."""
+    from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
+    from pdgs.player.bundle import load_bundle
+    from pdgs.player.live import LiveMotion
+    from pdgs.player.play import BundlePlayer, Performance
+
+    log = sys.stderr if log is None else log
+    perf = Performance()
+    start = time.perf_counter()
+    bundle = load_bundle(bundle_path)
+    phones = LivePhones(commit_delay_s=COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s)
+    live = LiveMotion(bundle, phones=phones, pose_mode=pose_mode)
+    player = BundlePlayer(bundle)
+    sink = output(bundle)
+    perf.add("setup", time.perf_counter() - start)
+    print(f"pdgs-play: live: lookahead {bundle.lookahead} frames ({1000 * bundle.lookahead / FPS:.0f} ms), "
+          f"phones final {1000 * phones.commit_delay_s:.0f} ms behind; waiting for speech", file=log)
+    source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
+    loop = LiveLoop(live, stall_s=stall_s)
+
+    def write(index, deform, pose, samples):
+        t0 = time.perf_counter()
+        sink.write(player.frame(deform, pose), samples)
+        perf.add("render+encode", time.perf_counter() - t0)
+        perf.frames += 1
+
+    try:
+        loop.run(source, write, max_seconds)
+        sink.close()
+    except BaseException:
+        sink.abort()
+        raise
+    finally:
+        source.close()
+    perf.total_s = time.perf_counter() - start
+    perf.extra["latency_ms"] = latency_summary(loop, bundle.lookahead, phones.commit_delay_s)
+    perf.extra["rest_frames"] = int(sum(1 for w in loop.rest if w == 0.0))
+    return perf
