@@ -1,0 +1,108 @@
+"""Latency of live playback: a speech file fed in real time (20 ms chunks, as a microphone delivers
+them) through the live path of `pdgs-play --live`, per frame:
+
+  after_last_input   from the last sample the frame depends on (frame t + lookahead's last feature
+                     window) entering the pipeline to the frame leaving it: the phone recogniser's
+                     commit delay and the compute
+  behind_own_audio   from the frame's own audio (its last sample) to the frame leaving it: what a
+                     viewer sees, the above plus the model's lookahead
+
+    .venv/bin/python -P benchmarks/live.py BUNDLE [BUNDLE ...] [--speech F] [--seconds S] [--render]
+        [--commit-delay S]
+
+Without --render the frames stop at the motion (what a GPU renders in a few ms; lavapipe on this
+CPU takes ~50-100 ms per 256 px frame and would measure the CPU renderer instead); with --render they
+are rendered and composited as pdgs-play does. p50 / p95 / max in ms, with the lookahead's and the
+commit delay's shares beside them."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("PDGS_SHARED_DATA", ROOT.parent / "shared" / "data"))
+
+
+class RealTimeFile:
+    """A LiveLoop source: the samples of `audio` in 20 ms chunks at real-time pace, then None."""
+
+    def __init__(self, audio: np.ndarray, chunk: int = 320):
+        self.queue: queue.Queue = queue.Queue()
+
+        def run():
+            t0 = time.perf_counter()
+            for i in range(0, audio.size, chunk):
+                self.queue.put(audio[i:i + chunk])
+                time.sleep(max(0.0, t0 + (i + chunk) / 16000 - time.perf_counter()))
+            self.queue.put(None)
+
+        threading.Thread(target=run, daemon=True).start()
+
+
+def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: float) -> dict:
+    from pdgs.phonemes.live import LivePhones
+    from pdgs.player.bundle import load_bundle
+    from pdgs.player.live import LiveMotion
+    from pdgs.player.live_play import LiveLoop, latency_summary
+
+    bundle = load_bundle(bundle_path)
+    player = None
+    if render:
+        from pdgs.player.play import BundlePlayer
+        player = BundlePlayer(bundle)
+    phones = LivePhones(commit_delay_s=commit_delay)
+    loop = LiveLoop(LiveMotion(bundle, phones=phones, pose_mode="loop"))
+    frames = []
+
+    def write(index, deform, pose, samples):
+        if player is not None:
+            player.frame(deform, pose)
+        frames.append(index)
+
+    t0 = time.perf_counter()
+    loop.run(RealTimeFile(audio), write)
+    wall = time.perf_counter() - t0
+    out = latency_summary(loop, bundle.lookahead, commit_delay)
+    out.update(frames=len(frames), wall_s=wall, name=bundle_path.name)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bundles", nargs="+", type=Path)
+    ap.add_argument("--speech", type=Path, default=SHARED / "speech" / "lj001_0001.flac")
+    ap.add_argument("--seconds", type=float, default=None, help="use only the first S seconds")
+    ap.add_argument("--render", action="store_true", help="render each frame (lavapipe here: slow)")
+    ap.add_argument("--commit-delay", type=float, default=0.2, help="the live phones' commit delay, s")
+    args = ap.parse_args(argv)
+    from pdgs.features import load_audio
+
+    audio = load_audio(args.speech)
+    if args.seconds:
+        audio = audio[:int(args.seconds * 16000)]
+    print(f"live latency: {args.speech.name} ({audio.size / 16000:.1f} s) fed in real time, 20 ms chunks, "
+          f"{'rendered' if args.render else 'motion only'}, phones commit {1000 * args.commit_delay:.0f} ms, "
+          f"{os.cpu_count()} CPU cores", file=sys.stderr)
+    print(f"{'bundle':<22} {'lookahead':>9} {'frames':>6}  {'after last input p50/p95/max':>30}  "
+          f"{'behind own audio p50/p95/max':>30}")
+    for b in args.bundles:
+        r = measure(b, audio, args.render, args.commit_delay)
+
+        def fmt(k):
+            v = r.get(k)
+            return f"{v['p50']:.0f} / {v['p95']:.0f} / {v['max']:.0f} ms" if v else "-"
+        print(f"{r['name']:<22} {r['lookahead_ms']:>6.0f} ms {r['frames']:>6}  {fmt('after_last_input'):>30}  "
+              f"{fmt('behind_own_audio'):>30}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
