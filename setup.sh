@@ -25,10 +25,13 @@ if ! have_vulkan_icd; then
   fi
 fi
 
-# Xvfb (the window tests draw into a virtual screen) and PortAudio (sound beside --window).
+# Xvfb (the window tests draw into a virtual screen), PortAudio (sound beside --window, the
+# microphone of --live) and chromium with its driver (pdgs-serve's page is tested in a real browser).
 missing=""
 command -v xvfb-run >/dev/null 2>&1 || missing="$missing xvfb"
 ldconfig -p 2>/dev/null | grep -q libportaudio.so.2 || missing="$missing libportaudio2"
+command -v chromium >/dev/null 2>&1 || missing="$missing chromium"
+command -v chromedriver >/dev/null 2>&1 || missing="$missing chromium-driver"
 if [ -n "$missing" ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
   echo "setup: installing$missing" >&2
   apt-get update -qq

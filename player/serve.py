@@ -1,0 +1,202 @@
+"""`pdgs-serve BUNDLE [--host 127.0.0.1] [--port 8765]`: a local web page where the browser sends its
+microphone (or an audio file it plays) and gets the avatar back as it speaks, frames and sound.
+
+Transport: one WebSocket per client (`/ws`). The browser sends binary messages of 16 kHz mono s16le
+samples, as they are captured, and the text message "end" when it has no more; the server runs
+the live path (player.live_play.LiveLoop, as `pdgs-play --live`) and sends back one binary message
+per frame:
+
+    uint32 LE frame index | uint32 LE JPEG byte length | JPEG | 640 x int16 LE: the frame's samples
+
+so the page shows each frame with exactly its own 40 ms of sound (sync by construction), and text
+messages (JSON) for status: {"type": "ready", "lookahead_ms", "width", "height"}, {"type": "busy"},
+{"type": "stats", "frames", "latency_ms"}. One session at a time (the GPU renders for one): a second
+client gets {"type": "busy"} and is closed; a disconnect ends its session and frees everything.
+Bound to 127.0.0.1 unless --host says otherwise. WebRTC is not built (docs/live.md)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import queue
+import struct
+import sys
+import threading
+from importlib import resources
+
+import numpy as np
+
+from pdgs.errors import PdgsError, exit_code_of
+
+JPEG_QUALITY = 85
+
+
+def _page() -> bytes:
+    return resources.files("pdgs.player").joinpath("web/index.html").read_bytes()
+
+
+class Session:
+    """One client's live playback in a worker thread: samples in through `feed`, frames out through
+    `send(bytes)` (called from the worker thread)."""
+
+    def __init__(self, server: Server, send, done):
+        from pdgs.player.live import LiveMotion
+        from pdgs.player.live_play import LiveLoop
+
+        self.server = server
+        self.queue: queue.Queue = queue.Queue()
+        live = LiveMotion(server.bundle, pose_mode=server.pose_mode)
+        self.loop = LiveLoop(live, stall_s=server.stall_s)
+        self._send, self._done = send, done
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def feed(self, pcm: bytes) -> None:
+        if len(pcm) >= 2:
+            self.queue.put(np.frombuffer(pcm[: len(pcm) // 2 * 2], "<i2").astype(np.float32) / 32768.0)
+
+    def end(self) -> None:
+        self.queue.put(None)
+
+    def _write(self, index, deform, pose, samples) -> None:
+        import cv2
+
+        from pdgs.pixels import to_rgb8
+
+        frame = to_rgb8(self.server.player.frame(deform, pose))
+        ok, jpeg = cv2.imencode(".jpg", frame[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        pcm = (np.clip(samples, -1.0, 1.0) * 32767.0).astype("<i2").tobytes()
+        self._send(struct.pack("<II", index, len(jpeg)) + jpeg.tobytes() + pcm)
+
+    def _run(self) -> None:
+        try:
+            self.loop.run(self, self._write)
+        except BaseException as exc:  # reported to the client and the log; the server goes on
+            self.error = exc
+        finally:
+            self._done()
+
+
+class Server:
+    """The bundle, its GPU player (made once) and the one-session lock."""
+
+    def __init__(self, bundle_path, pose_mode: str = "loop", stall_s: float | None = None):
+        from pdgs.player.bundle import load_bundle
+        from pdgs.player.live_play import STALL_S
+        from pdgs.player.play import BundlePlayer
+
+        self.bundle = load_bundle(bundle_path)
+        self.player = BundlePlayer(self.bundle)
+        self.pose_mode = pose_mode
+        self.stall_s = STALL_S if stall_s is None else stall_s
+        self.busy = False
+        self.sessions = 0
+
+    def app(self):
+        from aiohttp import web
+
+        app = web.Application()
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._ws)
+        return app
+
+    async def _index(self, request):
+        from aiohttp import web
+
+        return web.Response(body=_page(), content_type="text/html")
+
+    async def _ws(self, request):
+        from aiohttp import WSMsgType, web
+
+        ws = web.WebSocketResponse(max_msg_size=1 << 20)
+        await ws.prepare(request)
+        if self.busy:
+            await ws.send_str(json.dumps({"type": "busy", "message": "another client is being served"}))
+            await ws.close()
+            return ws
+        self.busy = True
+        self.sessions += 1
+        loop = asyncio.get_running_loop()
+        outbox: asyncio.Queue = asyncio.Queue()
+
+        def send(data: bytes) -> None:  # from the worker thread
+            loop.call_soon_threadsafe(outbox.put_nowait, data)
+
+        session = Session(self, send, lambda: loop.call_soon_threadsafe(outbox.put_nowait, None))
+        cam = self.bundle.camera
+        await ws.send_str(json.dumps({"type": "ready", "lookahead_ms": 40 * self.bundle.lookahead,
+                                      "width": cam.width, "height": cam.height,
+                                      "name": self.bundle.root.name}))
+        session.thread.start()
+
+        async def read():  # the client's samples; "end", a close or a lost connection ends the session
+            try:
+                async for msg in ws:
+                    if msg.type == WSMsgType.BINARY:
+                        session.feed(msg.data)
+                    elif msg.type == WSMsgType.TEXT and msg.data == "end":
+                        break
+            finally:
+                session.end()
+
+        reader = asyncio.create_task(read())
+        try:
+            while (data := await outbox.get()) is not None:  # frames until the worker is done
+                if not ws.closed:
+                    await ws.send_bytes(data)
+            if not ws.closed:
+                from pdgs.player.live_play import latency_summary
+
+                stats = {"type": "stats", "frames": len(session.loop.rest),
+                         "latency_ms": latency_summary(session.loop, self.bundle.lookahead,
+                                                       session.loop.live.phones.commit_delay_s)}
+                if session.error is not None:
+                    stats["error"] = str(session.error)
+                await ws.send_str(json.dumps(stats))
+                await ws.close()
+        finally:
+            session.end()
+            reader.cancel()
+            await asyncio.to_thread(session.thread.join)
+            if session.error is not None:
+                print(f"pdgs-serve: session ended by an error: {session.error}", file=sys.stderr)
+            self.busy = False
+        return ws
+
+
+def serve(bundle_path, host: str = "127.0.0.1", port: int = 8765, pose_mode: str = "loop") -> None:
+    try:
+        from aiohttp import web
+    except ImportError:
+        raise PdgsError("pdgs-serve needs aiohttp (pip install aiohttp)") from None
+    server = Server(bundle_path, pose_mode)
+
+    async def main():
+        runner = web.AppRunner(server.app())
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        try:
+            await site.start()
+        except OSError as exc:
+            raise PdgsError(f"cannot listen on {host}:{port} ({exc.strerror})") from None
+        print(f"pdgs-serve: {server.bundle.root.name} on http://{host}:{port}/ (Ctrl-C to stop)", file=sys.stderr,
+              flush=True)
+        await asyncio.Event().wait()
+
+    asyncio.run(main())
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pdgs-serve", description=__doc__.splitlines()[0])
+    ap.add_argument("bundle", help="avatar bundle folder (pdgs-export output)")
+    ap.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    ap.add_argument("--port", type=int, default=8765, help="port (default 8765)")
+    ap.add_argument("--pose", choices=("loop", "still"), default="loop", help="head motion, as pdgs-play")
+    args = ap.parse_args(argv)
+    return exit_code_of("pdgs-serve", serve, args.bundle, args.host, args.port, args.pose,
+                        interrupted="stopped")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""`pdgs-serve BUNDLE` in a real browser (issue 13): Debian's chromium, headless, driven by selenium
+through Debian's chromedriver (no browser download), its microphone a WAV file (fake media flags).
+The page connects, frames arrive with their sound, the mouth region changes while the speech plays
+and rests once it stops; a second client is told the server is busy; a disconnect frees it."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pdgs.features import load_audio, write_wav16
+from pdgs.player.gpu.context import adapter_available
+
+from media import SPEECH
+
+CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+pytestmark = [
+    pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter (install mesa-vulkan-drivers)"),
+    pytest.mark.skipif(CHROMIUM is None or DRIVER is None,
+                       reason="no chromium / chromedriver (Debian: apt-get install chromium chromium-driver)"),
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server(tiny_bundle):
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-P", "-m", "pdgs.player.serve", str(tiny_bundle[1]), "--port",
+                             str(port), "--pose", "still"], stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:
+        if "http://" in line:
+            break
+    else:
+        pytest.fail(f"pdgs-serve did not start (exit {proc.wait()})")
+    yield port
+    proc.terminate()
+    proc.wait(timeout=20)
+
+
+def _browser(wav):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--use-fake-ui-for-media-stream",
+                 "--use-fake-device-for-media-stream", f"--use-file-for-fake-audio-capture={wav}%noloop",
+                 "--autoplay-policy=no-user-gesture-required", "--window-size=800,800"):
+        opts.add_argument(flag)
+    return webdriver.Chrome(service=Service(DRIVER), options=opts)
+
+
+async def _second_client(port: int) -> dict:
+    import aiohttp
+
+    async with aiohttp.ClientSession() as s, s.ws_connect(f"http://127.0.0.1:{port}/ws") as ws:
+        msg = await ws.receive(timeout=10)
+        return json.loads(msg.data)
+
+
+def test_the_page_speaks_from_the_microphone_and_rests_after(server, tmp_path):
+    audio = load_audio(SPEECH / "peter.flac")[: int(16000 * 2.5)]
+    wav = tmp_path / "mic.wav"
+    write_wav16(wav, audio)
+    driver = _browser(wav)
+    try:
+        driver.get(f"http://127.0.0.1:{server}/?auto=mic&seconds=5")
+        deadline = time.time() + 90
+        state = {}
+        busy = None
+        while time.time() < deadline:
+            state = driver.execute_script("return window.pdgs")
+            if busy is None and state.get("frames", 0) > 5:  # while this session runs, a second client
+                busy = asyncio.run(_second_client(server))
+            if state.get("stats"):
+                break
+            time.sleep(0.25)
+        assert state.get("stats"), state
+        assert state["ready"]["width"] == 64 and not state["error"]
+        assert busy == {"type": "busy", "message": "another client is being served"}
+        frames, mouth = state["frames"], np.array(state["mouth"])
+        assert frames >= 100 and state["stats"]["frames"] == frames  # ~5 s at 25 fps, every frame shown
+        speech = mouth[: 2 * 25]
+        assert speech.max() > 0.05 and np.count_nonzero(speech) > 10  # the mouth moves while speaking
+        assert np.all(mouth[-10:] == 0)  # and rests, unchanged, once the speech has stopped
+        lat = state["stats"]["latency_ms"]
+        assert lat["lookahead_ms"] == 600 and lat["behind_own_audio"]["p50"] > 600
+        driver.save_screenshot(str(tmp_path / "page.png"))
+    finally:
+        driver.quit()
+    # the session ended with the page: the next client is served again
+    again = asyncio.run(_second_client(server))
+    assert again["type"] == "ready"
