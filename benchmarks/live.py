@@ -93,14 +93,14 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} CPU cores", file=sys.stderr)
     print(f"{'bundle':<22} {'lookahead':>9} {'frames':>6}  {'after last input p50/p95/max':>30}  "
           f"{'behind own audio p50/p95/max':>30}")
+    def fmt(r, k):
+        v = r.get(k)
+        return f"{v['p50']:.0f} / {v['p95']:.0f} / {v['max']:.0f} ms" if v else "-"
+
     for b in args.bundles:
         r = measure(b, audio, args.render, args.commit_delay)
-
-        def fmt(k):
-            v = r.get(k)
-            return f"{v['p50']:.0f} / {v['p95']:.0f} / {v['max']:.0f} ms" if v else "-"
-        print(f"{r['name']:<22} {r['lookahead_ms']:>6.0f} ms {r['frames']:>6}  {fmt('after_last_input'):>30}  "
-              f"{fmt('behind_own_audio'):>30}")
+        print(f"{r['name']:<22} {r['lookahead_ms']:>6.0f} ms {r['frames']:>6}  {fmt(r, 'after_last_input'):>30}  "
+              f"{fmt(r, 'behind_own_audio'):>30}")
     return 0
 
 

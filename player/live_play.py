@@ -6,8 +6,9 @@ real-time position (a file piped in plays at its own speed, not faster). When th
 (nothing for `stall_s`), silence is fed in its place so the timeline goes on, and the avatar eases
 to its rest face (zero deformation, the closed-lip neutral) within a few frames; speech picks up
 where it resumes. A pause in the speech itself (QUIET_FRAMES frames below QUIET_RMS) rests the face
-the same way: the motion model's own output in silence is not exactly the rest face. The mp4's audio track is exactly what was fed (the speech and the inserted
-silence), so sound and lips stay in sync.
+the same way: the motion model's own output in silence is not exactly the rest face. The mp4's
+audio track is exactly what was fed (the speech and the inserted silence), so sound and lips stay
+in sync.
 
 Latency, per frame: from the moment the last sample it depends on (frame t + lookahead's last
 feature window, 640 (t + L) + 760 samples) entered the pipeline to the frame being written; the
