@@ -10,9 +10,11 @@ per frame:
 
 so the page shows each frame with exactly its own 40 ms of sound (sync by construction), and text
 messages (JSON) for status: {"type": "ready", "lookahead_ms", "width", "height"}, {"type": "busy"},
-{"type": "stats", "frames", "latency_ms"}. One session at a time (the GPU renders for one): a second
-client gets {"type": "busy"} and is closed; a disconnect ends its session and frees everything.
-Bound to 127.0.0.1 unless --host says otherwise. WebRTC is not built (docs/live.md)."""
+{"type": "stats", "frames", "latency_ms"}. With aiortc installed the page uses WebRTC instead
+(POST /offer, player/webrtc.py: the microphone as an audio track, the avatar as video and audio
+tracks) and keeps the WebSocket as the fallback. One session at a time (the GPU renders for one):
+a second client gets {"type": "busy"} (WebSocket) or 409 (offer); a disconnect ends its session
+and frees everything. Bound to 127.0.0.1 unless --host says otherwise."""
 
 from __future__ import annotations
 
@@ -36,11 +38,21 @@ def _page() -> bytes:
     return resources.files("pdgs.player").joinpath("web/index.html").read_bytes()
 
 
-class Session:
-    """One client's live playback in a worker thread: samples in through `feed`, frames out through
-    `send(bytes)` (called from the worker thread)."""
+def frame_message(index: int, rgb: np.ndarray, samples: np.ndarray) -> bytes:
+    """The WebSocket frame message: index, JPEG length, JPEG, the frame's 640 samples (int16 LE)."""
+    import cv2
 
-    def __init__(self, server: Server, send, done):
+    ok, jpeg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    pcm = (np.clip(samples, -1.0, 1.0) * 32767.0).astype("<i2").tobytes()
+    return struct.pack("<II", index, len(jpeg)) + jpeg.tobytes() + pcm
+
+
+class Session:
+    """One client's live playback in a worker thread: samples in through `feed` (int16 LE bytes),
+    `end()` when there are no more; every frame out through emit(index, rgb [H, W, 3] uint8,
+    samples [640] float32) and done() at the end, both called from the worker thread."""
+
+    def __init__(self, server: Server, emit, done):
         from pdgs.player.live import LiveMotion
         from pdgs.player.live_play import LiveLoop
 
@@ -48,7 +60,7 @@ class Session:
         self.queue: queue.Queue = queue.Queue()
         live = LiveMotion(server.bundle, pose_mode=server.pose_mode)
         self.loop = LiveLoop(live, stall_s=server.stall_s)
-        self._send, self._done = send, done
+        self._emit, self._done = emit, done
         self.error: BaseException | None = None
         self.thread = threading.Thread(target=self._run, daemon=True)
 
@@ -60,14 +72,9 @@ class Session:
         self.queue.put(None)
 
     def _write(self, index, deform, pose, samples) -> None:
-        import cv2
-
         from pdgs.pixels import to_rgb8
 
-        frame = to_rgb8(self.server.player.frame(deform, pose))
-        ok, jpeg = cv2.imencode(".jpg", frame[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-        pcm = (np.clip(samples, -1.0, 1.0) * 32767.0).astype("<i2").tobytes()
-        self._send(struct.pack("<II", index, len(jpeg)) + jpeg.tobytes() + pcm)
+        self._emit(index, to_rgb8(self.server.player.frame(deform, pose)), samples)
 
     def _run(self) -> None:
         try:
@@ -99,7 +106,47 @@ class Server:
         app = web.Application()
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._ws)
+        app.router.add_get("/info", self._info)
+        app.router.add_post("/offer", self._offer)
+        self._peers = set()
         return app
+
+    async def _info(self, request):
+        from aiohttp import web
+
+        from pdgs.player import webrtc
+
+        cam = self.bundle.camera
+        return web.json_response({"name": self.bundle.root.name, "width": cam.width, "height": cam.height,
+                                  "lookahead_ms": 40 * self.bundle.lookahead, "webrtc": webrtc.available(),
+                                  "busy": self.busy})
+
+    async def _offer(self, request):
+        from aiohttp import web
+
+        from pdgs.player import webrtc
+
+        if not webrtc.available():
+            return web.json_response({"type": "error", "message": "WebRTC needs aiortc (pip install aiortc)"},
+                                     status=501)
+        try:
+            offer = await request.json()
+            if not isinstance(offer, dict) or "sdp" not in offer or "type" not in offer:
+                raise ValueError
+        except ValueError:
+            return web.json_response({"type": "error", "message": "expected JSON {sdp, type}"}, status=400)
+        if self.busy:
+            return web.json_response({"type": "busy", "message": "another client is being served"}, status=409)
+        self.busy = True
+        self.sessions += 1
+        try:
+            reply, pc = await webrtc.answer(self, offer)
+        except Exception as exc:  # a malformed offer: this client's problem, not the server's
+            self.busy = False
+            return web.json_response({"type": "error", "message": f"bad offer ({exc})"}, status=400)
+        self._peers.add(pc)
+        pc.on("connectionstatechange", lambda: self._peers.discard(pc) if pc.connectionState == "closed" else None)
+        return web.json_response(reply)
 
     async def _index(self, request):
         from aiohttp import web
@@ -120,10 +167,11 @@ class Server:
         loop = asyncio.get_running_loop()
         outbox: asyncio.Queue = asyncio.Queue()
 
-        def send(data: bytes) -> None:  # from the worker thread
+        def emit(index, rgb, samples) -> None:  # from the worker thread
+            data = frame_message(index, rgb, samples)
             loop.call_soon_threadsafe(outbox.put_nowait, data)
 
-        session = Session(self, send, lambda: loop.call_soon_threadsafe(outbox.put_nowait, None))
+        session = Session(self, emit, lambda: loop.call_soon_threadsafe(outbox.put_nowait, None))
         cam = self.bundle.camera
         await ws.send_str(json.dumps({"type": "ready", "lookahead_ms": 40 * self.bundle.lookahead,
                                       "width": cam.width, "height": cam.height,

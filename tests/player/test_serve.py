@@ -71,13 +71,30 @@ async def _second_client(port: int) -> dict:
         return json.loads(msg.data)
 
 
-def test_the_page_speaks_from_the_microphone_and_rests_after(server, tmp_path):
+def _offer_status(port: int) -> int:
+    """The HTTP status of a WebRTC offer (409 while a session runs: busy)."""
+    import urllib.error
+    import urllib.request
+
+    req = urllib.request.Request(f"http://127.0.0.1:{port}/offer", headers={"Content-Type": "application/json"},
+                                 data=json.dumps({"sdp": "x", "type": "offer"}).encode())
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status
+    except urllib.error.HTTPError as exc:
+        return exc.code
+
+
+@pytest.mark.parametrize("transport", ["ws", "webrtc"])
+def test_the_page_speaks_from_the_microphone_and_rests_after(transport, server, tmp_path):
+    if transport == "webrtc":
+        pytest.importorskip("aiortc", reason="WebRTC needs aiortc")
     audio = load_audio(SPEECH / "peter.flac")[: int(16000 * 2.5)]
     wav = tmp_path / "mic.wav"
     write_wav16(wav, audio)
     driver = _browser(wav)
     try:
-        driver.get(f"http://127.0.0.1:{server}/?auto=mic&seconds=5")
+        driver.get(f"http://127.0.0.1:{server}/?auto=mic&seconds=5&transport={transport}")
         deadline = time.time() + 90
         state = {}
         busy = None
@@ -85,22 +102,32 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(server, tmp_path):
             state = driver.execute_script("return window.pdgs")
             if busy is None and state.get("frames", 0) > 5:  # while this session runs, a second client
                 busy = asyncio.run(_second_client(server))
+                busy_offer = _offer_status(server)
             if state.get("stats"):
                 break
             time.sleep(0.25)
         assert state.get("stats"), state
         assert state["ready"]["width"] == 64 and not state["error"]
-        assert busy == {"type": "busy", "message": "another client is being served"}
+        assert state["transport"] == transport
+        assert busy == {"type": "busy", "message": "another client is being served"} and busy_offer == 409
         frames, mouth = state["frames"], np.array(state["mouth"])
-        assert frames >= 100 and state["stats"]["frames"] == frames  # ~5 s at 25 fps, every frame shown
+        if transport == "ws":
+            assert frames >= 100 and state["stats"]["frames"] == frames  # 5 s at 25 fps, every frame shown
+        else:  # the browser's decoder shows what arrived in time
+            assert frames >= 70 and state["stats"]["frames"] >= 100
         speech = mouth[: 2 * 25]
         assert speech.max() > 0.05 and np.count_nonzero(speech) > 10  # the mouth moves while speaking
-        assert np.all(mouth[-10:] == 0)  # and rests, unchanged, once the speech has stopped
+        # and rests once the speech has stopped: unchanged JPEGs, or a video codec's last refinements
+        assert np.all(mouth[-10:] == 0) if transport == "ws" else mouth[-10:].max() < 0.25 * speech.max()
         lat = state["stats"]["latency_ms"]
         assert lat["lookahead_ms"] == 600 and lat["behind_own_audio"]["p50"] > 600
         driver.save_screenshot(str(tmp_path / "page.png"))
     finally:
         driver.quit()
-    # the session ended with the page: the next client is served again
-    again = asyncio.run(_second_client(server))
+    # the session ended with the page: within seconds the next client is served again
+    for _ in range(40):
+        again = asyncio.run(_second_client(server))
+        if again["type"] == "ready":
+            break
+        time.sleep(0.25)
     assert again["type"] == "ready"
