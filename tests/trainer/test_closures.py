@@ -66,6 +66,8 @@ def test_smoothing_and_face_model_do_not_depend_on_their_blocks(monkeypatch):
     err = facemodel.reprojection_errors(ref, whole["head_pose"], f, c,
                                         lambda fr: whole["neutral"] + whole["residuals"][fr], block=7)
     assert err.shape == (30, 478) and err.max() < 1e-3  # the residuals give back the track exactly
+    np.testing.assert_array_equal(facemodel.eye_openness(whole["neutral"], whole["residuals"]),
+                                  facemodel.eye_openness(whole["neutral"][None] + whole["residuals"]))
 
 
 def test_rest_frames_are_closed_pause_frames_else_the_smallest_gaps():

@@ -162,12 +162,17 @@ def build_face_model(lm: np.ndarray, f: float, c: float, pose_sigma: float, n_ba
     }
 
 
-def eye_openness(head: np.ndarray) -> np.ndarray:
-    """[T, 2] eyelid gap over eye width (subject's right, left) from head-coordinate points."""
+def eye_openness(head: np.ndarray, residuals: np.ndarray | None = None) -> np.ndarray:
+    """[T, 2] eyelid gap over eye width (subject's right, left) from head-coordinate points
+    [T, 478, 3], or from the neutral [478, 3] and residuals [T, 478, 3] (then only the eye points
+    are added up: no [T, 478, 3] copy)."""
+    def pt(i):
+        return head[:, i] if residuals is None else head[i] + residuals[:, i]
+
     out = []
     for up, lo, a, b in EYELIDS:
-        gap = np.linalg.norm(head[:, up] - head[:, lo], axis=1)
-        width = np.linalg.norm(head[:, a] - head[:, b], axis=1)
+        gap = np.linalg.norm(pt(up) - pt(lo), axis=1)
+        width = np.linalg.norm(pt(a) - pt(b), axis=1)
         out.append(gap / np.maximum(width, 1e-9))
     return np.stack(out, 1).astype(np.float32)
 

@@ -154,7 +154,7 @@ def run_face(ctx: Context) -> dict:
     rest_ids, rest_source = rest.rest_frames(gap, pauses)
     model = facemodel.build_face_model(lm, f, c, cfg.pose_sigma, cfg.n_basis, rest_ids)
     neutral, residuals, pose = model["neutral"], model["residuals"], model["head_pose"]
-    openness = facemodel.eye_openness(neutral[None] + residuals)  # float32 [T, 478, 3]
+    openness = facemodel.eye_openness(neutral, residuals)
     blink = facemodel.blink_signal(openness)
     tris = topology.oriented_triangles(neutral)
     lips = topology.lip_ids()
