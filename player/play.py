@@ -214,6 +214,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "tiny.en")
     parser.add_argument("--pose", choices=("loop", "still"), default="loop",
                         help="head motion: the training track back and forth (loop), or the reference pose (still)")
+    parser.add_argument("--phone-delay", type=float, metavar="S", default=None,
+                        help="--live: how far behind the newest sample a recognised phone is final (default 0.2 s;"
+                             " shorter: less latency, noisier phones)")
     parser.add_argument("--profile", action="store_true", help="print the time per stage on stderr")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -262,7 +265,9 @@ def _run_live(args: argparse.Namespace) -> None:
         raise PdgsError(f"--live takes '-' (PCM on stdin) or nothing (the microphone), got {args.live!r}")
     if args.transcript or args.textgrid:
         raise PdgsError("--live recognises the phones as they come: no --transcript or --textgrid")
-    perf = live_play(args.bundle, args.live, _live_output(args), args.pose)
+    if args.phone_delay is not None and not 0.0 <= args.phone_delay <= 2.0:
+        raise PdgsError(f"--phone-delay must be between 0 and 2 s, got {args.phone_delay}")
+    perf = live_play(args.bundle, args.live, _live_output(args), args.pose, commit_delay_s=args.phone_delay)
     lat = perf.extra["latency_ms"]
     if "behind_own_audio" in lat:
         print(f"pdgs-play: live: {perf.frames} frames, lips behind the speech p50 "

@@ -58,7 +58,10 @@ class Session:
 
         self.server = server
         self.queue: queue.Queue = queue.Queue()
-        live = LiveMotion(server.bundle, pose_mode=server.pose_mode)
+        from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
+
+        delay = COMMIT_DELAY_S if server.phone_delay_s is None else server.phone_delay_s
+        live = LiveMotion(server.bundle, phones=LivePhones(commit_delay_s=delay), pose_mode=server.pose_mode)
         self.loop = LiveLoop(live, stall_s=server.stall_s)
         self._emit, self._done = emit, done
         self.error: BaseException | None = None
@@ -88,7 +91,8 @@ class Session:
 class Server:
     """The bundle, its GPU player (made once) and the one-session lock."""
 
-    def __init__(self, bundle_path, pose_mode: str = "loop", stall_s: float | None = None):
+    def __init__(self, bundle_path, pose_mode: str = "loop", stall_s: float | None = None,
+                 phone_delay_s: float | None = None):
         from pdgs.player.bundle import load_bundle
         from pdgs.player.live_play import STALL_S
         from pdgs.player.play import BundlePlayer
@@ -97,6 +101,7 @@ class Server:
         self.player = BundlePlayer(self.bundle)
         self.pose_mode = pose_mode
         self.stall_s = STALL_S if stall_s is None else stall_s
+        self.phone_delay_s = phone_delay_s
         self.busy = False
         self.sessions = 0
 
@@ -213,12 +218,13 @@ class Server:
         return ws
 
 
-def serve(bundle_path, host: str = "127.0.0.1", port: int = 8765, pose_mode: str = "loop") -> None:
+def serve(bundle_path, host: str = "127.0.0.1", port: int = 8765, pose_mode: str = "loop",
+          phone_delay_s: float | None = None) -> None:
     try:
         from aiohttp import web
     except ImportError:
         raise PdgsError("pdgs-serve needs aiohttp (pip install aiohttp)") from None
-    server = Server(bundle_path, pose_mode)
+    server = Server(bundle_path, pose_mode, phone_delay_s=phone_delay_s)
 
     async def main():
         runner = web.AppRunner(server.app())
@@ -241,8 +247,10 @@ def main(argv=None) -> int:
     ap.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     ap.add_argument("--port", type=int, default=8765, help="port (default 8765)")
     ap.add_argument("--pose", choices=("loop", "still"), default="loop", help="head motion, as pdgs-play")
+    ap.add_argument("--phone-delay", type=float, metavar="S", default=None,
+                    help="how far behind the newest sample a recognised phone is final (default 0.2 s)")
     args = ap.parse_args(argv)
-    return exit_code_of("pdgs-serve", serve, args.bundle, args.host, args.port, args.pose,
+    return exit_code_of("pdgs-serve", serve, args.bundle, args.host, args.port, args.pose, args.phone_delay,
                         interrupted="stopped")
 
 

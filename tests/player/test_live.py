@@ -159,3 +159,17 @@ def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bund
     assert resume >= 16000 * 2.0  # at least a second of inserted silence after the first second
     np.testing.assert_allclose(sound[resume:resume + 8000], audio[16000:24000], atol=1e-6)
     assert len(loop.latency_s) == len(got) and max(loop.latency_s) < 5.0
+
+
+def test_live_command_line_refuses_bad_input_in_one_line(tiny_bundle, tmp_path, capsys):
+    from pdgs.player.cli import main
+
+    b = str(tiny_bundle[1])
+    for args, says in ((["--live", "radio", "--out", str(tmp_path / "x.mp4")], "--live takes '-'"),
+                       (["--live", "-", "--window"], "--live plays to --out or --frames"),
+                       (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--phone-delay", "5"], "--phone-delay"),
+                       (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--transcript", "t.txt"], "no --transcript")):
+        assert main([b, *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("pdgs-play: error: ") and says in err[0], err
+    assert list(tmp_path.iterdir()) == []
