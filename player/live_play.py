@@ -230,7 +230,7 @@ def latency_summary(loop: LiveLoop, lookahead: int, commit_delay_s: float) -> di
 def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", stall_s: float = STALL_S,
               log=None, max_seconds: float | None = None, commit_delay_s: float | None = None):
     """Play live input through a bundle. source_name: "-" (PCM on stdin) or "mic". output: an
-    output.LiveMp4Output / FramesOutput factory `make(bundle) -> sink`. -> Performance."""
+    output.LiveMp4Output / FramesOutput factory `make(bundle) -> sink`, or "window". -> Performance."""
     from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
     from pdgs.player.bundle import load_bundle
     from pdgs.player.live import LiveMotion
@@ -242,13 +242,25 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
     bundle = load_bundle(bundle_path)
     phones = LivePhones(commit_delay_s=COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s)
     live = LiveMotion(bundle, phones=phones, pose_mode=pose_mode)
+    loop = LiveLoop(live, stall_s=stall_s)
+    if output == "window":
+        from pdgs.player.live_window import live_window
+
+        source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
+        print(f"pdgs-play: live: lookahead {bundle.lookahead} frames; waiting for speech", file=log)
+        stats = live_window(bundle, loop, source, f"pdgs-play --live {bundle.root.name}", source_name == "-", log)
+        perf.frames = stats["shown"]
+        perf.extra.update(stats)
+        perf.total_s = time.perf_counter() - start
+        perf.extra["latency_ms"] = latency_summary(loop, bundle.lookahead, phones.commit_delay_s)
+        perf.extra["rest_frames"] = int(sum(1 for w in loop.rest if w == 0.0))
+        return perf
     player = BundlePlayer(bundle)
     sink = output(bundle)
     perf.add("setup", time.perf_counter() - start)
     print(f"pdgs-play: live: lookahead {bundle.lookahead} frames ({1000 * bundle.lookahead / FPS:.0f} ms), "
           f"phones final {1000 * phones.commit_delay_s:.0f} ms behind; waiting for speech", file=log)
     source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
-    loop = LiveLoop(live, stall_s=stall_s)
 
     def write(index, deform, pose, samples):
         t0 = time.perf_counter()

@@ -198,7 +198,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     speech.add_argument("--audio", help="speech to say: WAV, FLAC or any file ffmpeg reads")
     speech.add_argument("--live", nargs="?", const="mic", metavar="-",
                         help="speak as the speech arrives: from the microphone, or with `--live -` raw 16 kHz "
-                             "mono s16le PCM on stdin (docs/live.md); with --out or --frames")
+                             "mono s16le PCM on stdin (docs/live.md); to --out, --frames or --window")
     text = parser.add_mutually_exclusive_group()
     text.add_argument("--transcript", help="what is said, a text file: phonemes by forced alignment "
                       "(default: by speech recognition)")
@@ -235,7 +235,10 @@ def _live_output(args):
     from pdgs.player.output import FramesOutput, LiveMp4Output
 
     if args.window:
-        raise PdgsError("--live plays to --out or --frames (a live window is not built yet)")
+        from pdgs.player.window import check_display
+
+        check_display()  # before any work
+        return "window"
     if args.frames:
         return lambda bundle: FramesOutput(args.frames)
     return lambda bundle: LiveMp4Output(args.out, bundle.camera.width, bundle.camera.height, FPS)
@@ -276,7 +279,8 @@ def _run_live(args: argparse.Namespace) -> None:
               f"{perf.extra['rest_frames']} rest frames", file=sys.stderr)
     if args.profile:
         print(perf.table(), file=sys.stderr)
-    print(args.out or args.frames)
+    if not args.window:
+        print(args.out or args.frames)
 
 
 def main(argv=None) -> int:

@@ -161,12 +161,14 @@ def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bund
     assert len(loop.latency_s) == len(got) and max(loop.latency_s) < 5.0
 
 
-def test_live_command_line_refuses_bad_input_in_one_line(tiny_bundle, tmp_path, capsys):
+def test_live_command_line_refuses_bad_input_in_one_line(tiny_bundle, tmp_path, capsys, monkeypatch):
     from pdgs.player.cli import main
 
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     b = str(tiny_bundle[1])
     for args, says in ((["--live", "radio", "--out", str(tmp_path / "x.mp4")], "--live takes '-'"),
-                       (["--live", "-", "--window"], "--live plays to --out or --frames"),
+                       (["--live", "-", "--window"], "--window needs a display"),
                        (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--phone-delay", "5"], "--phone-delay"),
                        (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--transcript", "t.txt"], "no --transcript")):
         assert main([b, *args]) == 2

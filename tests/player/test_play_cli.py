@@ -201,3 +201,30 @@ def test_live_from_stdin_to_mp4_with_a_stall(tiny_bundle, tmp_path):
     loud = np.abs(sound) > 0.02
     assert loud[:16000].any() and loud[-12000:].any() and not loud[20000:32000].any()  # speech, silence, speech
     assert [p.name for p in tmp_path.iterdir()] == ["live.mp4"]
+
+
+@pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="xvfb-run not installed (apt-get install xvfb)")
+def test_live_window_under_xvfb(tiny_bundle):
+    """`pdgs-play BUNDLE --live - --window`: PCM on stdin in real time, frames shown in a window
+    (Xvfb) as they come, the run ends with the input."""
+    import time
+
+    audio = load_audio(SPEECH / "peter.flac")[:16000 * 2]
+    pcm = (np.clip(audio, -1, 1) * 32767).astype("<i2")
+    proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-P", "-m",
+                             "pdgs.player.cli", str(tiny_bundle[1]), "--live", "-", "--window"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    for raw in proc.stderr:
+        if b"waiting for speech" in raw:
+            break
+    t0 = time.perf_counter()
+    for i in range(0, pcm.size, 320):
+        proc.stdin.write(pcm[i:i + 320].tobytes())
+        proc.stdin.flush()
+        time.sleep(max(0.0, t0 + (i + 320) / 16000 - time.perf_counter()))
+    proc.stdin.close()
+    err = proc.stderr.read().decode(errors="replace")
+    assert proc.wait(timeout=120) == 0, err[-2000:]
+    summary = [ln for ln in err.splitlines() if "lips behind the speech" in ln]
+    assert summary, err[-2000:]
+    assert int(summary[0].split("live: ")[1].split()[0]) >= 5  # frames shown (a busy CPU skips some, never plays late)
