@@ -227,4 +227,4 @@ def test_live_window_under_xvfb(tiny_bundle):
     assert proc.wait(timeout=120) == 0, err[-2000:]
     summary = [ln for ln in err.splitlines() if "lips behind the speech" in ln]
     assert summary, err[-2000:]
-    assert int(summary[0].split("live: ")[1].split()[0]) >= 5  # frames shown (a busy CPU skips some, never plays late)
+    assert int(summary[0].split("live: ")[1].split()[0]) >= 5, err[-2000:]  # shown (a busy CPU skips some)
