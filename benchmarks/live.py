@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pdgs.timebase import SAMPLE_RATE
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("PDGS_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
@@ -41,7 +43,7 @@ class RealTimeFile:
             t0 = time.perf_counter()
             for i in range(0, audio.size, chunk):
                 self.queue.put(audio[i:i + chunk])
-                time.sleep(max(0.0, t0 + (i + chunk) / 16000 - time.perf_counter()))
+                time.sleep(max(0.0, t0 + (i + chunk) / SAMPLE_RATE - time.perf_counter()))
             self.queue.put(None)
 
         threading.Thread(target=run, daemon=True).start()
@@ -87,8 +89,8 @@ def main(argv=None) -> int:
 
     audio = load_audio(args.speech)
     if args.seconds:
-        audio = audio[:int(args.seconds * 16000)]
-    print(f"live latency: {args.speech.name} ({audio.size / 16000:.1f} s) fed in real time, 20 ms chunks, "
+        audio = audio[:int(args.seconds * SAMPLE_RATE)]
+    print(f"live latency: {args.speech.name} ({audio.size / SAMPLE_RATE:.1f} s) fed in real time, 20 ms chunks, "
           f"{'rendered' if args.render else 'motion only'}, phones commit {1000 * args.commit_delay:.0f} ms, "
           f"{os.cpu_count()} CPU cores", file=sys.stderr)
     print(f"{'bundle':<22} {'lookahead':>9} {'frames':>6}  {'after last input p50/p95/max':>30}  "
