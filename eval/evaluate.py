@@ -51,8 +51,9 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
 
     bundle = load_bundle(bundle_path)
     player = BundlePlayer(bundle)
-    deform, gate = MotionModel.of(bundle).run(
-        np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids])
+    audio = ds.audio()[int(ids[0]) * SAMPLES_PER_FRAME:(int(ids[-1]) + 1) * SAMPLES_PER_FRAME]
+    deform, gate = MotionModel.of(bundle).run(  # the face rests in the speech's pauses, as pdgs-play shows it
+        np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids], audio=audio)
     poses = np.asarray(ds.head_pose, np.float32)[ids]
     player.frame(deform[0], poses[0])  # compiles the pipelines: not part of the frame rate
 

@@ -26,7 +26,7 @@ from pdgs.errors import PdgsError
 from pdgs.eval.metrics import closure
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.pixels import to_rgb8
-from pdgs.timebase import FPS, frame_times
+from pdgs.timebase import FPS, SAMPLES_PER_FRAME, frame_times
 
 # docs/metrics.md: the targets, stated with the statistics they apply to
 THRESHOLDS = {
@@ -107,6 +107,7 @@ def speech_inputs(speech: Path, transcript: Path | None):
     features = compute_features(audio)
     text = read_transcript(transcript) if transcript is not None else None
     intervals, info = phonemes_for_audio(audio, transcript=text)
+    info = {**info, "audio": audio}
     return features, intervals, tokens_for_frames(intervals, len(features)).astype(np.int64), info
 
 
@@ -143,7 +144,7 @@ def _speech_row(r: _Renderer, speech: Path, transcript: Path | None, real: dict)
     features, intervals, tokens, info = speech_inputs(speech, transcript)
     t = len(features)
     poses, blink = playback_tracks(r.bundle, t, "still")
-    deform, gate = r.motion.run(features, tokens, blink)
+    deform, gate = r.motion.run(features, tokens, blink, audio=info["audio"])  # as pdgs-play shows it
     gap, width = r.track(deform, poses)
     scope = f"{t / FPS:.1f} s, phones: {info.get('source')}"
     row = LadderRow(f"speech {Path(speech).name}", scope, t, closure.closure_stats(gap, intervals, FPS, width), real)
@@ -230,8 +231,9 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
         if w is None:
             continue
         sl = slice(*w)
-        if frames is None:
-            deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl])
+        if frames is None:  # the face rests in the speech's pauses, as pdgs-play shows it
+            audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
+            deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
             gw = r.track(deform, poses[sl])
         else:
             gw = closure.track_frames(frames)

@@ -5,8 +5,8 @@ The loop is paced at 25 fps by the wall clock: each tick feeds the samples that 
 real-time position (a file piped in plays at its own speed, not faster). When the input stalls
 (nothing for `stall_s`), silence is fed in its place so the timeline goes on, and the avatar eases
 to its rest face (zero deformation, the closed-lip neutral) within a few frames; speech picks up
-where it resumes. A pause in the speech itself (QUIET_FRAMES frames below QUIET_RMS) rests the face
-the same way: the motion model's own output in silence is not exactly the rest face. The mp4's
+where it resumes. A pause in the speech itself (player.motion's pause rule) rests the face the
+same way: the motion model's own output in silence is not exactly the rest face. The mp4's
 audio track is exactly what was fed (the speech and the inserted silence), so sound and lips stay
 in sync.
 
@@ -25,13 +25,10 @@ from collections import deque
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.timebase import FPS, SAMPLE_RATE
+from pdgs.player.motion import QUIET_FRAMES, REST_EASE, quiet_below  # the pause rule, shared with offline playback
+from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
-SAMPLES_PER_FRAME = SAMPLE_RATE // FPS  # 640
 STALL_S = 0.25  # no input for this long: silence is fed and the face rests
-REST_EASE = 0.5  # per frame, the share of the way to the rest face (or back to the motion)
-QUIET_RMS = 10 ** (-50 / 20)  # a frame's samples below -50 dBFS RMS are quiet ...
-QUIET_FRAMES = 8  # ... and this many quiet frames in a row (0.32 s) are a pause: the face rests
 
 
 class PcmSource:
@@ -122,6 +119,7 @@ class LiveLoop:
         self.rest: list[float] = []  # per frame: 1 motion, 0 rest face
         self._weight = 1.0
         self._quiet = 0  # quiet frames in a row
+        self._levels: deque = deque(maxlen=30 * FPS)  # the last 30 s of frame levels (dBFS): the speech level
 
     def _feed(self, x: np.ndarray, inserted: bool, now: float) -> list:
         if inserted:
@@ -159,8 +157,9 @@ class LiveLoop:
         la = self.live.lookahead
         for f in frames:
             samples = self._frame_audio(f.index)
-            rms = float(np.sqrt(np.mean(np.square(samples, dtype=np.float64))))
-            self._quiet = self._quiet + 1 if rms < QUIET_RMS else 0
+            level = 10.0 * np.log10(float(np.mean(np.square(samples, dtype=np.float64))) + 1e-20)
+            self._levels.append(level)
+            self._quiet = self._quiet + 1 if level < quiet_below(np.array(self._levels)) else 0
             # rest in a stall (inserted silence) and in a pause of the speech itself (voice activity)
             target = 0.0 if f.index in self.silent_frames or self._quiet >= QUIET_FRAMES else 1.0
             self._weight += REST_EASE * (target - self._weight)

@@ -8,6 +8,7 @@ import os
 import numpy as np
 
 from pdgs.errors import FormatError
+from pdgs.timebase import SAMPLES_PER_FRAME
 
 BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call
 
@@ -49,15 +50,17 @@ class MotionModel:
         return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead)
 
     def run(self, features: np.ndarray, tokens: np.ndarray, blink: np.ndarray,
-            block: int = BLOCK_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+            block: int = BLOCK_FRAMES, audio: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """features [T, 4, 81] (or [T, F]), tokens [T], blink [T] -> deform [T, V, 3], gate [T] float32.
 
         Blocks of `block` frames each see `history` frames more before and `lookahead` after and keep
-        their centre, which equals one run over the whole sequence (the model is convolutional in time)."""
+        their centre, which equals one run over the whole sequence (the model is convolutional in time).
+        audio [S] (16 kHz, the samples the features came from): the face rests in its pauses
+        (`pause_weights`), as the player shows it; None: the model's output as it is."""
         t = len(features)
-        audio = np.ascontiguousarray(np.asarray(features, np.float32).reshape(t, -1))
-        if isinstance(self.feature_dim, int) and audio.shape[1] != self.feature_dim:
-            raise FormatError(f"the motion model takes {self.feature_dim} features per frame, got {audio.shape[1]}")
+        rows = np.ascontiguousarray(np.asarray(features, np.float32).reshape(t, -1))
+        if isinstance(self.feature_dim, int) and rows.shape[1] != self.feature_dim:
+            raise FormatError(f"the motion model takes {self.feature_dim} features per frame, got {rows.shape[1]}")
         if len(tokens) != t or len(blink) != t:
             raise ValueError(f"features, tokens and blink must have the same length, got {t}, {len(tokens)}, "
                              f"{len(blink)}")
@@ -67,11 +70,70 @@ class MotionModel:
         for start in range(0, max(t, 1), block):
             end = min(t, start + block)
             lo, hi = max(0, start - self.history), min(t, end + self.lookahead)
-            d, g = self.session.run(["deform", "gate"], {"audio": audio[None, lo:hi], "phonemes": tokens[None, lo:hi],
+            d, g = self.session.run(["deform", "gate"], {"audio": rows[None, lo:hi], "phonemes": tokens[None, lo:hi],
                                                          "blink": blink[None, lo:hi]})
             deforms.append(d[0, start - lo:end - lo])
             gates.append(g[0, start - lo:end - lo])
-        return np.concatenate(deforms).astype(np.float32), np.concatenate(gates).astype(np.float32)
+        deform = np.concatenate(deforms).astype(np.float32)
+        if audio is not None:
+            deform *= pause_weights(audio, t)[:, None, None]
+        return deform, np.concatenate(gates).astype(np.float32)
+
+
+# The rest face in pauses (offline and live alike): a frame is quiet when its own samples are below
+# -50 dBFS or QUIET_BELOW_DB under the speech level (the 95th percentile of the frame levels: the
+# whole clip's offline, the last 30 s live; a recording's noise floor is not silence), and a run of
+# at least QUIET_FRAMES quiet frames is a pause. The deformation eases to zero there by REST_EASE
+# of the way per frame, and back (offline starting before the speech resumes, as people open to speak).
+QUIET_DBFS = -50.0
+QUIET_BELOW_DB = 28.0
+QUIET_FRAMES = 12  # 0.48 s: a breath between phrases is not a rest
+REST_EASE = 0.5
+LEVELS_BEFORE_RELATIVE = 25  # a second of frame levels before the relative rule applies
+
+
+def frame_levels_db(audio: np.ndarray, n_frames: int) -> np.ndarray:
+    """Level in dBFS [T] of each frame's own 640 samples (silence past the end)."""
+    a = np.zeros(n_frames * SAMPLES_PER_FRAME, np.float64)
+    x = np.asarray(audio, np.float64)[: a.size]
+    a[: x.size] = x
+    return 10.0 * np.log10(np.mean(a.reshape(n_frames, SAMPLES_PER_FRAME) ** 2, axis=1) + 1e-20)
+
+
+def quiet_below(levels_db: np.ndarray) -> float:
+    """The level under which a frame is quiet, from the levels of the speech heard (dBFS)."""
+    if len(levels_db) < LEVELS_BEFORE_RELATIVE:
+        return QUIET_DBFS
+    return max(QUIET_DBFS, float(np.percentile(levels_db, 95)) - QUIET_BELOW_DB)
+
+
+def pause_weights(audio: np.ndarray, n_frames: int) -> np.ndarray:
+    """[T] float32 in [0, 1]: 1 where the avatar moves, 0 in pauses (runs of >= QUIET_FRAMES quiet
+    frames), eased in both directions (the max of a forward and a backward exponential ease)."""
+    levels = frame_levels_db(audio, n_frames)
+    quiet = levels < quiet_below(levels)
+    target = np.ones(n_frames)
+    t = 0
+    while t < n_frames:
+        if quiet[t]:
+            end = t
+            while end < n_frames and quiet[end]:
+                end += 1
+            if end - t >= QUIET_FRAMES:
+                target[t:end] = 0.0
+            t = end
+        else:
+            t += 1
+
+    def ease(values):
+        out, w = np.empty(n_frames), 1.0
+        for i, v in enumerate(values):
+            w += REST_EASE * (v - w)
+            w = v if abs(w - v) < 0.02 else w
+            out[i] = w
+        return out
+
+    return np.maximum(ease(target), ease(target[::-1])[::-1]).astype(np.float32)
 
 
 def ping_pong(t: int, first: int, end: int) -> np.ndarray:

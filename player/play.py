@@ -98,7 +98,7 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
         t = speech.num_frames
         return np.zeros((t, bundle.num_vertices, 3), np.float32), poses, np.zeros(t, np.float32)
     model = MotionModel.of(bundle)
-    deform, gate = model.run(speech.features, speech.tokens, blink)
+    deform, gate = model.run(speech.features, speech.tokens, blink, audio=speech.audio)  # rests in pauses
     if deform.shape[1:] != (bundle.num_vertices, 3):
         raise FormatError(f"{bundle.motion_path}: deform has {deform.shape[1:]} per frame, the manifest says "
                           f"[{bundle.num_vertices}, 3]")

@@ -42,3 +42,30 @@ def test_silent_audio_is_idle_speech_and_empty_audio_is_refused(tmp_path):
     (tmp_path / "noise.wav").write_bytes(b"RIFF\x00\x00not audio at all" * 10)
     with pytest.raises(PdgsError):
         load_speech_audio(tmp_path / "noise.wav")
+
+
+def test_the_face_rests_in_pauses_of_the_speech(tiny_bundle):
+    """pause_weights: 1 in speech, 0 inside a pause of >= 8 quiet frames, eased both ways; a short
+    gap (a stop closure) is not a pause. MotionModel.run(audio=...) applies it (as pdgs-play does)."""
+    from pdgs.player.motion import QUIET_FRAMES, pause_weights
+
+    tone = (0.1 * np.sin(np.arange(16000) * 0.2)).astype(np.float32)
+    audio = np.concatenate([tone, np.zeros(16000, np.float32), tone[:8000], np.zeros(640 * 4, np.float32), tone])
+    t = -(-audio.size // 640)
+    w = pause_weights(audio, t)
+    assert w.shape == (t,) and w.dtype == np.float32
+    assert np.all(w[:20] == 1) and np.all(w[30:45] == 0)  # speech, then the 1 s pause (frames 25-49)
+    assert 0 < w[25] < 1 and 0 < w[49] < 1  # eased into and out of it
+    assert np.all(w[50 + 12:50 + 12 + 4] == 1)  # a 4-frame gap (< QUIET_FRAMES) is speech
+    assert QUIET_FRAMES > 4
+    b = load_bundle(tiny_bundle[1])
+    model = MotionModel.of(b)
+    from pdgs.features import compute_features
+
+    feats = compute_features(audio)
+    tokens = np.full(t, 5, np.int64)
+    blink = np.zeros(t, np.float32)
+    raw, _ = model.run(feats, tokens, blink)
+    rested, _ = model.run(feats, tokens, blink, audio=audio)
+    assert np.abs(raw[30:45]).max() > 0 and np.abs(rested[30:45]).max() == 0
+    np.testing.assert_array_equal(rested[:20], raw[:20])
