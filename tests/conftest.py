@@ -66,19 +66,6 @@ def tiny_bundle(obama, tmp_path_factory):
     """A tiny trained run (4 + 4 steps at 64 px) and its exported bundle, shared by the player's
     tests: -> (run folder, bundle folder). The motion heads are nudged off their zero start so
     that the deformation is visible to comparisons."""
-    import torch
+    from tiny_config import nudged_bundle, tiny
 
-    from pdgs.trainer.export import export_bundle
-    from pdgs.trainer.train import Trainer
-
-    from tiny_config import tiny
-
-    root = tmp_path_factory.mktemp("tiny_bundle")
-    trainer = Trainer(obama, root / "run", tiny(canonical=4, joint=4), progress=False)
-    trainer.run()
-    gen = torch.Generator().manual_seed(0)
-    with torch.no_grad():
-        for p in trainer.motion.parameters():
-            p.add_(0.05 * torch.randn(p.shape, generator=gen))
-    trainer.save()
-    return root / "run", export_bundle(root / "run", root / "bundle")
+    return nudged_bundle(obama, tmp_path_factory.mktemp("tiny_bundle"), tiny(canonical=4, joint=4))

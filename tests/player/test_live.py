@@ -22,24 +22,11 @@ from media import SPEECH
 @pytest.fixture(scope="module")
 def lookahead_bundle(obama, tmp_path_factory):
     """A tiny run trained with `--lookahead 3` (pdgs-train's motion.lookahead) and its bundle."""
-    import torch
-
-    from pdgs.trainer.export import export_bundle
-    from pdgs.trainer.train import Trainer
-
-    from tiny_config import tiny
+    from tiny_config import nudged_bundle, tiny
 
     cfg = tiny(canonical=2, joint=2)
     cfg = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, lookahead=3))
-    root = tmp_path_factory.mktemp("lookahead_bundle")
-    trainer = Trainer(obama, root / "run", cfg, progress=False)
-    trainer.run()
-    gen = torch.Generator().manual_seed(0)
-    with torch.no_grad():
-        for p in trainer.motion.parameters():
-            p.add_(0.05 * torch.randn(p.shape, generator=gen))
-    trainer.save()
-    return export_bundle(root / "run", root / "bundle")
+    return nudged_bundle(obama, tmp_path_factory.mktemp("lookahead_bundle"), cfg)[1]
 
 
 def _stream(live: LiveMotion, audio: np.ndarray, rng) -> tuple[list, list[int]]:
