@@ -16,6 +16,7 @@ phone recogniser's commit delay comes on top of that for the tokens (pdgs.phonem
 
 from __future__ import annotations
 
+import math
 import queue
 import sys
 import threading
@@ -178,7 +179,6 @@ class LiveLoop:
     def run(self, source, write, max_seconds: float | None = None) -> None:
         pending = np.zeros(0, np.float32)
         ended = False
-        tick = 0
         while True:
             now = time.perf_counter()
             try:
@@ -208,10 +208,12 @@ class LiveLoop:
                     self._out(self._feed(np.zeros(gap, np.float32), True, now), write)
             if max_seconds is not None and self.fed >= max_seconds * SAMPLE_RATE:
                 break
-            tick += 1
-            if self.realtime:
-                wait = (self.clock.start or now) + tick / FPS - time.perf_counter() if self.clock.start else 1 / FPS
-                time.sleep(min(max(0.0, wait), 1 / FPS))
+            if self.realtime:  # to the next 40 ms tick of the clock (from the first sample on)
+                base = self.clock.start if self.clock.start is not None else now
+                elapsed = time.perf_counter() - base
+                time.sleep(max(0.0, (math.floor(elapsed * FPS) + 1) / FPS - elapsed))
+            elif not take:  # as fast as the input comes: wait for it without spinning
+                time.sleep(0.005)
         self._out(self.live.flush(), write)
 
 
