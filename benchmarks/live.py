@@ -72,7 +72,7 @@ def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: fl
     t0 = time.perf_counter()
     loop.run(RealTimeFile(audio), write)
     wall = time.perf_counter() - t0
-    out = latency_summary(loop, bundle.lookahead, commit_delay)
+    out = latency_summary(loop)
     out.update(frames=len(frames), wall_s=wall, name=bundle_path.name)
     return out
 

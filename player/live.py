@@ -12,20 +12,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from pdgs.features.stream import FeatureStream
-from pdgs.player.motion import MotionModel
-
-
-def loop_index(t: int, first: int, end: int) -> int:
-    """Frame t of the training tracks played back and forth (motion.ping_pong's t-th index)."""
-    n = end - first
-    if n <= 1:
-        return first
-    k = t % (2 * (n - 1))
-    return first + (k if k < n else 2 * (n - 1) - k)
+from pdgs.player.motion import MotionModel, loop_index
 
 
 @dataclass
@@ -36,12 +28,19 @@ class LiveFrame:
     ready_s: float  # perf_counter time the frame's motion was ready
 
 
-class TokenSource:
-    """What LiveMotion needs of a phone source: push(samples), flush(), tokens() -> [k] int16
-    (pdgs.phonemes.live.LivePhones; tests give the offline tokens through `GivenTokens`)."""
+class TokenSource(Protocol):
+    """What LiveMotion needs of a phone source (pdgs.phonemes.live.LivePhones; tests give the
+    offline tokens through `GivenTokens`)."""
+
+    def push(self, samples: np.ndarray) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def tokens(self) -> np.ndarray:  # [k] int16: the frames that became final since the last call
+        ...
 
 
-class GivenTokens(TokenSource):
+class GivenTokens:
     """Tokens known in advance (a TextGrid, or the offline pipeline), released frame by frame as the
     samples of each frame's centre arrive: for tests and for measuring the motion stage alone."""
 

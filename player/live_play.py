@@ -26,7 +26,7 @@ from collections import deque
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.player.motion import QUIET_FRAMES, REST_EASE, quiet_below  # the pause rule, shared with offline playback
+from pdgs.player.motion import QUIET_FRAMES, ease_step, frame_levels_db, quiet_below  # the pause rule, as offline
 from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
 STALL_S = 0.25  # no input for this long: silence is fed and the face rests
@@ -158,14 +158,12 @@ class LiveLoop:
         la = self.live.lookahead
         for f in frames:
             samples = self._frame_audio(f.index)
-            level = 10.0 * np.log10(float(np.mean(np.square(samples, dtype=np.float64))) + 1e-20)
+            level = float(frame_levels_db(samples, 1)[0])
             self._levels.append(level)
             self._quiet = self._quiet + 1 if level < quiet_below(np.array(self._levels)) else 0
             # rest in a stall (inserted silence) and in a pause of the speech itself (voice activity)
             target = 0.0 if f.index in self.silent_frames or self._quiet >= QUIET_FRAMES else 1.0
-            self._weight += REST_EASE * (target - self._weight)
-            if abs(self._weight - target) < 0.02:
-                self._weight = target
+            self._weight = ease_step(self._weight, target)
             self.silent_frames.discard(f.index)
             own = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + 1)) - 1)
             need = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + la) + 760) - 1)
@@ -217,10 +215,13 @@ class LiveLoop:
         self._out(self.live.flush(), write)
 
 
-def latency_summary(loop: LiveLoop, lookahead: int, commit_delay_s: float) -> dict:
-    """p50 / p95 / max in ms of both per-frame latencies of a finished loop, and the shares of the
-    lookahead and of the phone commit delay."""
-    out = {"lookahead_ms": 1000 * lookahead / FPS, "phones_commit_ms": 1000 * commit_delay_s}
+def latency_summary(loop: LiveLoop) -> dict:
+    """p50 / p95 / max in ms of both per-frame latencies of a finished loop, the shares of the
+    lookahead and of the phone commit delay, and how many frames showed the rest face."""
+    live = loop.live
+    out = {"lookahead_ms": 1000 * live.lookahead / FPS,
+           "phones_commit_ms": 1000 * getattr(live.phones, "commit_delay_s", 0.0),
+           "rest_frames": int(sum(1 for w in loop.rest if w == 0.0))}
     for key, values in (("after_last_input", loop.latency_s), ("behind_own_audio", loop.behind_s)):
         v = np.array(values) * 1000
         if v.size:
@@ -253,8 +254,7 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
         perf.frames = stats["shown"]
         perf.extra.update(stats)
         perf.total_s = time.perf_counter() - start
-        perf.extra["latency_ms"] = latency_summary(loop, bundle.lookahead, phones.commit_delay_s)
-        perf.extra["rest_frames"] = int(sum(1 for w in loop.rest if w == 0.0))
+        perf.extra["latency_ms"] = latency_summary(loop)
         return perf
     player = BundlePlayer(bundle)
     sink = output(bundle)
@@ -278,6 +278,5 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
     finally:
         source.close()
     perf.total_s = time.perf_counter() - start
-    perf.extra["latency_ms"] = latency_summary(loop, bundle.lookahead, phones.commit_delay_s)
-    perf.extra["rest_frames"] = int(sum(1 for w in loop.rest if w == 0.0))
+    perf.extra["latency_ms"] = latency_summary(loop)
     return perf

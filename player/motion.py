@@ -128,24 +128,33 @@ def pause_weights(audio: np.ndarray, n_frames: int) -> np.ndarray:
     def ease(values):
         out, w = np.empty(n_frames), 1.0
         for i, v in enumerate(values):
-            w += REST_EASE * (v - w)
-            w = v if abs(w - v) < 0.02 else w
-            out[i] = w
+            out[i] = w = ease_step(w, v)
         return out
 
     return np.maximum(ease(target), ease(target[::-1])[::-1]).astype(np.float32)
 
 
-def ping_pong(t: int, first: int, end: int) -> np.ndarray:
-    """Track indices for t frames looping [first, end) back and forth: first, ..., end-1, end-2, ...,
-    first+1, first, ... (no jump and no repeated frame at the turns). -> [t] int64."""
+def loop_index(k, first: int, end: int):
+    """Track index of frame(s) k (int or int array) looping [first, end) back and forth: first, ...,
+    end-1, end-2, ..., first+1, first, ... (no jump and no repeated frame at the turns)."""
     n = end - first
-    k = np.arange(t)
     if n <= 1:
-        return np.full(t, first, np.int64)
+        return np.full(np.shape(k), first, np.int64) if np.ndim(k) else first
     period = 2 * (n - 1)
-    k = k % period
-    return (first + np.where(k < n, k, period - k)).astype(np.int64)
+    k = np.asarray(k) % period
+    out = first + np.where(k < n, k, period - k)
+    return out.astype(np.int64) if out.ndim else int(out)
+
+
+def ping_pong(t: int, first: int, end: int) -> np.ndarray:
+    """Track indices [t] int64 for t frames looping [first, end) back and forth (loop_index)."""
+    return loop_index(np.arange(t), first, end)
+
+
+def ease_step(w: float, target: float) -> float:
+    """One frame of the rest ease: REST_EASE of the way to target, snapped once within 0.02."""
+    w += REST_EASE * (target - w)
+    return target if abs(w - target) < 0.02 else w
 
 
 def playback_tracks(bundle, t: int, pose_mode: str = "loop") -> tuple[np.ndarray, np.ndarray]:

@@ -276,7 +276,7 @@ def _run_live(args: argparse.Namespace) -> None:
         print(f"pdgs-play: live: {perf.frames} frames, lips behind the speech p50 "
               f"{lat['behind_own_audio']['p50']:.0f} ms, p95 {lat['behind_own_audio']['p95']:.0f} ms "
               f"(lookahead {lat['lookahead_ms']:.0f} ms, phones {lat['phones_commit_ms']:.0f} ms); "
-              f"{perf.extra['rest_frames']} rest frames", file=sys.stderr)
+              f"{lat['rest_frames']} rest frames", file=sys.stderr)
     if args.profile:
         print(perf.table(), file=sys.stderr)
     if not args.window:

@@ -79,6 +79,15 @@ class Session:
 
         self._emit(index, to_rgb8(self.server.player.frame(deform, pose)), samples)
 
+    def stats(self) -> dict:
+        """The session's closing message: frames, latency (live_play.latency_summary), any error."""
+        from pdgs.player.live_play import latency_summary
+
+        out = {"type": "stats", "frames": len(self.loop.rest), "latency_ms": latency_summary(self.loop)}
+        if self.error is not None:
+            out["error"] = str(self.error)
+        return out
+
     def _run(self) -> None:
         try:
             self.loop.run(self, self._write)
@@ -199,14 +208,7 @@ class Server:
                 if not ws.closed:
                     await ws.send_bytes(data)
             if not ws.closed:
-                from pdgs.player.live_play import latency_summary
-
-                stats = {"type": "stats", "frames": len(session.loop.rest),
-                         "latency_ms": latency_summary(session.loop, self.bundle.lookahead,
-                                                       session.loop.live.phones.commit_delay_s)}
-                if session.error is not None:
-                    stats["error"] = str(session.error)
-                await ws.send_str(json.dumps(stats))
+                await ws.send_str(json.dumps(session.stats()))
                 await ws.close()
         finally:
             session.end()

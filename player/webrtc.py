@@ -92,7 +92,6 @@ async def answer(server, offer: dict) -> tuple[dict, object]:
     from aiortc import RTCPeerConnection, RTCSessionDescription
     from aiortc.mediastreams import MediaStreamError
 
-    from pdgs.player.live_play import latency_summary
     from pdgs.player.serve import Session
 
     loop = asyncio.get_running_loop()
@@ -147,12 +146,7 @@ async def answer(server, offer: dict) -> tuple[dict, object]:
                 q.put_nowait(None)
             channel = control["channel"]
             if channel is not None and channel.readyState == "open":
-                stats = {"type": "stats", "frames": len(session.loop.rest),
-                         "latency_ms": latency_summary(session.loop, server.bundle.lookahead,
-                                                       session.loop.live.phones.commit_delay_s)}
-                if session.error is not None:
-                    stats["error"] = str(session.error)
-                channel.send(json.dumps(stats))
+                channel.send(json.dumps(session.stats()))
                 await asyncio.sleep(0.5)  # let the last frames and the stats leave
         finally:
             await pc.close()

@@ -13,8 +13,8 @@ import pytest
 from pdgs.features import compute_features, load_audio
 from pdgs.phonemes import BILABIALS, clean_intervals, phone_to_id, tokens_for_frames
 from pdgs.player.bundle import load_bundle
-from pdgs.player.live import GivenTokens, LiveMotion, loop_index
-from pdgs.player.motion import MotionModel, ping_pong, playback_tracks
+from pdgs.player.live import GivenTokens, LiveMotion
+from pdgs.player.motion import MotionModel, loop_index, ping_pong, playback_tracks
 
 from media import SPEECH
 
