@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 
-from pdgs.errors import PdgsError
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLE_RATE
 
@@ -59,30 +58,12 @@ class _Speaker:
 def live_window(bundle, loop, source, title: str, play_sound: bool, log=sys.stderr) -> dict:
     """Run `loop` (live_play.LiveLoop) on `source` in a worker thread and show its frames in a
     window until the input ends or the window closes. -> {"shown", "skipped", "seconds"}."""
-    from pdgs.player.window import check_display
-
-    check_display()
-    try:
-        import wgpu
-        from rendercanvas.glfw import RenderCanvas
-        from rendercanvas.glfw import loop as canvas_loop
-    except ImportError as exc:
-        raise PdgsError(f"--window needs rendercanvas and glfw ({exc}): pip install rendercanvas glfw") from None
-    from pdgs.player.gpu.context import get_adapter
     from pdgs.player.play import BundlePlayer
+    from pdgs.player.window import FrameWindow, check_display
 
+    check_display()  # before the GPU setup
     player = BundlePlayer(bundle)
-    device = player.renderer.device
-    w, h = bundle.camera.width, bundle.camera.height
-    try:
-        canvas = RenderCanvas(size=(w, h), title=title, update_mode="continuous", max_fps=2 * FPS, vsync=False)
-    except RuntimeError as exc:
-        raise PdgsError(f"cannot open a window: {exc}") from None
-    ctx = canvas.get_context("wgpu")
-    fmt = ctx.get_preferred_format(get_adapter())
-    ctx.configure(device=device, format=fmt, usage=wgpu.TextureUsage.RENDER_ATTACHMENT | wgpu.TextureUsage.COPY_DST)
-    bgra = fmt.startswith("bgra")
-    pixels = np.full((h, w, 4), 255, np.uint8)
+    window = FrameWindow(bundle.camera.width, bundle.camera.height, title, 2 * FPS, player.renderer.device)
     frames: queue.Queue = queue.Queue()
     speaker = _Speaker(log) if play_sound else None
     state = {"shown": 0, "skipped": 0, "done": False, "error": None}
@@ -108,24 +89,19 @@ def live_window(bundle, loop, source, title: str, play_sound: bool, log=sys.stde
             if speaker is not None:
                 speaker.play(item[3])  # every frame's sound, shown or not: the sound never skips
         if latest is not None:
-            rgb = to_rgb8(player.frame(latest[1], latest[2]))
-            pixels[..., :3] = rgb[..., ::-1] if bgra else rgb
+            window.show(to_rgb8(player.frame(latest[1], latest[2])))
             state["shown"] += 1
         elif state["done"]:
-            canvas.close()
+            window.canvas.close()
             return
-        tex = ctx.get_current_texture()
-        tw, th = tex.size[0], tex.size[1]
-        out = pixels if (tw, th) == (w, h) else pixels[np.arange(th) * h // th][:, np.arange(tw) * w // tw]
-        device.queue.write_texture({"texture": tex}, np.ascontiguousarray(out),
-                                   {"bytes_per_row": 4 * tw, "rows_per_image": th}, (tw, th, 1))
+        window.present()
 
     start = time.perf_counter()
     thread = threading.Thread(target=worker, daemon=True)
     thread.start()
-    canvas.request_draw(draw)
+    window.canvas.request_draw(draw)
     try:
-        canvas_loop.run()
+        window.loop.run()
     finally:
         source.queue.put(None)  # a closed window ends the input
         thread.join(timeout=10)

@@ -56,35 +56,62 @@ def check_display() -> None:
                         "or run under xvfb-run")
 
 
+class FrameWindow:
+    """A rendercanvas + glfw window on the player's wgpu device that shows RGB frames: show(rgb)
+    keeps the frame, present() (inside the draw callback) copies it to the window's texture,
+    nearest-neighbour when a window manager resized it. `canvas` for request_draw / close, `loop`
+    to run."""
+
+    def __init__(self, width: int, height: int, title: str, max_fps: float, device):
+        check_display()
+        try:
+            import wgpu
+            from rendercanvas.glfw import RenderCanvas, loop
+        except ImportError as exc:
+            raise PdgsError(f"--window needs rendercanvas and glfw ({exc}): pip install rendercanvas glfw") from None
+        from pdgs.player.gpu.context import get_adapter
+
+        try:
+            self.canvas = RenderCanvas(size=(width, height), title=title, update_mode="continuous",
+                                       max_fps=max_fps, vsync=False)
+        except RuntimeError as exc:  # glfw cannot open the display
+            raise PdgsError(f"cannot open a window: {exc}") from None
+        self.loop = loop
+        self.device = device
+        self._ctx = self.canvas.get_context("wgpu")
+        fmt = self._ctx.get_preferred_format(get_adapter())
+        self._ctx.configure(device=device, format=fmt,
+                            usage=wgpu.TextureUsage.RENDER_ATTACHMENT | wgpu.TextureUsage.COPY_DST)
+        self._bgra = fmt.startswith("bgra")
+        self._size = (width, height)
+        self._pixels = np.full((height, width, 4), 255, np.uint8)
+
+    def show(self, rgb8: np.ndarray) -> None:
+        self._pixels[..., :3] = rgb8[..., ::-1] if self._bgra else rgb8
+
+    def present(self) -> None:
+        width, height = self._size
+        tex = self._ctx.get_current_texture()
+        w, h = tex.size[0], tex.size[1]
+        out = self._pixels
+        if (w, h) != (width, height):  # a window manager resized us: nearest-neighbour to fit
+            out = out[np.arange(h) * height // h][:, np.arange(w) * width // w]
+        self.device.queue.write_texture({"texture": tex}, np.ascontiguousarray(out),
+                                        {"bytes_per_row": 4 * w, "rows_per_image": h}, (w, h, 1))
+
+
 def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, width: int, height: int,
                 audio: np.ndarray, fps: float, title: str = "pdgs-play", log=sys.stderr, device=None,
                 rate: int = SAMPLE_RATE) -> dict:
     """Show frames 0..num_frames-1 of render_frame(t) -> [H, W, 3] float in real time.
     -> {"shown", "skipped", "seconds"}."""
-    check_display()
-    try:
-        import wgpu
-        from rendercanvas.glfw import RenderCanvas, loop
-    except ImportError as exc:
-        raise PdgsError(f"--window needs rendercanvas and glfw ({exc}): pip install rendercanvas glfw") from None
-    from pdgs.player.gpu.context import get_adapter, get_device
+    from pdgs.player.gpu.context import get_device
 
-    device = device or get_device()
-    try:
-        canvas = RenderCanvas(size=(width, height), title=title, update_mode="continuous",
-                              max_fps=2 * fps, vsync=False)
-    except RuntimeError as exc:  # glfw cannot open the display
-        raise PdgsError(f"cannot open a window: {exc}") from None
-    ctx = canvas.get_context("wgpu")
-    fmt = ctx.get_preferred_format(get_adapter())
-    ctx.configure(device=device, format=fmt, usage=wgpu.TextureUsage.RENDER_ATTACHMENT | wgpu.TextureUsage.COPY_DST)
-    bgra = fmt.startswith("bgra")
+    window = FrameWindow(width, height, title, 2 * fps, device or get_device())
     clock = _Clock(audio, rate, log)
-    pixels = np.full((height, width, 4), 255, np.uint8)
 
     def show(t: int) -> None:
-        rgb = to_rgb8(render_frame(t))
-        pixels[..., :3] = rgb[..., ::-1] if bgra else rgb
+        window.show(to_rgb8(render_frame(t)))
 
     # Frame 0 before the sound starts: the first render also compiles the pipelines.
     show(0)
@@ -96,25 +123,19 @@ def play_window(render_frame: Callable[[int], np.ndarray], num_frames: int, widt
             state["started"] = True
         t = int(clock.now() * fps)
         if t >= num_frames:
-            canvas.close()
+            window.canvas.close()
             return
         if t > state["t"]:
             state["skipped"] += t - state["t"] - 1
             show(t)
             state["t"] = t
             state["shown"] += 1
-        tex = ctx.get_current_texture()
-        w, h = tex.size[0], tex.size[1]
-        out = pixels
-        if (w, h) != (width, height):  # a window manager resized us: nearest-neighbour to fit
-            out = pixels[np.arange(h) * height // h][:, np.arange(w) * width // w]
-        device.queue.write_texture({"texture": tex}, np.ascontiguousarray(out),
-                                   {"bytes_per_row": 4 * w, "rows_per_image": h}, (w, h, 1))
+        window.present()
 
-    canvas.request_draw(draw)
+    window.canvas.request_draw(draw)
     start = time.perf_counter()
     try:
-        loop.run()
+        window.loop.run()
     finally:
         clock.stop()
     return {"shown": state["shown"], "skipped": state["skipped"], "seconds": time.perf_counter() - start}
