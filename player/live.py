@@ -5,12 +5,11 @@ in (the bundle's `motion.lookahead`: 15 frames for a symmetric model, L for `pdg
 --lookahead L`), on a window of `history` frames before it, so it equals the offline motion of the
 same features and tokens (the model is convolutional in time; both replicate the first frame).
 
-Shapes: samples [n] float32; frames come out as LiveFrame(index, deform [V, 3], pose [4, 4],
-ready_s) in order. Memory: the last history + lookahead frames of inputs."""
+Shapes: samples [n] float32; frames come out as LiveFrame(index, deform [V, 3], pose [4, 4]) in
+order. Memory: the last history + lookahead frames of inputs."""
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -25,7 +24,6 @@ class LiveFrame:
     index: int
     deform: np.ndarray  # [V, 3] float32
     pose: np.ndarray  # [4, 4] float64
-    ready_s: float  # perf_counter time the frame's motion was ready
 
 
 class TokenSource(Protocol):
@@ -115,8 +113,7 @@ class LiveMotion:
         toks = np.array(self._tokens[i0:i1], np.int64)
         blink = np.array([self._pose_blink(t)[1] for t in range(lo, hi)], np.float32)
         deform, _ = self.model.run(feats, toks, blink, block=max(1, hi - lo))
-        now = time.perf_counter()
-        out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0], now) for t in range(self.frames_out, last)]
+        out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0]) for t in range(self.frames_out, last)]
         self.frames_out = last
         # keep only what later frames can still see
         drop = max(0, self.frames_out - self.history - 1 - self._base)

@@ -31,11 +31,6 @@ def back_project(lm: np.ndarray, z_face: np.ndarray, f: float, c: float) -> np.n
     return np.stack([(lm[:, :, 0] - c) * z / f, (lm[:, :, 1] - c) * z / f, z], -1)
 
 
-def lift_to_3d(lm: np.ndarray, f: float, c: float, depth_sigma: float) -> np.ndarray:
-    """Camera-space points [T, 478, 3] (metres) from landmarks [T, 478, 3] (u, v, z in pixels)."""
-    return back_project(lm, face_depth(lm, f, depth_sigma), f, c)
-
-
 def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """R [3,3], t [3] minimising |R src + t - dst|^2 over points [N, 3] (no scale)."""
     ms, md = src.mean(0), dst.mean(0)
