@@ -5,6 +5,9 @@ in (the bundle's `motion.lookahead`: 15 frames for a symmetric model, L for `pdg
 --lookahead L`), on a window of `history` frames before it, so it equals the offline motion of the
 same features and tokens (the model is convolutional in time; both replicate the first frame).
 
+The phones come from the live recogniser, or, when the text being spoken is sent with the audio
+(push_text, the TTS case), from aligning that text as the audio comes (pdgs.phonemes.text_live).
+
 Shapes: samples [n] float32; frames come out as LiveFrame(index, deform [V, 3], pose [4, 4]) in
 order. Memory: the last history + lookahead frames of inputs."""
 
@@ -15,6 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
+from pdgs.errors import PdgsError
 from pdgs.features.stream import FeatureStream
 from pdgs.player.motion import MotionModel, loop_index
 
@@ -36,6 +40,21 @@ class TokenSource(Protocol):
 
     def tokens(self) -> np.ndarray:  # [k] int16: the frames that became final since the last call
         ...
+
+
+def make_phones(commit_delay_s: float | None = None, text: str | None = None):
+    """The live phone source: the text aligner (pdgs.phonemes.text_live) when the text being spoken
+    is known (`text`: what the audio from its first sample on says), else the phone recogniser."""
+    from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
+
+    delay = COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s
+    if text is None:
+        return LivePhones(commit_delay_s=delay)
+    from pdgs.phonemes.text_live import MAX_DELAY_S, TextPhones
+
+    phones = TextPhones(commit_delay_s=delay, max_delay_s=max(MAX_DELAY_S, delay))
+    phones.push_text(text, 0)
+    return phones
 
 
 class GivenTokens:
@@ -67,8 +86,7 @@ class LiveMotion:
     def __init__(self, bundle, model: MotionModel | None = None, phones: TokenSource | None = None,
                  pose_mode: str = "loop"):
         if phones is None:
-            from pdgs.phonemes.live import LivePhones
-            phones = LivePhones()
+            phones = make_phones()
         self.bundle = bundle
         self.model = model or MotionModel.of(bundle, threads=1)
         self.phones = phones
@@ -93,6 +111,16 @@ class LiveMotion:
         self.phones.push(x)
         self._tokens += [int(v) for v in self.phones.tokens()]
         return self._emit()
+
+    def push_text(self, text: str, at_sample: int) -> None:
+        """The audio from stream sample `at_sample` on says `text` (the TTS case). A stream that
+        starts with text, before any audio, switches from phone recognition to the text aligner;
+        text after recognised audio is refused (PdgsError)."""
+        if not hasattr(self.phones, "push_text"):
+            if self.phones.samples_in > 0:
+                raise PdgsError("text must come before the first audio: this stream's phones are being recognised")
+            self.phones = make_phones(getattr(self.phones, "commit_delay_s", None), "")
+        self.phones.push_text(text, at_sample)
 
     def flush(self) -> list[LiveFrame]:
         self._feats += list(self.features.flush())

@@ -174,7 +174,15 @@ class LiveLoop:
             self.rest.append(self._weight)
             self._forget_before(SAMPLES_PER_FRAME * (f.index + 1))
 
+    def _text(self, text: str, at_sample: int) -> None:
+        try:
+            self.live.push_text(text, at_sample)
+        except PdgsError as exc:  # refused text: the speech goes on with recognised phones
+            print(f"pdgs-play: live: text dropped: {exc}", file=sys.stderr)
+
     def run(self, source, write, max_seconds: float | None = None) -> None:
+        """Feed the source's queue (float32 sample chunks; a str: the text of the samples after it;
+        None: the end) at real-time pace and write every frame."""
         pending = np.zeros(0, np.float32)
         ended = False
         while True:
@@ -185,6 +193,9 @@ class LiveLoop:
                     if chunk is None:
                         ended = True
                         break
+                    if isinstance(chunk, str):  # the text of the audio that follows (the TTS case)
+                        self._text(chunk, self.fed + pending.size)
+                        continue
                     if self.clock.start is None:
                         self.clock.start = now
                     self.clock.last_input = now
@@ -230,19 +241,20 @@ def latency_summary(loop: LiveLoop) -> dict:
 
 
 def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", stall_s: float = STALL_S,
-              log=None, max_seconds: float | None = None, commit_delay_s: float | None = None):
+              log=None, max_seconds: float | None = None, commit_delay_s: float | None = None,
+              text: str | None = None):
     """Play live input through a bundle. source_name: "-" (PCM on stdin) or "mic". output: an
-    output.LiveMp4Output / FramesOutput factory `make(bundle) -> sink`, or "window". -> Performance."""
-    from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
+    output.LiveMp4Output / FramesOutput factory `make(bundle) -> sink`, or "window". text: what the
+    input says, aligned as it comes (else its phones are recognised). -> Performance."""
     from pdgs.player.bundle import load_bundle
-    from pdgs.player.live import LiveMotion
+    from pdgs.player.live import LiveMotion, make_phones
     from pdgs.player.play import BundlePlayer, Performance
 
     log = sys.stderr if log is None else log
     perf = Performance()
     start = time.perf_counter()
     bundle = load_bundle(bundle_path)
-    phones = LivePhones(commit_delay_s=COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s)
+    phones = make_phones(commit_delay_s, text)
     live = LiveMotion(bundle, phones=phones, pose_mode=pose_mode)
     loop = LiveLoop(live, stall_s=stall_s)
     if output == "window":
@@ -260,7 +272,8 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
     sink = output(bundle)
     perf.add("setup", time.perf_counter() - start)
     print(f"pdgs-play: live: lookahead {bundle.lookahead} frames ({1000 * bundle.lookahead / FPS:.0f} ms), "
-          f"phones final {1000 * phones.commit_delay_s:.0f} ms behind; waiting for speech", file=log)
+          f"phones {'aligned to the text' if text is not None else 'recognised'}, final "
+          f"{1000 * phones.commit_delay_s:.0f} ms behind; waiting for speech", file=log)
     source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
 
     def write(index, deform, pose, samples):

@@ -201,7 +201,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "mono s16le PCM on stdin (docs/live.md); to --out, --frames or --window")
     text = parser.add_mutually_exclusive_group()
     text.add_argument("--transcript", help="what is said, a text file: phonemes by forced alignment "
-                      "(default: by speech recognition)")
+                      "(default: by speech recognition); with --live, aligned as the speech comes")
     text.add_argument("--textgrid", help="Praat TextGrid with a phone tier: phonemes as given")
     out = parser.add_mutually_exclusive_group(required=True)
     out.add_argument("--out", help=f"write an mp4 (H.264 + the speech as AAC), {FPS} fps")
@@ -266,11 +266,20 @@ def _run_live(args: argparse.Namespace) -> None:
 
     if args.live not in ("-", "mic"):
         raise PdgsError(f"--live takes '-' (PCM on stdin) or nothing (the microphone), got {args.live!r}")
-    if args.transcript or args.textgrid:
-        raise PdgsError("--live recognises the phones as they come: no --transcript or --textgrid")
+    if args.textgrid:
+        raise PdgsError("--live finds the phones as the speech comes: no --textgrid (a --transcript is aligned live)")
+    text = None
+    if args.transcript:
+        from pdgs.phonemes.g2p import normalize_words
+        from pdgs.player.speech import read_transcript
+
+        text = read_transcript(args.transcript)
+        if not normalize_words(text):
+            raise PdgsError(f"--transcript {args.transcript}: no words in it")
     if args.phone_delay is not None and not 0.0 <= args.phone_delay <= 2.0:
         raise PdgsError(f"--phone-delay must be between 0 and 2 s, got {args.phone_delay}")
-    perf = live_play(args.bundle, args.live, _live_output(args), args.pose, commit_delay_s=args.phone_delay)
+    perf = live_play(args.bundle, args.live, _live_output(args), args.pose, commit_delay_s=args.phone_delay,
+                     text=text)
     lat = perf.extra["latency_ms"]
     if "behind_own_audio" in lat:
         print(f"pdgs-play: live: {perf.frames} frames, lips behind the speech p50 "

@@ -2,7 +2,9 @@
 microphone (or an audio file it plays) and gets the avatar back as it speaks, frames and sound.
 
 Transport: one WebSocket per client (`/ws`). The browser sends binary messages of 16 kHz mono s16le
-samples, as they are captured, and the text message "end" when it has no more; the server runs
+samples, as they are captured, and the text message "end" when it has no more; a client that
+knows what its audio says (a TTS) sends {"type": "text", "text": "..."} before that audio, and the
+phones come from aligning the text instead of recognising them (pdgs.phonemes.text_live). The server runs
 the live path (player.live_play.LiveLoop, as `pdgs-play --live`) and sends back one binary message
 per frame:
 
@@ -11,8 +13,9 @@ per frame:
 so the page shows each frame with exactly its own 40 ms of sound (sync by construction), and text
 messages (JSON) for status: {"type": "ready", "lookahead_ms", "width", "height"}, {"type": "busy"},
 {"type": "stats", "frames", "latency_ms"}. With aiortc installed the page uses WebRTC instead
-(POST /offer, player/webrtc.py: the microphone as an audio track, the avatar as video and audio
-tracks) and keeps the WebSocket as the fallback. One session at a time (the GPU renders for one):
+(POST /offer with {sdp, type} and optionally "text", what the audio will say; player/webrtc.py:
+the microphone as an audio track, the avatar as video and audio tracks) and keeps the WebSocket
+as the fallback. One session at a time (the GPU renders for one):
 a second client gets {"type": "busy"} (WebSocket) or 409 (offer); a disconnect ends its session
 and frees everything. Bound to 127.0.0.1 unless --host says otherwise."""
 
@@ -52,16 +55,15 @@ class Session:
     `end()` when there are no more; every frame out through emit(index, rgb [H, W, 3] uint8,
     samples [640] float32) and done() at the end, both called from the worker thread."""
 
-    def __init__(self, server: Server, emit, done):
+    def __init__(self, server: Server, emit, done, text: str | None = None):
         from pdgs.player.live import LiveMotion
         from pdgs.player.live_play import LiveLoop
 
         self.server = server
         self.queue: queue.Queue = queue.Queue()
-        from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
+        from pdgs.player.live import make_phones
 
-        delay = COMMIT_DELAY_S if server.phone_delay_s is None else server.phone_delay_s
-        live = LiveMotion(server.bundle, phones=LivePhones(commit_delay_s=delay), pose_mode=server.pose_mode)
+        live = LiveMotion(server.bundle, phones=make_phones(server.phone_delay_s, text), pose_mode=server.pose_mode)
         self.loop = LiveLoop(live, stall_s=server.stall_s)
         self._emit, self._done = emit, done
         self.error: BaseException | None = None
@@ -74,6 +76,24 @@ class Session:
     def end(self) -> None:
         self.queue.put(None)
 
+    def control(self, message: str) -> bool:
+        """A text message from the client: "end" (no more samples; -> False), or JSON {"type":
+        "text", "text": "..."}: what the samples sent after it say (the TTS case: they are aligned
+        to it). Anything else is logged and dropped; -> True (the session goes on)."""
+        if message == "end":
+            self.end()
+            return False
+        try:
+            msg = json.loads(message)
+            if not (isinstance(msg, dict) and msg.get("type") == "text" and isinstance(msg.get("text"), str)):
+                raise ValueError
+        except ValueError:
+            print(f"pdgs-serve: dropped a message that is neither \"end\" nor {{\"type\": \"text\"}}: "
+                  f"{message[:60]!r}", file=sys.stderr)
+            return True
+        self.queue.put(msg["text"])
+        return True
+
     def _write(self, index, deform, pose, samples) -> None:
         from pdgs.pixels import to_rgb8
 
@@ -83,7 +103,11 @@ class Session:
         """The session's closing message: frames, latency (live_play.latency_summary), any error."""
         from pdgs.player.live_play import latency_summary
 
-        out = {"type": "stats", "frames": len(self.loop.rest), "latency_ms": latency_summary(self.loop)}
+        phones = self.loop.live.phones
+        out = {"type": "stats", "frames": len(self.loop.rest), "latency_ms": latency_summary(self.loop),
+               "phones": "text" if hasattr(phones, "push_text") else "recognised"}
+        if hasattr(phones, "words_final"):
+            out["words_aligned"] = phones.words_final
         if self.error is not None:
             out["error"] = str(self.error)
         return out
@@ -145,10 +169,11 @@ class Server:
                                      status=501)
         try:
             offer = await request.json()
-            if not isinstance(offer, dict) or "sdp" not in offer or "type" not in offer:
+            if not isinstance(offer, dict) or "sdp" not in offer or "type" not in offer or not isinstance(
+                    offer.get("text", ""), str):
                 raise ValueError
         except ValueError:
-            return web.json_response({"type": "error", "message": "expected JSON {sdp, type}"}, status=400)
+            return web.json_response({"type": "error", "message": "expected JSON {sdp, type[, text]}"}, status=400)
         if self.busy:
             return web.json_response({"type": "busy", "message": "another client is being served"}, status=409)
         self.busy = True
@@ -197,7 +222,7 @@ class Server:
                 async for msg in ws:
                     if msg.type == WSMsgType.BINARY:
                         session.feed(msg.data)
-                    elif msg.type == WSMsgType.TEXT and msg.data == "end":
+                    elif msg.type == WSMsgType.TEXT and not session.control(msg.data):
                         break
             finally:
                 session.end()

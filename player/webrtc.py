@@ -1,7 +1,8 @@
 """pdgs-serve's WebRTC transport (aiortc, optional): the browser's microphone arrives as an audio
 track, the avatar goes back as a video track and an audio track carrying exactly the samples of
 each frame, with matching timestamps (90 kHz video, 16 kHz audio), so the browser's jitter buffer
-keeps them in sync. A data channel "control" carries "end" from the page and the final stats back.
+keeps them in sync. A data channel "control" carries "end" and the text messages from the page
+(serve.Session.control) and the final stats back.
 
 Signalling: the page POSTs its offer to /offer as JSON {"sdp", "type"} and gets the answer, or 409
 {"type": "busy"} while another client is served (server.Server owns the one-session rule)."""
@@ -105,7 +106,7 @@ async def answer(server, offer: dict) -> tuple[dict, object]:
         loop.call_soon_threadsafe(video.queue.put_nowait, (index, rgb))
         loop.call_soon_threadsafe(sound.queue.put_nowait, (index, samples))
 
-    session = Session(server, emit, lambda: loop.call_soon_threadsafe(finished.set))
+    session = Session(server, emit, lambda: loop.call_soon_threadsafe(finished.set), offer.get("text") or None)
 
     async def consume(track):
         resampler = av.AudioResampler(format="s16", layout="mono", rate=SAMPLE_RATE)
@@ -130,8 +131,8 @@ async def answer(server, offer: dict) -> tuple[dict, object]:
 
         @channel.on("message")
         def on_message(message):
-            if message == "end":
-                session.end()
+            if isinstance(message, str):
+                session.control(message)
 
     @pc.on("connectionstatechange")
     async def on_state():

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdgs.phonemes.intervals import Interval, clean_intervals
+from pdgs.phonemes.final import FinalPhones
+from pdgs.phonemes.intervals import Interval
 from pdgs.phonemes.sphinx import FRAME_S, PAD_S, _decoder, _ps
-from pdgs.phonemes.vocab import SIL, SP, phone_to_id
-from pdgs.timebase import FPS, SAMPLE_RATE
+from pdgs.phonemes.vocab import SIL, SP
+from pdgs.timebase import SAMPLE_RATE
 
 COMMIT_DELAY_S = 0.2  # a phone ending this long before the newest sample is final
 PAUSE_S = 0.3  # a final silence this long ends the utterance
@@ -24,29 +25,20 @@ MAX_UTTERANCE_S = 10.0  # ... as does this much speech without one (at the next 
 DITHER = 3e-5  # exact digital zeros upset the acoustic model (as sphinx.to_pcm)
 
 
-class LivePhones:
+class LivePhones(FinalPhones):
     """push(samples) then tokens() -> the tokens [k] int16 of the frames that became final."""
 
     def __init__(self, commit_delay_s: float = COMMIT_DELAY_S, pause_s: float = PAUSE_S,
                  max_utterance_s: float = MAX_UTTERANCE_S, seed: int = 0):
+        super().__init__()
         ps = _ps()
         self._dec = _decoder(lm=None, allphone=f"{ps.get_model_path()}/en-us/en-us-phone.lm.bin",
                              beam=1e-20, pbeam=1e-20, lw=2.0)
         self.commit_delay_s, self.pause_s, self.max_utterance_s = commit_delay_s, pause_s, max_utterance_s
         self._rng = np.random.default_rng(seed)
-        self.samples_in = 0
         self._utt_start = 0  # sample where the current utterance began
         self._in_utt = False
-        self._ended = False
         self._recent = np.zeros(0, np.float32)  # the newest samples (dithered), to decode again after a restart
-        self.final: list[Interval] = []  # final phones, tiling [0, final_s)
-        self.final_s = 0.0
-        self.frames_out = 0
-        self.delays_s: list[float] = []
-
-    @property
-    def now_s(self) -> float:
-        return self.samples_in / SAMPLE_RATE
 
     def push(self, samples: np.ndarray) -> None:
         x = np.asarray(samples, np.float32).reshape(-1)
@@ -87,50 +79,12 @@ class LivePhones:
     def _decode(self, pcm: np.ndarray) -> None:
         self._dec.process_raw((pcm * 32767.0).astype("<i2").tobytes(), no_search=False, full_utt=False)
 
-    def tokens(self) -> np.ndarray:
-        """Tokens of the frames whose centre the final phones now cover (frame-centre rule, the
-        offline tokens_for_frames on the final phones), in order from the last call on."""
-        out = []
-        while (self.frames_out + 0.5) / FPS < self.final_s - 1e-9 or (
-                self._ended and self.frames_out < -(-self.samples_in // (SAMPLE_RATE // FPS))):
-            centre = (self.frames_out + 0.5) / FPS
-            out.append(self._label_at(centre))
-            self.delays_s.append(self.now_s - centre)
-            self.frames_out += 1
-        return np.array([phone_to_id(lab) for lab in out], np.int16)
-
-    def _label_at(self, t: float) -> str:
-        for s, e, lab in reversed(self.final):
-            if s <= t < e:
-                return lab
-            if e <= t:
-                break
-        return SIL
-
     def _segments(self) -> list[Interval]:
         """The decoder's current best phones of this utterance, in seconds of the stream."""
         if self._dec.hyp() is None:
             return []
         t0 = self._utt_start / SAMPLE_RATE
         return [(t0 + s.start_frame * FRAME_S, t0 + (s.end_frame + 1) * FRAME_S, s.word) for s in self._dec.seg()]
-
-    def _commit(self, segs: list[Interval], until: float | None = None) -> None:
-        """Append the phones after final_s (the decoder may still move earlier ones: they stay)."""
-        new = [(max(s, self.final_s), e, lab) for s, e, lab in segs if e > self.final_s + 1e-6]
-        end = max([e for _, e, _ in new] + [self.final_s if until is None else until])
-        if end <= self.final_s + 1e-6:
-            return
-        cleaned = clean_intervals([(s - self.final_s, e - self.final_s, lab) for s, e, lab in new], end - self.final_s)
-        # merge a silence with the final one before it (clean_intervals works per piece)
-        for s, e, lab in cleaned:
-            s, e = s + self.final_s, e + self.final_s
-            if self.final and lab in (SIL, SP) and self.final[-1][2] in (SIL, SP):
-                self.final[-1] = (self.final[-1][0], e, SIL)
-            else:
-                self.final.append((s, e, lab))
-        self.final_s = end
-        if len(self.final) > 64:  # only the recent phones are looked up
-            del self.final[:-32]
 
     def _restart(self) -> None:
         """End the utterance at the final phones' end and start the next one there: the samples

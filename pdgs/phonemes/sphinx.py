@@ -62,15 +62,7 @@ def force_align(audio_16k: np.ndarray, words: list[str]) -> dict:
         raise AlignmentError("empty transcript")
     pcm = to_pcm(audio_16k)
     d = _decoder(bestpath=False)
-    oov = {}
-    for w in dict.fromkeys(words):
-        if d.lookup_word(w) is None:
-            oov[w] = pronounce(w)[0]
-    for i, (w, phones) in enumerate(oov.items()):
-        try:  # rebuild the search once, after the last word
-            d.add_word(w, " ".join(phones), i == len(oov) - 1)
-        except RuntimeError as exc:
-            raise AlignmentError(f"cannot add the word {w!r} ({exc})") from None
+    oov = add_words(d, words)
     try:
         d.set_align_text(" ".join(words))
         _run(d, pcm)
@@ -128,3 +120,55 @@ def recognize_phones(audio_16k: np.ndarray) -> list[tuple[float, float, str]]:
     if d.hyp() is None:
         return []
     return [(s.start_frame * FRAME_S - PAD_S, (s.end_frame + 1) * FRAME_S - PAD_S, s.word) for s in d.seg()]
+
+
+def add_words(decoder, words: list[str], given: dict[str, list[str]] | None = None) -> dict[str, list[str]]:
+    """Put the words missing from the decoder's dictionary in it (their phones from `given`, else
+    pronounce: cmudict, then letter-to-sound rules); -> {word: phones} of those added. Not during an
+    utterance."""
+    given = given or {}
+    new = {w: given.get(w) or pronounce(w)[0] for w in dict.fromkeys(words) if decoder.lookup_word(w) is None}
+    for i, (w, phones) in enumerate(new.items()):
+        try:  # rebuild the search once, after the last word
+            decoder.add_word(w, " ".join(phones), i == len(new) - 1)
+        except RuntimeError as exc:
+            raise AlignmentError(f"cannot add the word {w!r} ({exc})") from None
+    return new
+
+
+class PhoneAligner:
+    """Forced alignment of short pieces on one reused decoder (making a decoder costs ~0.3 s, an
+    alignment of a 1 s piece ~20 ms): phones(audio, words) -> per word its [(start, end, phone)]
+    in seconds from the piece's start. Words missing from the dictionary are added on first use
+    (pronounce: cmudict, then letter-to-sound rules)."""
+
+    def __init__(self):
+        self.decoder = _decoder(bestpath=False)
+
+    def add_words(self, words: list[str]) -> None:
+        add_words(self.decoder, words)
+
+    def phones(self, audio_16k: np.ndarray, words: list[str]) -> list[list[tuple[float, float, str]]]:
+        self.add_words(words)
+        pcm = to_pcm(audio_16k)
+        try:
+            self.decoder.set_align_text(" ".join(words))
+            _run(self.decoder, pcm)
+            if self.decoder.hyp() is None:
+                raise AlignmentError("the words could not be placed on the piece")
+            self.decoder.set_alignment()
+            _run(self.decoder, pcm)
+            al = self.decoder.get_alignment()
+        except RuntimeError as exc:
+            raise AlignmentError(f"alignment failed ({exc})") from None
+        if al is None:
+            raise AlignmentError("no alignment")
+        out = []
+        for w in al:  # read out in one pass (the alignment's iterators are not re-entrant)
+            name = w.name
+            phones = [(p.start * FRAME_S - PAD_S, (p.start + p.duration) * FRAME_S - PAD_S, p.name) for p in w]
+            if name not in _FILLERS and not name.startswith("["):
+                out.append(phones)
+        if len(out) != len(words):
+            raise AlignmentError("the alignment did not reproduce the words")
+        return out

@@ -96,6 +96,21 @@ def test_live_phones_have_a_bounded_delay_and_follow_offline_recognition():
     assert np.isin(live, bilabial).any()  # "Peter Piper picked ..." has its /p/s live too
 
 
+def test_live_motion_switches_to_the_text_aligner_only_before_any_audio(tiny_bundle):
+    from pdgs.errors import PdgsError
+    from pdgs.phonemes.live import LivePhones
+    from pdgs.phonemes.text_live import TextPhones
+
+    b = load_bundle(tiny_bundle[1])
+    live = LiveMotion(b, phones=LivePhones(commit_delay_s=0.1))
+    live.push_text("Peter Piper", 0)
+    assert isinstance(live.phones, TextPhones) and live.phones.commit_delay_s == 0.1
+    late = LiveMotion(b, phones=LivePhones())
+    late.push(np.zeros(640, np.float32))
+    with pytest.raises(PdgsError, match="before the first audio"):
+        late.push_text("Peter Piper", 640)
+
+
 class _PacedSource:
     """Pushes `parts` (audio arrays) in 20 ms chunks at real-time pace with `pause_s` between them."""
 
@@ -154,10 +169,14 @@ def test_live_command_line_refuses_bad_input_in_one_line(tiny_bundle, tmp_path, 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     b = str(tiny_bundle[1])
+    blank = tmp_path.parent / "blank.txt"
+    blank.write_text(" ... \n")
     for args, says in ((["--live", "radio", "--out", str(tmp_path / "x.mp4")], "--live takes '-'"),
                        (["--live", "-", "--window"], "--window needs a display"),
                        (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--phone-delay", "5"], "--phone-delay"),
-                       (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--transcript", "t.txt"], "no --transcript")):
+                       (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--textgrid", "t.TextGrid"], "no --textgrid"),
+                       (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--transcript", "t.txt"], "not found"),
+                       (["--live", "-", "--out", str(tmp_path / "x.mp4"), "--transcript", str(blank)], "no words")):
         assert main([b, *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pdgs-play: error: ") and says in err[0], err

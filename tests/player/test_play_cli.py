@@ -164,20 +164,24 @@ def test_window_plays_in_real_time_under_xvfb(tiny_bundle, speech):
     assert took and abs(float(took.group(1)) / 1000 - seconds) < 1.0, r.stderr[-2000:]
 
 
-def test_live_from_stdin_to_mp4_with_a_stall(tiny_bundle, tmp_path):
+@pytest.mark.parametrize("phones", ["recognised", "text"])
+def test_live_from_stdin_to_mp4_with_a_stall(phones, tiny_bundle, tmp_path):
     """`pdgs-play BUNDLE --live - --out X.mp4` (issue 13): raw PCM on stdin at real-time pace with a
     1.5 s stall; the mp4's sound is what was fed (speech, silence, speech), its frames cover it, the
-    stall showed the rest face, and the latency line is printed. Nothing but the mp4 is left."""
+    stall showed the rest face, and the latency line is printed. Nothing but the mp4 is left. With
+    `--transcript` the phones are aligned to its text as the speech comes (the TTS case)."""
     import time
 
     audio = load_audio(SPEECH / "peter.flac")[:16000 * 2]
     pcm = (np.clip(audio, -1, 1) * 32767).astype("<i2")
     out = tmp_path / "live.mp4"
+    text = ["--transcript", str(SPEECH / "peter.txt")] if phones == "text" else []
     proc = subprocess.Popen([sys.executable, "-P", "-m", "pdgs.player.cli", str(tiny_bundle[1]), "--live", "-",
-                             "--out", str(out), "--pose", "still"],
+                             "--out", str(out), "--pose", "still", *text],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     for raw in proc.stderr:  # the player says when it listens: feed from then on, in real time
         if b"waiting for speech" in raw:
+            assert (b"aligned to the text" in raw) == (phones == "text"), raw
             break
     t0, sent = time.perf_counter(), 0
     for part, pause in ((pcm[:16000], 1.5), (pcm[16000:], 0.0)):

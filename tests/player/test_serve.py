@@ -8,10 +8,8 @@ from __future__ import annotations
 import asyncio
 import json
 import shutil
-import socket
-import subprocess
-import sys
 import time
+from urllib.parse import quote
 
 import numpy as np
 import pytest
@@ -27,27 +25,6 @@ pytestmark = [
     pytest.mark.skipif(CHROMIUM is None or DRIVER is None,
                        reason="no chromium / chromedriver (Debian: apt-get install chromium chromium-driver)"),
 ]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def server(tiny_bundle):
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-P", "-m", "pdgs.player.serve", str(tiny_bundle[1]), "--port",
-                             str(port), "--pose", "still"], stderr=subprocess.PIPE, text=True)
-    for line in proc.stderr:
-        if "http://" in line:
-            break
-    else:
-        pytest.fail(f"pdgs-serve did not start (exit {proc.wait()})")
-    yield port
-    proc.terminate()
-    proc.wait(timeout=20)
 
 
 def _browser(wav):
@@ -85,8 +62,9 @@ def _offer_status(port: int) -> int:
         return exc.code
 
 
-@pytest.mark.parametrize("transport", ["ws", "webrtc"])
-def test_the_page_speaks_from_the_microphone_and_rests_after(transport, server, tmp_path):
+@pytest.mark.parametrize("transport,text", [("ws", ""), ("webrtc", ""), ("webrtc", "Peter Piper picked a peck")])
+def test_the_page_speaks_from_the_microphone_and_rests_after(transport, text, server, tmp_path):
+    """With `text` (the page's text box, here ?text=) the offer carries it and the phones are aligned."""
     if transport == "webrtc":
         pytest.importorskip("aiortc", reason="WebRTC needs aiortc")
     audio = load_audio(SPEECH / "peter.flac")[: int(16000 * 2.5)]
@@ -94,7 +72,8 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, server, 
     write_wav16(wav, audio)
     driver = _browser(wav)
     try:
-        driver.get(f"http://127.0.0.1:{server}/?auto=mic&seconds=5&transport={transport}")
+        query = f"auto=mic&seconds=5&transport={transport}" + (f"&text={quote(text)}" if text else "")
+        driver.get(f"http://127.0.0.1:{server}/?{query}")
         deadline = time.time() + 90
         state = {}
         busy = None
@@ -119,6 +98,9 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, server, 
         assert speech.max() > 0.05 and np.count_nonzero(speech) > 10  # the mouth moves while speaking
         # and rests once the speech has stopped: unchanged JPEGs, or a video codec's last refinements
         assert np.all(mouth[-10:] == 0) if transport == "ws" else mouth[-10:].max() < 0.25 * speech.max()
+        assert state["stats"]["phones"] == ("text" if text else "recognised")
+        if text:
+            assert state["stats"]["words_aligned"] >= 3
         lat = state["stats"]["latency_ms"]
         assert lat["lookahead_ms"] == 600 and lat["behind_own_audio"]["p50"] > 600
         driver.save_screenshot(str(tmp_path / "page.png"))
