@@ -6,9 +6,18 @@ them) through the live path of `pdgs-play --live`, per frame:
                      commit delay and the compute
   behind_own_audio   from the frame's own audio (its last sample) to the frame leaving it: what a
                      viewer sees, the above plus the model's lookahead
+  behind_schedule    from the moment the frame's audio ends in the speech's real-time schedule
+                     (the first sample's arrival + (t + 1) x 40 ms) to the frame leaving it: the
+                     same as behind_own_audio for live input; less with --ahead (a TTS)
 
     .venv/bin/python -P benchmarks/live.py BUNDLE [BUNDLE ...] [--speech F] [--seconds S] [--render]
-        [--commit-delay S]
+        [--commit-delay S] [--text] [--ahead S]
+
+With --text the speech's transcript (F with .txt) is sent with it and the phones are aligned to it
+as the audio comes (the TTS case, pdgs.phonemes.text_live) instead of recognised; the phone
+track's own delay (newest sample to the frame's token) is the first column either way. With
+--ahead S the file is sent S seconds ahead of real time, as a TTS sends; the phones work on the
+samples as they arrive and the frames are still paced, so up to S of the phone delay is hidden.
 
 Without --render the frames stop at the motion (what a GPU renders in a few ms; lavapipe on this
 CPU takes ~50-100 ms per 256 px frame and would measure the CPU renderer instead); with --render they
@@ -27,20 +36,21 @@ from pathlib import Path
 
 import numpy as np
 
-from pdgs.timebase import SAMPLE_RATE
+from pdgs.timebase import FPS, SAMPLE_RATE
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("PDGS_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
 
 class RealTimeFile:
-    """A LiveLoop source: the samples of `audio` in 20 ms chunks at real-time pace, then None."""
+    """A LiveLoop source: the samples of `audio` in 20 ms chunks at real-time pace (`ahead_s` ahead
+    of it: a TTS that sends faster than it speaks), then None."""
 
-    def __init__(self, audio: np.ndarray, chunk: int = 320):
+    def __init__(self, audio: np.ndarray, chunk: int = 320, ahead_s: float = 0.0):
         self.queue: queue.Queue = queue.Queue()
 
         def run():
-            t0 = time.perf_counter()
+            t0 = time.perf_counter() - ahead_s
             for i in range(0, audio.size, chunk):
                 self.queue.put(audio[i:i + chunk])
                 time.sleep(max(0.0, t0 + (i + chunk) / SAMPLE_RATE - time.perf_counter()))
@@ -49,10 +59,15 @@ class RealTimeFile:
         threading.Thread(target=run, daemon=True).start()
 
 
-def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: float) -> dict:
-    from pdgs.phonemes.live import LivePhones
+def _stats(values_s) -> dict:
+    v = np.array(values_s) * 1000
+    return {"p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: float, text: str | None = None,
+            ahead_s: float = 0.0) -> dict:
     from pdgs.player.bundle import load_bundle
-    from pdgs.player.live import LiveMotion
+    from pdgs.player.live import LiveMotion, make_phones
     from pdgs.player.live_play import LiveLoop, latency_summary
 
     bundle = load_bundle(bundle_path)
@@ -60,20 +75,23 @@ def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: fl
     if render:
         from pdgs.player.play import BundlePlayer
         player = BundlePlayer(bundle)
-    phones = LivePhones(commit_delay_s=commit_delay)
+    phones = make_phones(commit_delay, text)
     loop = LiveLoop(LiveMotion(bundle, phones=phones, pose_mode="loop"))
-    frames = []
+    frames, schedule = [], []
 
     def write(index, deform, pose, samples):
         if player is not None:
             player.frame(deform, pose)
         frames.append(index)
+        # behind the speech's own schedule: its end of frame is due (index + 1) / 25 s after the start
+        schedule.append(time.perf_counter() - loop.clock.start - (index + 1) / FPS)
 
     t0 = time.perf_counter()
-    loop.run(RealTimeFile(audio), write)
+    loop.run(RealTimeFile(audio, ahead_s=ahead_s), write)
     wall = time.perf_counter() - t0
     out = latency_summary(loop)
-    out.update(frames=len(frames), wall_s=wall, name=bundle_path.name)
+    out.update(frames=len(frames), wall_s=wall, name=bundle_path.name,
+               phone_delay_ms=_stats(phones.delays_s), behind_schedule=_stats(schedule))
     return out
 
 
@@ -84,25 +102,32 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=None, help="use only the first S seconds")
     ap.add_argument("--render", action="store_true", help="render each frame (lavapipe here: slow)")
     ap.add_argument("--commit-delay", type=float, default=0.2, help="the live phones' commit delay, s")
+    ap.add_argument("--text", action="store_true", help="send the speech's transcript (its .txt) with it: the "
+                    "phones are aligned to the text as it comes (the TTS case) instead of recognised")
+    ap.add_argument("--ahead", type=float, default=0.0, metavar="S",
+                    help="send the speech S seconds ahead of real time (a TTS): the phones start on arrival")
     args = ap.parse_args(argv)
     from pdgs.features import load_audio
 
     audio = load_audio(args.speech)
     if args.seconds:
         audio = audio[:int(args.seconds * SAMPLE_RATE)]
+    text = args.speech.with_suffix(".txt").read_text() if args.text else None
     print(f"live latency: {args.speech.name} ({audio.size / SAMPLE_RATE:.1f} s) fed in real time, 20 ms chunks, "
-          f"{'rendered' if args.render else 'motion only'}, phones commit {1000 * args.commit_delay:.0f} ms, "
+          f"{'rendered' if args.render else 'motion only'}, phones {'aligned to its text' if text else 'recognised'}"
+          f", commit {1000 * args.commit_delay:.0f} ms, "
           f"{os.cpu_count()} CPU cores", file=sys.stderr)
-    print(f"{'bundle':<22} {'lookahead':>9} {'frames':>6}  {'after last input p50/p95/max':>30}  "
-          f"{'behind own audio p50/p95/max':>30}")
+    print(f"{'bundle':<22} {'lookahead':>9} {'frames':>6}  {'phone track delay p50/p95/max':>30}  "
+          f"{'after last input p50/p95/max':>30}  {'behind own audio p50/p95/max':>30}  "
+          f"{'behind schedule p50/p95/max':>30}")
     def fmt(r, k):
         v = r.get(k)
         return f"{v['p50']:.0f} / {v['p95']:.0f} / {v['max']:.0f} ms" if v else "-"
 
     for b in args.bundles:
-        r = measure(b, audio, args.render, args.commit_delay)
-        print(f"{r['name']:<22} {r['lookahead_ms']:>6.0f} ms {r['frames']:>6}  {fmt(r, 'after_last_input'):>30}  "
-              f"{fmt(r, 'behind_own_audio'):>30}")
+        r = measure(b, audio, args.render, args.commit_delay, text, args.ahead)
+        print(f"{r['name']:<22} {r['lookahead_ms']:>6.0f} ms {r['frames']:>6}  {fmt(r, 'phone_delay_ms'):>30}  "
+              f"{fmt(r, 'after_last_input'):>30}  {fmt(r, 'behind_own_audio'):>30}  {fmt(r, 'behind_schedule'):>30}")
     return 0
 
 

@@ -95,6 +95,7 @@ class LiveMotion:
         self.pose_mode = pose_mode
         self._feats: list[np.ndarray] = []  # [4, 81] per frame from _base on
         self._tokens: list[int] = []
+        self._pushed = self._heard = 0  # samples given to the features, to the phone source
         self._base = 0  # stream index of _feats[0]
         self.frames_out = 0
         self._ended = False
@@ -105,10 +106,22 @@ class LiveMotion:
         k = loop_index(t, *self.bundle.train_frames)
         return self.bundle.head_pose[k].astype(np.float64), float(self.bundle.blink[k])
 
+    def hear(self, samples: np.ndarray) -> None:
+        """Samples that arrived ahead of their time (a TTS sends faster than real time): the phone
+        source gets them now, so its delay is spent before their frames are due; push() then feeds
+        the same samples to the features without giving them to the phones twice."""
+        x = np.asarray(samples, np.float32).reshape(-1)
+        self.phones.push(x)
+        self._heard += x.size
+        self._tokens += [int(v) for v in self.phones.tokens()]
+
     def push(self, samples: np.ndarray) -> list[LiveFrame]:
         x = np.asarray(samples, np.float32).reshape(-1)
         self._feats += list(self.features.push(x))
-        self.phones.push(x)
+        self._pushed += x.size
+        if self._heard < self._pushed:  # the part the phone source has not heard yet
+            self.phones.push(x[x.size - (self._pushed - self._heard):])
+            self._heard = self._pushed
         self._tokens += [int(v) for v in self.phones.tokens()]
         return self._emit()
 

@@ -200,6 +200,7 @@ class LiveLoop:
                         self.clock.start = now
                     self.clock.last_input = now
                     pending = np.concatenate([pending, chunk])
+                    self.live.hear(chunk)  # the phones start on it now, the frames wait for its time
             except queue.Empty:
                 pass
             due = self.clock.due(now) if self.realtime else self.fed + pending.size

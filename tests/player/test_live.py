@@ -65,6 +65,23 @@ def test_live_motion_equals_offline_and_waits_only_for_the_lookahead(which, tiny
         assert pos < need + 3000 or pos == audio.size
 
 
+def test_samples_heard_ahead_give_the_same_frames(tiny_bundle):
+    """A TTS sends faster than real time: LiveMotion.hear gives the phone source the samples on
+    arrival, push feeds the features at their time; the frames are the same as pushing alone."""
+    b = load_bundle(tiny_bundle[1])
+    audio = load_audio(SPEECH / "peter.flac")
+    tokens = (np.arange(-(-audio.size // 640)) * 5 % 41).astype(np.int16)
+    plain, _ = _stream(LiveMotion(b, phones=GivenTokens(tokens)), audio, np.random.default_rng(1))
+    ahead = LiveMotion(b, phones=GivenTokens(tokens))
+    ahead.hear(audio[: audio.size // 2])
+    ahead.hear(audio[audio.size // 2:])
+    early, _ = _stream(ahead, audio, np.random.default_rng(2))
+    assert [f.index for f in early] == [f.index for f in plain]
+    np.testing.assert_allclose(np.stack([f.deform for f in early]), np.stack([f.deform for f in plain]),
+                               rtol=0, atol=1e-5)  # the same up to the blocks' float rounding
+    assert ahead.phones.samples_in == audio.size  # each sample heard once
+
+
 def test_loop_index_is_ping_pong():
     idx = ping_pong(100, 3, 11)
     assert [loop_index(k, 3, 11) for k in range(100)] == idx.tolist()
