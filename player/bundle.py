@@ -27,6 +27,7 @@ class Bundle:
     group: np.ndarray              # [N] uint8: 0 static, 1 rigid head, 2 face
     bind_vertices: np.ndarray      # [N, 3] int32
     bind_weights: np.ndarray       # [N, 3] float32
+    follow: np.ndarray             # [N] float32 in [0, 1]: how far a static Gaussian follows the head
     canonical_means: np.ndarray    # [N, 3] float32: head space for groups 1-2, camera space for 0
     canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
     head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
@@ -79,6 +80,17 @@ def _npz(path: Path, keys: dict[str, tuple]) -> dict[str, np.ndarray]:
     return out
 
 
+def _follow(path: Path, n: int) -> np.ndarray:
+    """binding.npz's optional `follow` [N] (a bundle of before has none: nothing follows)."""
+    with np.load(path, allow_pickle=False) as z:
+        if "follow" not in z:
+            return np.zeros(n, np.float32)
+        f = z["follow"].astype(np.float32)
+    if f.shape != (n,) or not np.all((f >= 0) & (f <= 1)):
+        raise FormatError(f"{path}: follow must be [{n}] values in [0, 1], got shape {f.shape}")
+    return f
+
+
 def _camera(manifest: dict) -> Camera:
     c = manifest["camera"]
     try:
@@ -126,6 +138,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     face = group == FACE
     if np.any(face) and (verts[face].min() < 0 or verts[face].max() >= v):
         raise FormatError(f"{root / 'binding.npz'}: bind_vertices outside [0, {v})")
+    follow = _follow(root / "binding.npz", n)
     tracks = _npz(root / "tracks.npz", {"head_pose": (None, 4, 4), "blink": (None,), "train_frames": (2,)})
     head_pose = tracks["head_pose"].astype(np.float32)
     blink = tracks["blink"].astype(np.float32)
@@ -141,5 +154,6 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     canon_means, canon_quats = canonical_head_space(cloud.means, cloud.quats, group, reference)
     return Bundle(root=root, manifest=manifest, cloud=cloud, group=group,
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
+                  follow=follow,
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
                   train_frames=(first, end), reference_pose=reference, background=background, camera=camera)

@@ -57,12 +57,25 @@ def canonical_head_space(means: np.ndarray, quats: np.ndarray, group: np.ndarray
     return (np.where(moving, x_h, x).astype(np.float32), np.where(moving, q_h, q).astype(np.float32))
 
 
+def head_motion(pose: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
+    """[4, 4] float64 camera -> camera motion of the head from the reference pose to `pose`
+    (both head -> camera): pose * reference_pose^-1."""
+    ref = np.asarray(reference_pose, np.float64)
+    inv = np.eye(4)
+    inv[:3, :3] = ref[:3, :3].T
+    inv[:3, 3] = -ref[:3, :3].T @ ref[:3, 3]
+    return np.asarray(pose, np.float64) @ inv
+
+
 def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind_vertices: np.ndarray,
-                   bind_weights: np.ndarray, deform: np.ndarray | None, pose: np.ndarray
+                   bind_weights: np.ndarray, deform: np.ndarray | None, pose: np.ndarray,
+                   follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
     """The deform stage in numpy (the GPU stage's reference): canonical means [N, 3] and quats
     [N, 4] as canonical_head_space returns them, group [N], bind_vertices [N, 3] int,
-    bind_weights [N, 3], deform D [V, 3] or None, pose [4, 4] -> posed means [N, 3], quats [N, 4]."""
+    bind_weights [N, 3], deform D [V, 3] or None, pose [4, 4], follow [N] in [0, 1] (static
+    Gaussians follow the head's motion since reference_pose [4, 4] by it; None: none do) ->
+    posed means [N, 3], quats [N, 4]."""
     pose = np.asarray(pose, np.float64)
     rot, trans = pose[:3, :3], pose[:3, 3]
     x = np.asarray(means, np.float64)
@@ -71,6 +84,13 @@ def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind
         offset = (np.asarray(deform, np.float64)[bind_vertices] * bind_weights[..., None]).sum(1)
         x = x + offset * (group == FACE)[:, None]
     moving = (group != STATIC)[:, None]
-    posed = np.where(moving, x @ rot.T + trans, x)
-    q = np.where(moving, quat_multiply(quat_from_rotmat(rot), quats), quats)
+    static, q_static = x, np.asarray(quats, np.float64)
+    if follow is not None and np.any(follow > 0):
+        rel = head_motion(pose, reference_pose)
+        f = (np.asarray(follow, np.float64) * (group == STATIC))[:, None]
+        static = x + f * (x @ rel[:3, :3].T + rel[:3, 3] - x)
+        blend = (1.0 - f) * np.array([1.0, 0.0, 0.0, 0.0]) + f * quat_from_rotmat(rel[:3, :3])
+        q_static = quat_multiply(blend / np.linalg.norm(blend, axis=1, keepdims=True), q_static)
+    posed = np.where(moving, x @ rot.T + trans, static)
+    q = np.where(moving, quat_multiply(quat_from_rotmat(rot), quats), q_static)
     return posed.astype(np.float32), q.astype(np.float32)

@@ -1,7 +1,8 @@
 // Stage deform: pose the canonical Gaussians for one frame, before `project` in the same encoder
-// (docs/bundle-format.md, "Posing"). Static Gaussians keep their camera-space values; rigid and
-// face Gaussians are head-space values moved by the frame's head pose, face ones first displaced
-// by their three bound mesh vertices' motion. Scales, opacities and SH never change.
+// (docs/bundle-format.md, "Posing"). Static Gaussians keep their camera-space values, moved by
+// their follow weight f part of the way the head moved since the reference pose (M, q(M)); rigid
+// and face Gaussians are head-space values moved by the frame's head pose, face ones first
+// displaced by their three bound mesh vertices' motion. Scales, opacities and SH never change.
 
 override WORKGROUP: u32 = 64u;
 
@@ -44,8 +45,18 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var x = canonical_means[g].xyz;
     let q = canonical_quats[g];
     if (group == GROUP_STATIC) {
-        means[g] = vec4<f32>(x, 0.0);
-        quats[g] = q;
+        let f = b.weights.w;
+        if (f > 0.0) {  // follow the head: x + f (M x + m - x), nlerp(1, q(M), f) * q
+            let moved = vec3<f32>(dot(pose.rel_row0.xyz, x) + pose.rel_row0.w,
+                                  dot(pose.rel_row1.xyz, x) + pose.rel_row1.w,
+                                  dot(pose.rel_row2.xyz, x) + pose.rel_row2.w);
+            let blend = (1.0 - f) * vec4<f32>(1.0, 0.0, 0.0, 0.0) + f * pose.rel_quat;
+            means[g] = vec4<f32>(x + f * (moved - x), 0.0);
+            quats[g] = quat_mul(normalize(blend), q);
+        } else {
+            means[g] = vec4<f32>(x, 0.0);
+            quats[g] = q;
+        }
         return;
     }
     if (group == GROUP_FACE && pose.counts.y > 0u) {

@@ -2,13 +2,17 @@
 or nothing, posed into camera coordinates for rendering.
 
 Groups (`group` [N] int64, ids in pdgs.groups):
-  STATIC (0): torso and anything below the head; parameters in camera coordinates, never move.
+  STATIC (0): torso and anything below the head; parameters in camera coordinates at the
+              reference pose, each following the head's motion by its learned `follow` weight
+              (0: stays, the plate's parts; 1: moves as the head does; the neck and collar between).
   RIGID  (1): hair, ears, back of the head; head coordinates, follow the rigid head pose.
   FACE   (2): on the proxy mesh; head coordinates, follow the pose and the per-vertex
               deformation through fixed skinning: offset = sum_k w_k D[v_k] (3 vertices each).
 Posing (frame t, head->camera pose [R | t], deformation D [V, 3] in head coordinates):
   mean_cam = R (mean + offset) + t, quat_cam = q(R) * quat   for RIGID and FACE,
-  mean_cam = mean, quat_cam = quat                          for STATIC.
+  mean_cam = (1 - f) mean + f (M mean + m), quat_cam = nlerp(1, q(M), f) * quat   for STATIC,
+  with [M | m] = pose * reference_pose^-1 (the head's motion since the reference frame) and
+  f = clamp(follow, 0, 1).
 View-dependent colour (SH) is evaluated with camera-frame directions (the camera is fixed).
 """
 
@@ -46,12 +50,29 @@ def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     ], -1)
 
 
+def head_motion(pose: torch.Tensor, reference_pose: torch.Tensor) -> torch.Tensor:
+    """[4, 4] camera -> camera motion of the head from the reference pose to `pose` (both head ->
+    camera): pose * reference_pose^-1, the rigid inverse taken in closed form."""
+    r, t = reference_pose[:3, :3], reference_pose[:3, 3]
+    inv = torch.eye(4, dtype=pose.dtype, device=pose.device)
+    inv[:3, :3], inv[:3, 3] = r.T, -(r.T @ t)
+    return pose @ inv
+
+
+def nlerp_identity(q: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
+    """q [4] unit (w >= 0), f [N, 1] in [0, 1] -> [N, 4] the normalised blend (1 - f) * 1 + f * q."""
+    ident = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=q.dtype, device=q.device)
+    blend = (1.0 - f) * ident + f * q
+    return blend / blend.norm(dim=-1, keepdim=True)
+
+
 class Avatar(nn.Module):
     """N Gaussians (raw parameters as in the 3DGS PLY) with their group and mesh binding."""
 
-    PARAMS = ("means", "log_scales", "quats", "opacity_raw", "sh_dc", "sh_rest")
+    PARAMS = ("means", "log_scales", "quats", "opacity_raw", "sh_dc", "sh_rest", "follow")
 
-    def __init__(self, means, log_scales, quats, opacity_raw, sh, group, bind_vertices, bind_weights):
+    def __init__(self, means, log_scales, quats, opacity_raw, sh, group, bind_vertices, bind_weights,
+                 follow=None, reference_pose=None):
         super().__init__()
         n = means.shape[0]
         assert sh.ndim == 3 and sh.shape[0] == n and group.shape == (n,)
@@ -65,6 +86,10 @@ class Avatar(nn.Module):
         self.register_buffer("group", group.long().clone())  # [N]
         self.register_buffer("bind_vertices", bind_vertices.long().clone())  # [N, 3]
         self.register_buffer("bind_weights", bind_weights.float().clone())  # [N, 3]
+        # [N] how far each STATIC Gaussian follows the head (clamped to [0, 1]; 0 for a run of before)
+        self.follow = nn.Parameter(torch.zeros(n) if follow is None else follow.float().clone())
+        ref = torch.eye(4) if reference_pose is None else torch.as_tensor(reference_pose).float()
+        self.register_buffer("reference_pose", ref.clone())  # [4, 4] head -> camera at the seed frame
 
     def __len__(self) -> int:
         return self.means.shape[0]
@@ -81,8 +106,13 @@ class Avatar(nn.Module):
             means = means + offset * (self.group == FACE)[:, None]
         rot, trans = pose[:3, :3].to(means.dtype), pose[:3, 3].to(means.dtype)
         moving = (self.group != STATIC)[:, None]
-        means = torch.where(moving, means @ rot.T + trans, means)
+        # the static group follows the head's motion since the reference, each by its weight
+        rel = head_motion(pose.to(means.dtype), self.reference_pose.to(means.dtype))
+        f = (self.follow.clamp(0.0, 1.0) * (self.group == STATIC))[:, None]
+        static = means + f * (means @ rel[:3, :3].T + rel[:3, 3] - means)
+        means = torch.where(moving, means @ rot.T + trans, static)
         q_pose = rotmat_to_quat(rot).expand_as(self.quats)
-        quats = torch.where(moving, quat_multiply(q_pose, self.quats), self.quats)
+        q_rel = nlerp_identity(rotmat_to_quat(rel[:3, :3]), f)
+        quats = torch.where(moving, quat_multiply(q_pose, self.quats), quat_multiply(q_rel, self.quats))
         return {"means": means, "log_scales": self.log_scales, "quats": quats,
                 "opacity_raw": self.opacity_raw, "sh": self.sh}

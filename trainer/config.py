@@ -52,6 +52,7 @@ class OptimConfig:
     lr_opacity: float = 5e-2
     lr_sh: float = 2.5e-3  # degree 0; the higher degrees use a twentieth
     lr_motion: float = 1e-3  # AdamW on the motion generator
+    lr_follow: float = 1e-2  # the static Gaussians' follow weights (how far the torso moves with the head)
     joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
 
 
@@ -118,7 +119,7 @@ def to_dict(cfg) -> dict:
 
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
-LEGACY = {"loss": {"mouth_weight": 0.0}}
+LEGACY = {"loss": {"mouth_weight": 0.0}, "optim": {"lr_follow": 0.0}}
 
 
 def from_dict(d: dict) -> TrainConfig:

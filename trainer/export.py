@@ -16,6 +16,7 @@ from pdgs.bundle_format import build_manifest, write_manifest
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.features import feature_info
 from pdgs.gaussians import GaussianCloud
+from pdgs.groups import STATIC
 from pdgs.phonemes import PHONES, VOCAB_VERSION
 from pdgs.ply import write_ply
 from pdgs.png import write_png
@@ -69,6 +70,12 @@ def canonical_cloud(avatar: Avatar, reference_pose: torch.Tensor) -> GaussianClo
     return GaussianCloud(p["means"], p["log_scales"], p["quats"], p["opacity_raw"], p["sh"])
 
 
+def static_follow(avatar: Avatar) -> np.ndarray:
+    """[N] float32: how far each static Gaussian follows the head (clamped to [0, 1]; 0 elsewhere)."""
+    f = avatar.follow.detach().clamp(0.0, 1.0) * (avatar.group == STATIC)
+    return f.numpy().astype(np.float32)
+
+
 def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     """Write the bundle folder; returns its path."""
     state, avatar, motion = load_run(ckpt_path)
@@ -88,7 +95,8 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
         write_ply(tmp / "avatar.ply", canonical_cloud(avatar, reference))
         np.savez(tmp / "binding.npz", group=avatar.group.numpy().astype(np.uint8),
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
-                 bind_weights=avatar.bind_weights.numpy().astype(np.float32))
+                 bind_weights=avatar.bind_weights.numpy().astype(np.float32),
+                 follow=static_follow(avatar))
         train = ds.train_ids
         np.savez(tmp / "tracks.npz", head_pose=poses, blink=np.asarray(ds.blink, np.float32),
                  train_frames=np.array([train[0], train[-1] + 1], np.int64))

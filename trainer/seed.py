@@ -187,7 +187,7 @@ def seed_avatar(ds, cfg: SeedConfig, rng: np.random.Generator, frame: int | None
 
     avatar = Avatar(t_(cat["means"]), t_(np.log(np.repeat(cat["scales"][:, None], 3, 1))), t_(quats),
                     t_(np.log(op / (1 - op))), t_(sh), t_(cat["group"], torch.int64),
-                    t_(cat["vids"], torch.int64), t_(cat["w"]))
+                    t_(cat["vids"], torch.int64), t_(cat["w"]), reference_pose=t_(pose))
     n_lips = int(on_lips.sum() * cfg.lip_per_triangle + len(edges) * e)
     info = {"seed_frame": frame, "face": len(face_pts), "lips": n_lips, "mouth": m, "rigid": len(rigid_pts),
             "static": len(static_pts), "chin_v": float(chin_v)}

@@ -44,7 +44,22 @@ from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
-            "sh_dc": "lr_sh", "sh_rest": "lr_sh"}
+            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow"}
+
+
+def _with_new_groups(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
+    """A Gaussian optimiser state saved before a parameter was added (Avatar.PARAMS grew): the
+    new parameters' groups appended with no moments, so the run resumes as it was trained."""
+    have = {g["name"] for g in saved["param_groups"]}
+    groups = [dict(g) for g in saved["param_groups"]]
+    next_id = 1 + max((i for g in groups for i in g["params"]), default=-1)
+    for g in optimizer.state_dict()["param_groups"]:
+        if g["name"] not in have:
+            groups.append({**g, "params": [next_id]})
+            next_id += 1
+    order = {g["name"]: i for i, g in enumerate(optimizer.param_groups)}
+    groups.sort(key=lambda g: order[g["name"]])
+    return {"state": saved["state"], "param_groups": groups}
 
 
 def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -127,7 +142,7 @@ class Trainer:
             if "motion" in ckpt:
                 self.motion.load_state_dict(ckpt["motion"])
                 self.mopt.load_state_dict(ckpt["mopt"])
-            self.gopt.load_state_dict(ckpt["gopt"])
+            self.gopt.load_state_dict(_with_new_groups(ckpt["gopt"], self.gopt))
             self.densifier.load_state_dict({k: v.to(self.device) for k, v in ckpt["densifier"].items()})
             self.rng.bit_generator.state = ckpt["rng"]["numpy"]
             torch.set_rng_state(ckpt["rng"]["torch"])
@@ -188,7 +203,8 @@ class Trainer:
             "seed_info": self.seed_info,
             "avatar": {"means": a.means.detach(), "log_scales": a.log_scales.detach(), "quats": a.quats.detach(),
                        "opacity_raw": a.opacity_raw.detach(), "sh": a.sh.detach(), "group": a.group,
-                       "bind_vertices": a.bind_vertices, "bind_weights": a.bind_weights},
+                       "bind_vertices": a.bind_vertices, "bind_weights": a.bind_weights,
+                       "follow": a.follow.detach(), "reference_pose": a.reference_pose},
             "motion": self.motion.state_dict(), "motion_args": self.motion_args,
             "motion_config": to_dict(self.cfg.motion),
             "gopt": self.gopt.state_dict(), "mopt": self.mopt.state_dict(),

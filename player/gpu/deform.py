@@ -8,31 +8,40 @@ import numpy as np
 from pdgs.player.gpu.encoding import run_kernel
 from pdgs.player.gpu.layouts import GAUSSIAN_BINDING_DTYPE, HEAD_POSE_DTYPE
 from pdgs.player.gpu.shaders import kernel
-from pdgs.player.posing import quat_from_rotmat
+from pdgs.player.posing import head_motion, quat_from_rotmat
 
 WORKGROUP = 64
 
 
-def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int) -> np.ndarray:
-    """The HeadPose uniform of a head -> camera pose [4, 4], shape [] of HEAD_POSE_DTYPE."""
+def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int,
+                     reference_pose: np.ndarray | None = None) -> np.ndarray:
+    """The HeadPose uniform of a head -> camera pose [4, 4] (and the head's motion since
+    reference_pose, identity when None), shape [] of HEAD_POSE_DTYPE."""
     pose = np.asarray(pose, np.float64)
     if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
         raise ValueError(f"a pose must be a finite 4x4 matrix, got shape {pose.shape}")
+    rel = np.eye(4) if reference_pose is None else head_motion(pose, reference_pose)
     rec = np.zeros((), HEAD_POSE_DTYPE)
     for i in range(3):
         rec[f"rot_row{i}"] = pose[i, :4]
+        rec[f"rel_row{i}"] = rel[i, :4]
     rec["quat"] = quat_from_rotmat(pose[:3, :3])
+    rec["rel_quat"] = quat_from_rotmat(rel[:3, :3])
     rec["counts"] = (num_gaussians, num_vertices, 0, 0)
     return rec
 
 
-def binding_records(group: np.ndarray, bind_vertices: np.ndarray, bind_weights: np.ndarray) -> np.ndarray:
-    """group [N], bind_vertices [N, 3], bind_weights [N, 3] -> [N] of GAUSSIAN_BINDING_DTYPE."""
+def binding_records(group: np.ndarray, bind_vertices: np.ndarray, bind_weights: np.ndarray,
+                    follow: np.ndarray | None = None) -> np.ndarray:
+    """group [N], bind_vertices [N, 3], bind_weights [N, 3], follow [N] or None ->
+    [N] of GAUSSIAN_BINDING_DTYPE."""
     n = len(group)
     rec = np.zeros(n, GAUSSIAN_BINDING_DTYPE)
     rec["vertices"][:, :3] = bind_vertices
     rec["vertices"][:, 3] = group
     rec["weights"][:, :3] = bind_weights
+    if follow is not None:
+        rec["weights"][:, 3] = follow
     return rec
 
 
@@ -50,7 +59,8 @@ class GpuDeformer:
     """
 
     def __init__(self, renderer, canonical_means: np.ndarray, canonical_quats: np.ndarray, group: np.ndarray,
-                 bind_vertices: np.ndarray, bind_weights: np.ndarray, num_vertices: int):
+                 bind_vertices: np.ndarray, bind_weights: np.ndarray, num_vertices: int,
+                 follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None):
         import wgpu
 
         n = renderer.num_gaussians
@@ -60,6 +70,9 @@ class GpuDeformer:
                 raise ValueError(f"{name} must be [{n}, {width}], got {np.shape(a)}")
         if np.shape(group) != (n,):
             raise ValueError(f"group must be [{n}], got {np.shape(group)}")
+        if follow is not None and np.shape(follow) != (n,):
+            raise ValueError(f"follow must be [{n}], got {np.shape(follow)}")
+        self.reference_pose = reference_pose
         self.renderer = renderer
         self.device = renderer.device
         self.num_gaussians = n
@@ -75,7 +88,7 @@ class GpuDeformer:
 
         self._canonical_means = storage("canonical_means", _pad4(np.asarray(canonical_means, np.float32)))
         self._canonical_quats = storage("canonical_quats", np.asarray(canonical_quats, np.float32))
-        self._bindings = storage("gaussian_bindings", binding_records(group, bind_vertices, bind_weights))
+        self._bindings = storage("gaussian_bindings", binding_records(group, bind_vertices, bind_weights, follow))
         self._offsets = storage("vertex_offsets", np.zeros((max(1, self.num_vertices), 4), np.float32))
         self._pose = dev.create_buffer(label="head_pose", size=HEAD_POSE_DTYPE.itemsize,
                                        usage=u.UNIFORM | u.COPY_DST)
@@ -95,7 +108,8 @@ class GpuDeformer:
             self._offsets_host[:] = 0
         if self.num_vertices:
             q.write_buffer(self._offsets, 0, self._offsets_host)
-        q.write_buffer(self._pose, 0, head_pose_record(pose, self.num_gaussians, self.num_vertices).tobytes())
+        q.write_buffer(self._pose, 0, head_pose_record(pose, self.num_gaussians, self.num_vertices,
+                                                       self.reference_pose).tobytes())
 
     def _record(self, cpass) -> None:
         b = self.renderer.scene_buffers

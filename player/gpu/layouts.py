@@ -65,13 +65,17 @@ HEAD_POSE_DTYPE = np.dtype([
     ("rot_row1", _f4),
     ("rot_row2", _f4),
     ("quat", _f4),        # q(R): w, x, y, z
+    ("rel_row0", _f4),    # the head's motion since the reference, M = P P_ref^-1: row 0 | m x
+    ("rel_row1", _f4),
+    ("rel_row2", _f4),
+    ("rel_quat", _f4),    # q(M)
     ("counts", _u4),      # N, V, 0, 0
 ])
 
 # struct GaussianBinding (storage, [N])
 GAUSSIAN_BINDING_DTYPE = np.dtype([
     ("vertices", _u4),    # v0, v1, v2 | group
-    ("weights", _f4),     # w0, w1, w2, 0
+    ("weights", _f4),     # w0, w1, w2 | follow (static: how far it follows the head)
 ])
 
 # WGSL struct name -> dtype, for the layout test.

@@ -63,11 +63,15 @@ struct HeadPose {
     rot_row1: vec4<f32>,  // R row 1 | t y
     rot_row2: vec4<f32>,  // R row 2 | t z
     quat: vec4<f32>,      // q(R): w, x, y, z
+    rel_row0: vec4<f32>,  // the head's motion since the reference pose, M = P P_ref^-1: row 0 | m x
+    rel_row1: vec4<f32>,  // M row 1 | m y
+    rel_row2: vec4<f32>,  // M row 2 | m z
+    rel_quat: vec4<f32>,  // q(M)
     counts: vec4<u32>,    // num_gaussians N, num_vertices V, 0, 0
 }
 
 // How one Gaussian follows the head ([N], storage, gaussian order; docs/bundle-format.md).
 struct GaussianBinding {
     vertices: vec4<u32>,  // bind vertices v0, v1, v2 | group (0 static, 1 rigid head, 2 face)
-    weights: vec4<f32>,   // bind weights w0, w1, w2, 0
+    weights: vec4<f32>,   // bind weights w0, w1, w2 | follow (static: how far it follows the head)
 }

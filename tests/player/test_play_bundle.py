@@ -94,6 +94,32 @@ def test_unreadable_ply_with_a_matching_checksum(bundle_copy):
         load_bundle(bundle_copy)
 
 
+def _rewrite_binding(root, **arrays) -> None:
+    """binding.npz with `arrays` changed (None: removed), its checksum in the manifest to match."""
+    path = root / "binding.npz"
+    with np.load(path) as z:
+        data = {k: z[k] for k in z}
+    for k, v in arrays.items():
+        data.pop(k) if v is None else data.__setitem__(k, v)
+    np.savez(path, **data)
+    manifest = json.loads((root / "bundle.json").read_text())
+    manifest["files"]["binding.npz"] = {"bytes": path.stat().st_size,
+                                        "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    (root / "bundle.json").write_text(json.dumps(manifest))
+
+
+def test_follow_weights_are_optional_and_checked(bundle_copy):
+    """binding.npz's `follow` (issue 11, the torso following the head): a bundle of before has none
+    (nothing follows); values outside [0, 1] are refused."""
+    b = load_bundle(bundle_copy)
+    assert b.follow.shape == b.group.shape and np.all(b.follow[b.group != 0] == 0)
+    _rewrite_binding(bundle_copy, follow=None)
+    assert np.all(load_bundle(bundle_copy).follow == 0)
+    _rewrite_binding(bundle_copy, follow=np.full(len(b.group), 1.5, np.float32))
+    with pytest.raises(FormatError, match="follow must be"):
+        load_bundle(bundle_copy)
+
+
 def test_not_a_bundle(tmp_path):
     with pytest.raises(FormatError, match="no bundle.json"):
         load_bundle(tmp_path)

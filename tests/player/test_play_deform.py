@@ -15,7 +15,8 @@ from pdgs.player.posing import canonical_head_space, pose_gaussians, quat_from_r
 pytestmark = pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter (install mesa-vulkan-drivers)")
 
 
-def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose, timing=False):
+def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose, timing=False,
+               follow=None, ref_pose=None):
     """-> posed means [N, 3], quats [N, 4] read back from the renderer's buffers, and the timings."""
     from pdgs.player.gpu.context import get_device
     from pdgs.player.gpu.deform import GpuDeformer
@@ -24,7 +25,7 @@ def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform
     dev = get_device()
     r = GpuRenderer(dev, timing=timing)
     r.set_scene(cloud)
-    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v)
+    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v, follow, ref_pose)
     d.set_frame(deform, pose)
     result = r.render(Camera(32, 32, 30.0, 30.0, 16.0, 16.0))
     n = len(cloud)
@@ -43,7 +44,10 @@ def _random_pose(rng) -> np.ndarray:
     return pose
 
 
-def test_deform_matches_the_numpy_reference():
+@pytest.mark.parametrize("follows", [False, True])
+def test_deform_matches_the_numpy_reference(follows):
+    """With follow weights the static Gaussians move part of the way the head moved (shaders/
+    deform.wgsl's follow branch); without, they stay bit for bit."""
     rng = np.random.default_rng(3)
     n, v = 1000, 50
     means = rng.normal(0, 0.1, (n, 3)) + [0, 0, 1.0]
@@ -56,12 +60,21 @@ def test_deform_matches_the_numpy_reference():
     canon_means, canon_quats = canonical_head_space(cloud.means, cloud.quats, group, ref_pose)
     deform = rng.normal(0, 0.01, (v, 3)).astype(np.float32)
     pose = _random_pose(rng)
-    got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose)
-    want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose)
+    follow = (rng.uniform(0, 1, n) * (rng.uniform(size=n) < 0.7)).astype(np.float32) if follows else None
+    got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose,
+                                 follow=follow, ref_pose=ref_pose)
+    want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose)
     np.testing.assert_allclose(got_m, want_m, atol=2e-6)
     np.testing.assert_allclose(got_q, want_q, atol=2e-6)
     static = group == 0
-    np.testing.assert_array_equal(got_m[static], cloud.means[static])
+    if not follows:
+        np.testing.assert_array_equal(got_m[static], cloud.means[static])
+    else:  # a follow of 1 moves as the head does, 0 stays
+        whole, still = static & (follow > 0.999), static & (follow == 0)
+        np.testing.assert_array_equal(got_m[still], cloud.means[still])
+        rel = pose @ np.linalg.inv(ref_pose)
+        np.testing.assert_allclose(got_m[whole], (cloud.means[whole] @ rel[:3, :3].T + rel[:3, 3]), atol=2e-3)
+        assert np.abs(got_m[static & (follow > 0.5)] - cloud.means[static & (follow > 0.5)]).max() > 0.01
 
 
 def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
@@ -74,8 +87,14 @@ def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
     rng = np.random.default_rng(0)
     deform = rng.normal(0, 0.005, (b.num_vertices, 3)).astype(np.float32)
     pose = b.head_pose[b.train_frames[1] - 1].astype(np.float64)
+    # the tiny run's follow weights are near 0: set some as training would, in the run and the bundle alike
+    rng_f = np.random.default_rng(5)
+    follow = (rng_f.uniform(0, 1, len(b.group)) * (b.group == 0)).astype(np.float32)
+    with torch.no_grad():
+        avatar.follow.copy_(torch.as_tensor(follow))
     got_m, got_q, timings = _gpu_posed(b.cloud, b.canonical_means, b.canonical_quats, b.group, b.bind_vertices,
-                                       b.bind_weights, b.num_vertices, deform, pose, timing=True)
+                                       b.bind_weights, b.num_vertices, deform, pose, timing=True,
+                                       follow=follow, ref_pose=b.reference_pose)
     with torch.no_grad():
         want = avatar.posed(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(deform))
     np.testing.assert_allclose(got_m, want["means"].numpy(), atol=1e-5)
@@ -91,8 +110,12 @@ def test_pose_uniform_holds_the_rotation_quaternion():
     from pdgs.player.gpu.layouts import HEAD_POSE_DTYPE
 
     pose = _random_pose(np.random.default_rng(1))
-    rec = head_pose_record(pose, 7, 3)
-    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 80
+    ref = _random_pose(np.random.default_rng(2))
+    rec = head_pose_record(pose, 7, 3, ref)
+    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 144
+    rel = pose @ np.linalg.inv(ref)
+    np.testing.assert_allclose(rec["rel_row2"], rel[2].astype(np.float32), atol=1e-6)
+    np.testing.assert_allclose(np.abs(rec["rel_quat"] @ quat_from_rotmat(rel[:3, :3])), 1.0, atol=1e-6)
     np.testing.assert_allclose(rec["rot_row1"], pose[1].astype(np.float32))
     np.testing.assert_allclose(rec["quat"], quat_from_rotmat(pose[:3, :3]).astype(np.float32))
     assert rec["counts"].tolist() == [7, 3, 0, 0]

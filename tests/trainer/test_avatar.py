@@ -36,3 +36,44 @@ def test_posed_groups():
     torch.testing.assert_close(out["means"][2], rot @ moved + pose[:3, 3])
     torch.testing.assert_close(quat_to_rotmat(out["quats"][1:2])[0], rot)
     torch.testing.assert_close(out["quats"][0], torch.tensor([1.0, 0, 0, 0]))
+
+
+def test_static_gaussians_follow_the_head_by_their_weight_and_learn_it():
+    """follow 0: the torso stays; 1: it moves as the head moved since the reference pose; the
+    weight gets a gradient from an image-space loss (it is learned)."""
+    from pdgs.trainer.avatar import head_motion
+
+    means = torch.tensor([[0.1, -0.2, 1.0]] * 3)
+    ref = torch.eye(4)
+    ref[:3, 3] = torch.tensor([0.0, 0.0, 0.9])
+    rot = quat_to_rotmat(torch.tensor([[0.98, 0.05, 0.15, 0.0]]))[0]
+    pose = torch.eye(4)
+    pose[:3, :3], pose[:3, 3] = rot, torch.tensor([0.02, 0.0, 0.92])
+    av = Avatar(means, torch.zeros(3, 3), torch.tensor([[1.0, 0, 0, 0]] * 3), torch.zeros(3),
+                torch.zeros(3, 1, 3), torch.tensor([STATIC] * 3), torch.zeros(3, 3, dtype=torch.long),
+                torch.zeros(3, 3), follow=torch.tensor([0.0, 1.0, 0.5]), reference_pose=ref)
+    out = av.posed(pose)
+    rel = head_motion(pose, ref)
+    torch.testing.assert_close(out["means"][0], means[0])
+    torch.testing.assert_close(out["means"][1], rel[:3, :3] @ means[1] + rel[:3, 3])
+    torch.testing.assert_close(out["means"][2], 0.5 * (means[2] + out["means"][1]))
+    torch.testing.assert_close(quat_to_rotmat(out["quats"][1:2])[0], rel[:3, :3])
+    torch.testing.assert_close(av.posed(ref)["means"], means)  # at the reference nothing has moved
+    out["means"][:, 0].sum().backward()
+    assert av.follow.grad is not None and av.follow.grad[1:].abs().min() > 0
+
+
+def test_an_optimiser_state_of_before_the_follow_weights_resumes():
+    from pdgs.trainer.train import _with_new_groups
+
+    old_params = [torch.nn.Parameter(torch.zeros(4)) for _ in range(6)]
+    names = list(Avatar.PARAMS)
+    old = torch.optim.Adam([{"params": [p], "name": k, "lr": 0.0} for p, k in zip(old_params, names[:6], strict=True)])
+    old_params[0].grad = torch.ones(4)
+    old.step()
+    new_params = [torch.nn.Parameter(torch.zeros(4)) for _ in range(7)]
+    new = torch.optim.Adam([{"params": [p], "name": k, "lr": 0.0} for p, k in zip(new_params, names, strict=True)])
+    new.load_state_dict(_with_new_groups(old.state_dict(), new))
+    assert [g["name"] for g in new.param_groups] == names
+    torch.testing.assert_close(new.state[new_params[0]]["exp_avg_sq"], old.state[old_params[0]]["exp_avg_sq"])
+    assert new_params[6] not in new.state

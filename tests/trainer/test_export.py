@@ -46,6 +46,8 @@ def test_bundle_files_and_checksums(run_and_bundle):
     assert binding["group"].shape == (n,) and binding["bind_vertices"].shape == (n, 3)
     face = binding["group"] == 2
     np.testing.assert_allclose(binding["bind_weights"][face].sum(1), 1.0, atol=1e-5)
+    follow = binding["follow"]  # the torso's follow weights: learned for static Gaussians, 0 elsewhere
+    assert follow.shape == (n,) and np.all((follow >= 0) & (follow <= 1)) and np.all(follow[binding["group"] != 0] == 0)
     tracks = np.load(bundle / "tracks.npz")
     assert tracks["head_pose"].shape[1:] == (4, 4) and tracks["blink"].shape == tracks["head_pose"].shape[:1]
 
