@@ -105,10 +105,12 @@ def check_manifest(manifest, path: str | os.PathLike = MANIFEST) -> None:
     rf = motion.get("receptive_field") if isinstance(motion, dict) else None
     if not (isinstance(rf, int) and not isinstance(rf, bool) and rf >= 1):
         raise FormatError(f"{path}: motion.receptive_field must be a positive whole number of frames, got {rf!r}")
-    for key in ("lookahead", "history"):  # optional (bundles before live playback: rf // 2 each)
-        v = motion.get(key, rf // 2)
+    for key in ("lookahead", "history", "phoneme_lookahead"):  # optional (bundles before live playback)
+        v = motion.get(key, motion.get("lookahead", rf // 2) if key == "phoneme_lookahead" else rf // 2)
         if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < rf):
             raise FormatError(f"{path}: motion.{key} must be a whole number of frames in [0, {rf}), got {v!r}")
+    if motion.get("phoneme_lookahead", 0) > motion.get("lookahead", rf // 2):
+        raise FormatError(f"{path}: motion.phoneme_lookahead must not exceed motion.lookahead")
     if not isinstance(manifest["files"], dict):
         raise FormatError(f"{path}: 'files' must be an object")
 

@@ -60,6 +60,11 @@ class Bundle:
         return int(self.manifest["motion"].get("lookahead", self.receptive_field // 2))
 
     @property
+    def phoneme_lookahead(self) -> int:
+        """Future frames of phoneme tokens one motion output depends on (at most `lookahead`)."""
+        return int(self.manifest["motion"].get("phoneme_lookahead", self.lookahead))
+
+    @property
     def history(self) -> int:
         """Past frames one motion output depends on."""
         return int(self.manifest["motion"].get("history", self.receptive_field // 2))

@@ -92,6 +92,7 @@ class LiveMotion:
         self.phones = phones
         self.features = FeatureStream()
         self.lookahead, self.history = bundle.lookahead, bundle.history
+        self.phoneme_lookahead = bundle.phoneme_lookahead
         self.pose_mode = pose_mode
         self._feats: list[np.ndarray] = []  # [4, 81] per frame from _base on
         self._tokens: list[int] = []
@@ -143,21 +144,26 @@ class LiveMotion:
         return self._emit()
 
     def _emit(self) -> list[LiveFrame]:
-        known = self._base + min(len(self._feats), len(self._tokens))  # frames with both inputs
-        last = known if self._ended else known - self.lookahead  # frames [frames_out, last) can be made
+        known_f, known_t = self._base + len(self._feats), self._base + len(self._tokens)
+        if self._ended:
+            last = min(known_f, known_t)
+        else:  # frames [frames_out, last) have the features and the tokens they depend on
+            last = min(known_f - self.lookahead, known_t - self.phoneme_lookahead)
         if last <= self.frames_out:
             return []
         lo = max(self._base, self.frames_out - self.history - 1)
-        hi = known if self._ended else min(known, last + self.lookahead + 1)
+        hi = min(known_f, known_t) if self._ended else min(known_f, last + self.lookahead + 1)
         i0, i1 = lo - self._base, hi - self._base
         feats = np.stack(self._feats[i0:i1])
         toks = np.array(self._tokens[i0:i1], np.int64)
+        if toks.size < feats.shape[0]:  # tokens beyond last + phoneme_lookahead: not seen by these frames
+            toks = np.concatenate([toks, np.full(feats.shape[0] - toks.size, toks[-1], np.int64)])
         blink = np.array([self._pose_blink(t)[1] for t in range(lo, hi)], np.float32)
         deform, _ = self.model.run(feats, toks, blink, block=max(1, hi - lo))
         out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0]) for t in range(self.frames_out, last)]
         self.frames_out = last
         # keep only what later frames can still see
-        drop = max(0, self.frames_out - self.history - 1 - self._base)
+        drop = max(0, self.frames_out - self.history - 1 - self._base)  # (tokens may run ahead of features)
         drop = min(drop, len(self._feats), len(self._tokens))
         del self._feats[:drop], self._tokens[:drop]
         self._base += drop

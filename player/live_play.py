@@ -232,6 +232,7 @@ def latency_summary(loop: LiveLoop) -> dict:
     lookahead and of the phone commit delay, and how many frames showed the rest face."""
     live = loop.live
     out = {"lookahead_ms": 1000 * live.lookahead / FPS,
+           "phoneme_lookahead_ms": 1000 * live.phoneme_lookahead / FPS,
            "phones_commit_ms": 1000 * getattr(live.phones, "commit_delay_s", 0.0),
            "rest_frames": int(sum(1 for w in loop.rest if w == 0.0))}
     for key, values in (("after_last_input", loop.latency_s), ("behind_own_audio", loop.behind_s)):
@@ -272,7 +273,8 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
     player = BundlePlayer(bundle)
     sink = output(bundle)
     perf.add("setup", time.perf_counter() - start)
-    print(f"pdgs-play: live: lookahead {bundle.lookahead} frames ({1000 * bundle.lookahead / FPS:.0f} ms), "
+    print(f"pdgs-play: live: lookahead {bundle.lookahead} frames ({1000 * bundle.lookahead / FPS:.0f} ms; phonemes "
+          f"{bundle.phoneme_lookahead}), "
           f"phones {'aligned to the text' if text is not None else 'recognised'}, final "
           f"{1000 * phones.commit_delay_s:.0f} ms behind; waiting for speech", file=log)
     source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()

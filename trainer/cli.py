@@ -21,6 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lookahead", type=int, metavar="L",
                     help="a live bundle: the motion generator sees at most L future frames (40 ms each;"
                          " default: symmetric windows, 15 frames)")
+    ap.add_argument("--phoneme-lookahead", type=int, metavar="P",
+                    help="with --lookahead: the phoneme stream sees at most P <= L future frames (the live "
+                         "phones' delay then overlaps the audio lookahead; docs/live.md)")
     ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--init-from", metavar="CKPT",
@@ -56,11 +59,15 @@ def _run(args: argparse.Namespace) -> int:
         raise PdgsError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
     if args.lookahead is not None and args.lookahead < 1:
         raise PdgsError(f"--lookahead must be at least 1 frame, got {args.lookahead}")
+    if args.phoneme_lookahead is not None and (args.lookahead is None or not 1 <= args.phoneme_lookahead
+                                               <= args.lookahead):
+        raise PdgsError("--phoneme-lookahead P needs --lookahead L and 1 <= P <= L")
     cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
                          joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
                          checkpoint_every=args.checkpoint_every,
                          compile=False if args.no_compile else None,
-                         **{"motion.fusion": args.fusion, "motion.lookahead": args.lookahead})
+                         **{"motion.fusion": args.fusion, "motion.lookahead": args.lookahead,
+                            "motion.phoneme_lookahead": args.phoneme_lookahead})
     if args.lpips_weights:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
     if args.original_schedule:

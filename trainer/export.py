@@ -115,7 +115,8 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                            "blink": [1, "T"]},
                 "outputs": {"deform": [1, "T", int(motion.num_vertices), 3], "gate": [1, "T"]},
                 "receptive_field": int(motion.receptive_field), "lookahead": int(motion.lookahead),
-                "history": int(motion.history), "opset": OPSET},
+                "phoneme_lookahead": int(motion.phoneme_lookahead), "history": int(motion.history),
+                "opset": OPSET},
             features=feature_info(), phonemes={"vocab_version": VOCAB_VERSION, "phones": list(PHONES)},
             training={"preset": cfg.preset, "steps": int(state["step"]), "perceptual": state["perceptual"],
                       "fusion": cfg.motion.fusion, "resolution": res, "dataset_frames": ds.n_frames})

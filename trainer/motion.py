@@ -11,7 +11,8 @@ K expression basis size, H hidden size):
 Temporal context comes from dilated 1-D convolutions with "same" padding, so any sequence length
 works and the ONNX export has a free T axis (`receptive_field` computes each from the layers; with
 cfg.lookahead L the windows shift into the past so no output sees more than L future frames, the
-live player's bound, `lookahead` / `history`):
+live player's bound, `lookahead` / `history`; cfg.phoneme_lookahead bounds the phoneme stream
+alone, `phoneme_lookahead`):
   expression:      kernel 3, dilations 1, 2, 4, 8 -> receptive field 31 frames (+-15, the model's)
   audio context:   kernel 3, dilations 1, 2, 4, 1 -> receptive field 17 frames (+-8, +-320 ms)
   phoneme context: kernel 3, dilations 1, 2       -> receptive field  7 frames (+-3, +-120 ms)
@@ -46,8 +47,11 @@ class MotionConfig:
     viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
     phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
     closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
-    # Live playback: at most this many future frames seen by every stream (None: symmetric windows)
+    # Live playback: at most this many future frames seen by every stream (None: symmetric windows) ...
     lookahead: int | None = None
+    # ... and by the phoneme stream (None: as `lookahead`); shorter than the audio's, so that the
+    # live phones' commit delay overlaps the audio lookahead instead of adding to it
+    phoneme_lookahead: int | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.closure_blend <= 1.0:
@@ -60,6 +64,8 @@ class MotionConfig:
             raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
         if self.lookahead is not None and self.lookahead < 1:
             raise ValueError("lookahead must be >= 1 frame (the closure blend looks one frame ahead)")
+        if self.phoneme_lookahead is not None and not 1 <= self.phoneme_lookahead <= (self.lookahead or 1 << 30):
+            raise ValueError("phoneme_lookahead must be >= 1 frame and at most the lookahead")
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
 
@@ -188,7 +194,8 @@ class MotionGenerator(nn.Module):
         # Articulation stream.
         self.audio_encoder = TemporalEncoder(audio_dim, cfg.hidden, (1, 2, 4, 1), cfg.lookahead)
         self.phoneme_embedding = nn.Embedding(vocab_size, cfg.phoneme_dim)
-        self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2), cfg.lookahead)
+        ph_ahead = cfg.lookahead if cfg.phoneme_lookahead is None else cfg.phoneme_lookahead
+        self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2), ph_ahead)
         self.fusion = LinguisticFusion(cfg.hidden, cfg.phoneme_dim, cfg.fusion)
         self.lip_decoder = _mlp(cfg.hidden, cfg.hidden, lip_vertices.numel() * 3)
         # Visemes: one lip offset per phoneme, whatever its neighbours (a closure for every /p b m/,
@@ -228,6 +235,12 @@ class MotionGenerator(nn.Module):
         """Future frames one output frame depends on (the closure blend's one frame included); with
         symmetric windows receptive_field // 2. Read by the export, sizes the live player's buffer."""
         return max(1 if self.cfg.closure_blend > 0 else 0, *(enc.lookahead for enc in self._encoders()))
+
+    @property
+    def phoneme_lookahead(self) -> int:
+        """Future frames of phoneme tokens one output frame depends on (the closure blend's one
+        frame included): at most `lookahead`; the live player waits for the tokens only this far."""
+        return max(1 if self.cfg.closure_blend > 0 else 0, self.phoneme_context.lookahead)
 
     @property
     def history(self) -> int:

@@ -21,11 +21,12 @@ from media import SPEECH
 
 @pytest.fixture(scope="module")
 def lookahead_bundle(obama, tmp_path_factory):
-    """A tiny run trained with `--lookahead 3` (pdgs-train's motion.lookahead) and its bundle."""
+    """A tiny run trained with `--lookahead 3 --phoneme-lookahead 1` (pdgs-train's motion.lookahead,
+    motion.phoneme_lookahead) and its bundle."""
     from tiny_config import nudged_bundle, tiny
 
     cfg = tiny(canonical=2, joint=2)
-    cfg = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, lookahead=3))
+    cfg = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, lookahead=3, phoneme_lookahead=1))
     return nudged_bundle(obama, tmp_path_factory.mktemp("lookahead_bundle"), cfg)[1]
 
 
@@ -45,7 +46,7 @@ def _stream(live: LiveMotion, audio: np.ndarray, rng) -> tuple[list, list[int]]:
 @pytest.mark.parametrize("which", ["symmetric", "lookahead"])
 def test_live_motion_equals_offline_and_waits_only_for_the_lookahead(which, tiny_bundle, lookahead_bundle):
     b = load_bundle(tiny_bundle[1] if which == "symmetric" else lookahead_bundle)
-    assert (b.lookahead, b.history) == ((15, 15) if which == "symmetric" else (3, 27))
+    assert (b.lookahead, b.history, b.phoneme_lookahead) == ((15, 15, 3) if which == "symmetric" else (3, 27, 1))
     audio = load_audio(SPEECH / "peter.flac")
     feats = compute_features(audio)
     t = len(feats)
@@ -63,6 +64,38 @@ def test_live_motion_equals_offline_and_waits_only_for_the_lookahead(which, tiny
         need = min(audio.size, 640 * (f.index + b.lookahead) + 760)
         assert pos >= need or pos == audio.size, (f.index, pos, need)
         assert pos < need + 3000 or pos == audio.size
+
+
+class _LateTokens(GivenTokens):
+    """Tokens released `late` frames after their centre's samples (a slow phone source)."""
+
+    def __init__(self, tokens, late: int):
+        super().__init__(tokens)
+        self.late = late
+
+    def tokens(self):
+        n = len(self._tokens) if self._ended else min(len(self._tokens), (self.samples_in - 320) // 640 + 1 - self.late)
+        out = self._tokens[self.frames_out:max(self.frames_out, n)]
+        self.frames_out += len(out)
+        return out
+
+
+def test_a_short_phoneme_lookahead_lets_frames_out_before_later_tokens(lookahead_bundle):
+    """With phoneme_lookahead 1 < lookahead 3 a frame waits for the token one frame ahead only: with
+    tokens 6 frames late, frame i comes once token i + 1 is in, and equals the offline motion."""
+    b = load_bundle(lookahead_bundle)
+    audio = load_audio(SPEECH / "peter.flac")
+    feats = compute_features(audio)
+    tokens = (np.arange(len(feats)) * 3 % 41).astype(np.int16)
+    _, blink = playback_tracks(b, len(feats), "loop")
+    offline, _ = MotionModel.of(b).run(feats, tokens, blink)
+    frames, arrived = _stream(LiveMotion(b, phones=_LateTokens(tokens, 6)), audio, np.random.default_rng(3))
+    np.testing.assert_allclose(np.stack([f.deform for f in frames]), offline, rtol=0, atol=1e-5)
+    for f, pos in zip(frames, arrived, strict=True):
+        if pos == audio.size:
+            continue
+        token_in = 640 * (f.index + 1 + 6) + 320  # the samples that release token i + 1
+        assert pos >= token_in and pos < max(token_in, 640 * (f.index + 3) + 760) + 3000, (f.index, pos)
 
 
 def test_samples_heard_ahead_give_the_same_frames(tiny_bundle):

@@ -198,6 +198,33 @@ def test_lookahead_bounds_the_future_frames_an_output_depends_on(lookahead):
         assert (out[0, c] - ref[0, c]).abs().max() == 0
 
 
+@pytest.mark.parametrize("phoneme_lookahead", [1, 2])
+def test_phoneme_lookahead_bounds_the_future_tokens_alone(phoneme_lookahead):
+    """`--lookahead 4 --phoneme-lookahead P`: a token P frames ahead moves the centre frame's
+    output, one P + 1 ahead does not, while the audio still reaches 4 ahead."""
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    m = MotionGenerator(MotionConfig(hidden=32, lookahead=4, phoneme_lookahead=phoneme_lookahead), audio_dim=20,
+                        vocab_size=41, num_vertices=40, lip_vertices=lips,
+                        expression_basis=torch.randn(6, 40, 3)).eval()
+    _nonzero_heads(m)
+    assert m.lookahead == 4 and m.phoneme_lookahead == phoneme_lookahead
+    t, c = 81, 40
+    audio, phonemes, blink = _inputs(t, b=1)
+    with torch.no_grad():
+        ref, _ = m(audio, phonemes, blink)
+        for offset, moves in ((phoneme_lookahead, True), (phoneme_lookahead + 1, False), (4, False)):
+            ph = phonemes.clone()
+            ph[0, c + offset] = (ph[0, c + offset] + 7) % 41
+            out, _ = m(audio, ph, blink)
+            assert bool((out[0, c] - ref[0, c]).abs().max() > 1e-6) == moves, ("phonemes", offset)
+        changed = audio.clone()
+        changed[0, c + 4] += 5.0
+        assert (m(changed, phonemes, blink)[0][0, c] - ref[0, c]).abs().max() > 1e-6
+    with pytest.raises(ValueError, match="phoneme_lookahead"):
+        MotionConfig(lookahead=2, phoneme_lookahead=3)
+
+
 def test_symmetric_model_reports_half_its_window_each_side_and_refuses_zero_lookahead():
     m = _model()
     assert m.lookahead == m.history == m.receptive_field // 2 == 15
