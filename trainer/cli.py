@@ -7,7 +7,7 @@ import argparse
 import dataclasses
 
 from pdgs.errors import PdgsError, exit_code_of
-from pdgs.trainer.config import PRESETS, SpeedConfig, parse_setting, with_overrides
+from pdgs.trainer.config import FOLLOW_LR, PRESETS, SpeedConfig, parse_setting, with_overrides
 from pdgs.trainer.motion import FUSIONS
 
 
@@ -24,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--phoneme-lookahead", type=int, metavar="P",
                     help="with --lookahead: the phoneme stream sees at most P <= L future frames (the live "
                          "phones' delay then overlaps the audio lookahead; docs/live.md)")
+    ap.add_argument("--torso-follow", action="store_true",
+                    help="learn how far each torso Gaussian follows the head (neck and collar move with it; "
+                         "docs/training.md: +0.4 dB on the Obama clip, fewer rendered closures in one run)")
     ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--init-from", metavar="CKPT",
@@ -67,7 +70,8 @@ def _run(args: argparse.Namespace) -> int:
                          checkpoint_every=args.checkpoint_every,
                          compile=False if args.no_compile else None,
                          **{"motion.fusion": args.fusion, "motion.lookahead": args.lookahead,
-                            "motion.phoneme_lookahead": args.phoneme_lookahead})
+                            "motion.phoneme_lookahead": args.phoneme_lookahead,
+                            "optim.lr_follow": FOLLOW_LR if args.torso_follow else None})
     if args.lpips_weights:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
     if args.original_schedule:

@@ -52,7 +52,9 @@ class OptimConfig:
     lr_opacity: float = 5e-2
     lr_sh: float = 2.5e-3  # degree 0; the higher degrees use a twentieth
     lr_motion: float = 1e-3  # AdamW on the motion generator
-    lr_follow: float = 1e-2  # the static Gaussians' follow weights (how far the torso moves with the head)
+    # the static Gaussians' follow weights (how far the torso moves with the head): off unless
+    # `pdgs-train --torso-follow` (FOLLOW_LR); docs/training.md has what it gains and costs
+    lr_follow: float = 0.0
     joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
 
 
@@ -94,6 +96,8 @@ class TrainConfig:
         return self.canonical_steps + self.joint_steps
 
 
+FOLLOW_LR = 1e-2  # optim.lr_follow of `pdgs-train --torso-follow`
+
 PRESETS = {
     # This 2-core CPU: a 30 s clip in well under an hour.
     # Exact speed-ups only (the same images and gradients up to summation order).
@@ -119,7 +123,7 @@ def to_dict(cfg) -> dict:
 
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
-LEGACY = {"loss": {"mouth_weight": 0.0}, "optim": {"lr_follow": 0.0}}
+LEGACY = {"loss": {"mouth_weight": 0.0}}
 
 
 def from_dict(d: dict) -> TrainConfig:

@@ -63,3 +63,15 @@ def test_wrapper_known_answers(capsys):
     assert error_line(OSError("plain")) == "plain"
     assert error_line(MemoryError()) == "out of memory"
     assert error_line(subprocess.CalledProcessError(1, ["ffmpeg", "-i"])) == "ffmpeg failed with exit status 1"
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--lookahead", "0"], "--lookahead must be at least 1 frame"),
+    (["--phoneme-lookahead", "2"], "--phoneme-lookahead P needs --lookahead L"),
+    (["--lookahead", "4", "--phoneme-lookahead", "5"], "1 <= P <= L"),
+])
+def test_train_refuses_bad_lookaheads_before_any_work(argv, says, monkeypatch, capsys):
+    monkeypatch.setattr(importlib.import_module("pdgs.trainer.train"), "Trainer", _disk_full)  # never reached
+    assert importlib.import_module("pdgs.trainer.cli").main(["ds", "--out", "run", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pdgs-train: error: ") and says in err[0], err
