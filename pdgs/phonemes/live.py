@@ -15,7 +15,7 @@ import numpy as np
 
 from pdgs.phonemes.final import FinalPhones
 from pdgs.phonemes.intervals import Interval
-from pdgs.phonemes.sphinx import FRAME_S, PAD_S, _decoder, _ps
+from pdgs.phonemes.sphinx import PAD_S, _decoder, _ps, decode_chunk, stream_segments
 from pdgs.phonemes.vocab import SIL, SP
 from pdgs.timebase import SAMPLE_RATE
 
@@ -77,14 +77,10 @@ class LivePhones(FinalPhones):
         self._ended = True
 
     def _decode(self, pcm: np.ndarray) -> None:
-        self._dec.process_raw((pcm * 32767.0).astype("<i2").tobytes(), no_search=False, full_utt=False)
+        decode_chunk(self._dec, pcm)
 
     def _segments(self) -> list[Interval]:
-        """The decoder's current best phones of this utterance, in seconds of the stream."""
-        if self._dec.hyp() is None:
-            return []
-        t0 = self._utt_start / SAMPLE_RATE
-        return [(t0 + s.start_frame * FRAME_S, t0 + (s.end_frame + 1) * FRAME_S, s.word) for s in self._dec.seg()]
+        return stream_segments(self._dec, self._utt_start)
 
     def _restart(self) -> None:
         """End the utterance at the final phones' end and start the next one there: the samples

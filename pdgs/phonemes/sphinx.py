@@ -43,6 +43,20 @@ def _run(decoder, pcm: bytes) -> None:
     decoder.end_utt()
 
 
+def decode_chunk(decoder, pcm: np.ndarray) -> None:
+    """Feed float [-1, 1] samples (already dithered) to a decoder inside an utterance."""
+    decoder.process_raw((pcm * 32767.0).astype("<i2").tobytes(), no_search=False, full_utt=False)
+
+
+def stream_segments(decoder, utt_start_sample: int) -> list[tuple[float, float, str]]:
+    """The decoder's current best path of the utterance that began at stream sample
+    `utt_start_sample`: [(start s, end s, word or phone)] in seconds of the stream."""
+    if decoder.hyp() is None:
+        return []
+    t0 = utt_start_sample / SAMPLE_RATE
+    return [(t0 + s.start_frame * FRAME_S, t0 + (s.end_frame + 1) * FRAME_S, _word(s.word)) for s in decoder.seg()]
+
+
 def _decoder(**kw):
     ps = _ps()
     return ps.Decoder(samprate=SAMPLE_RATE, loglevel="FATAL", **kw)

@@ -29,7 +29,16 @@ from pdgs.phonemes.final import FinalPhones
 from pdgs.phonemes.g2p import normalize_words, pronounce
 from pdgs.phonemes.intervals import Interval, spread_word_phones
 from pdgs.phonemes.live import COMMIT_DELAY_S, DITHER, PAUSE_S
-from pdgs.phonemes.sphinx import _FILLERS, FRAME_S, PAD_S, AlignmentError, PhoneAligner, _decoder, _word, add_words
+from pdgs.phonemes.sphinx import (
+    _FILLERS,
+    PAD_S,
+    AlignmentError,
+    PhoneAligner,
+    _decoder,
+    add_words,
+    decode_chunk,
+    stream_segments,
+)
 from pdgs.timebase import SAMPLE_RATE
 
 MAX_DELAY_S = 0.6  # no frame's token waits longer than this behind the newest sample
@@ -134,15 +143,10 @@ class TextPhones(FinalPhones):
         self._utt_start = None
 
     def _decode(self, pcm: np.ndarray) -> None:
-        self._dec.process_raw((pcm * 32767.0).astype("<i2").tobytes(), no_search=False, full_utt=False)
+        decode_chunk(self._dec, pcm)
 
     def _segments(self) -> list[Interval]:
-        """The search's current best path: words and fillers, in seconds of the stream."""
-        if self._dec.hyp() is None:
-            return []
-        t0 = self._utt_start / SAMPLE_RATE
-        return [(t0 + s.start_frame * FRAME_S, t0 + (s.end_frame + 1) * FRAME_S, _word(s.word))
-                for s in self._dec.seg()]
+        return stream_segments(self._dec, self._utt_start)
 
     def _words_in(self, segs: list[Interval]) -> list[Interval]:
         return [s for s in segs if s[2] not in _FILLERS and not s[2].startswith("[")][: len(self._words)]
