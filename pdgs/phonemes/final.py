@@ -14,17 +14,30 @@ from pdgs.phonemes.intervals import Interval, clean_intervals
 from pdgs.phonemes.vocab import SIL, SP, phone_to_id
 from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
+DITHER = 3e-5  # exact digital zeros upset the acoustic model (as sphinx.to_pcm)
+
 
 class FinalPhones:
     """Subclasses count `samples_in` and set `_ended` at the end of the input."""
 
-    def __init__(self):
+    def __init__(self, seed: int = 0):
+        self._rng = np.random.default_rng(seed)
         self.samples_in = 0
         self._ended = False
         self.final: list[Interval] = []  # final phones, tiling [0, final_s) (only the recent ones kept)
         self.final_s = 0.0
         self.frames_out = 0
         self.delays_s: list[float] = []
+
+    def _dithered(self, samples: np.ndarray) -> np.ndarray | None:
+        """The pushed samples [n] as the decoder takes them (a little dither: exact digital zeros
+        upset the acoustic model); None for an empty push; RuntimeError after flush()."""
+        x = np.asarray(samples, np.float32).reshape(-1)
+        if x.size == 0:
+            return None
+        if self._ended:
+            raise RuntimeError(f"{type(self).__name__}: push after flush")
+        return np.clip(x + self._rng.normal(0.0, DITHER, x.size).astype(np.float32), -1.0, 1.0)
 
     @property
     def now_s(self) -> float:

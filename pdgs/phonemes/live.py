@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdgs.phonemes.final import FinalPhones
+from pdgs.phonemes.final import DITHER, FinalPhones
 from pdgs.phonemes.intervals import Interval
 from pdgs.phonemes.sphinx import PAD_S, _decoder, _ps, decode_chunk, stream_segments
 from pdgs.phonemes.vocab import SIL, SP
@@ -22,7 +22,6 @@ from pdgs.timebase import SAMPLE_RATE
 COMMIT_DELAY_S = 0.2  # a phone ending this long before the newest sample is final
 PAUSE_S = 0.3  # a final silence this long ends the utterance
 MAX_UTTERANCE_S = 10.0  # ... as does this much speech without one (at the next phone boundary)
-DITHER = 3e-5  # exact digital zeros upset the acoustic model (as sphinx.to_pcm)
 
 
 class LivePhones(FinalPhones):
@@ -30,23 +29,19 @@ class LivePhones(FinalPhones):
 
     def __init__(self, commit_delay_s: float = COMMIT_DELAY_S, pause_s: float = PAUSE_S,
                  max_utterance_s: float = MAX_UTTERANCE_S, seed: int = 0):
-        super().__init__()
+        super().__init__(seed)
         ps = _ps()
         self._dec = _decoder(lm=None, allphone=f"{ps.get_model_path()}/en-us/en-us-phone.lm.bin",
                              beam=1e-20, pbeam=1e-20, lw=2.0)
         self.commit_delay_s, self.pause_s, self.max_utterance_s = commit_delay_s, pause_s, max_utterance_s
-        self._rng = np.random.default_rng(seed)
         self._utt_start = 0  # sample where the current utterance began
         self._in_utt = False
         self._recent = np.zeros(0, np.float32)  # the newest samples (dithered), to decode again after a restart
 
     def push(self, samples: np.ndarray) -> None:
-        x = np.asarray(samples, np.float32).reshape(-1)
-        if x.size == 0:
+        pcm = self._dithered(samples)
+        if pcm is None:
             return
-        if self._ended:
-            raise RuntimeError("LivePhones: push after flush")
-        pcm = np.clip(x + self._rng.normal(0.0, DITHER, x.size).astype(np.float32), -1.0, 1.0)
         keep = int(2 * (self.commit_delay_s + 0.5) * SAMPLE_RATE)
         self._recent = np.concatenate([self._recent, pcm])[-keep:]
         if not self._in_utt:  # the stream's start: a lead-in of silence, as the offline pass pads
@@ -56,7 +51,7 @@ class LivePhones(FinalPhones):
             self._utt_start = -lead
             self._decode(self._rng.normal(0.0, DITHER, lead).astype(np.float32))
         self._decode(pcm)
-        self.samples_in += x.size
+        self.samples_in += pcm.size
         segs = self._segments()
         horizon = self.now_s - self.commit_delay_s
         # final: everything before the horizon, a phone still running there up to it (bounded delay)

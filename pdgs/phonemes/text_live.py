@@ -25,10 +25,10 @@ from collections import deque
 
 import numpy as np
 
-from pdgs.phonemes.final import FinalPhones
+from pdgs.phonemes.final import DITHER, FinalPhones
 from pdgs.phonemes.g2p import normalize_words, pronounce
 from pdgs.phonemes.intervals import Interval, spread_word_phones
-from pdgs.phonemes.live import COMMIT_DELAY_S, DITHER, PAUSE_S
+from pdgs.phonemes.live import COMMIT_DELAY_S, PAUSE_S
 from pdgs.phonemes.sphinx import (
     _FILLERS,
     PAD_S,
@@ -57,13 +57,12 @@ class TextPhones(FinalPhones):
 
     def __init__(self, commit_delay_s: float = COMMIT_DELAY_S, max_delay_s: float = MAX_DELAY_S,
                  pause_s: float = PAUSE_S, seed: int = 0):
-        super().__init__()
+        super().__init__(seed)
         if max_delay_s < commit_delay_s:
             raise ValueError(f"max_delay_s ({max_delay_s}) must be at least commit_delay_s ({commit_delay_s})")
         self.commit_delay_s, self.max_delay_s, self.pause_s = commit_delay_s, max_delay_s, pause_s
         self._dec = _decoder(bestpath=False)  # the streaming word alignment of the current chunk
         self._aligner = PhoneAligner()  # the phones of each final word
-        self._rng = np.random.default_rng(seed)
         self._chunks: deque[tuple[int, list[str]]] = deque()  # (first sample, words) not yet begun
         self._words: list[str] = []  # the current utterance's words
         self._done = 0  # how many of them are final
@@ -87,12 +86,9 @@ class TextPhones(FinalPhones):
         self._chunks.append((at, words))
 
     def push(self, samples: np.ndarray) -> None:
-        x = np.asarray(samples, np.float32).reshape(-1)
-        if x.size == 0:
+        pcm = self._dithered(samples)
+        if pcm is None:
             return
-        if self._ended:
-            raise RuntimeError("TextPhones: push after flush")
-        pcm = np.clip(x + self._rng.normal(0.0, DITHER, x.size).astype(np.float32), -1.0, 1.0)
         self._keep(pcm)
         i = 0
         while i < pcm.size:
