@@ -43,16 +43,15 @@ class TokenSource(Protocol):
 
 
 def make_phones(commit_delay_s: float | None = None, text: str | None = None):
-    """The live phone source: the text aligner (pdgs.phonemes.text_live) when the text being spoken
-    is known (`text`: what the audio from its first sample on says), else the phone recogniser."""
-    from pdgs.phonemes.live import COMMIT_DELAY_S, LivePhones
+    """The live phone source: the text aligner (pdgs.phonemes.text_live, words final 0.2 s behind)
+    when the text being spoken is known (`text`: what the audio from its first sample on says), else
+    the phone recogniser (pdgs.phonemes.live, phones final 0.1 s behind); `commit_delay_s` for either."""
+    from pdgs.phonemes import live, text_live
 
-    delay = COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s
     if text is None:
-        return LivePhones(commit_delay_s=delay)
-    from pdgs.phonemes.text_live import MAX_DELAY_S, TextPhones
-
-    phones = TextPhones(commit_delay_s=delay, max_delay_s=max(MAX_DELAY_S, delay))
+        return live.LivePhones(commit_delay_s=live.COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s)
+    delay = text_live.COMMIT_DELAY_S if commit_delay_s is None else commit_delay_s
+    phones = text_live.TextPhones(commit_delay_s=delay, max_delay_s=max(text_live.MAX_DELAY_S, delay))
     phones.push_text(text, 0)
     return phones
 

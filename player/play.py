@@ -216,8 +216,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pose", choices=("loop", "still"), default="loop",
                         help="head motion: the training track back and forth (loop), or the reference pose (still)")
     parser.add_argument("--phone-delay", type=float, metavar="S", default=None,
-                        help="--live: how far behind the newest sample a recognised phone is final (default 0.2 s;"
-                             " shorter: less latency, noisier phones)")
+                        help="--live: how far behind the newest sample a recognised phone is final (default "
+                             "0.1 s; a word aligned to --transcript 0.2 s; shorter: less latency, noisier phones)")
     parser.add_argument("--profile", action="store_true", help="print the time per stage on stderr")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 

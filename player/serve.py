@@ -275,7 +275,8 @@ def main(argv=None) -> int:
     ap.add_argument("--port", type=int, default=8765, help="port (default 8765)")
     ap.add_argument("--pose", choices=("loop", "still"), default="loop", help="head motion, as pdgs-play")
     ap.add_argument("--phone-delay", type=float, metavar="S", default=None,
-                    help="how far behind the newest sample a recognised phone is final (default 0.2 s)")
+                    help="how far behind the newest sample a recognised phone is final (default 0.1 s; "
+                         "with text, a word 0.2 s)")
     args = ap.parse_args(argv)
     return exit_code_of("pdgs-serve", serve, args.bundle, args.host, args.port, args.pose, args.phone_delay,
                         interrupted="stopped")

@@ -7,7 +7,15 @@ import argparse
 import dataclasses
 
 from pdgs.errors import PdgsError, exit_code_of
-from pdgs.trainer.config import FOLLOW_LR, PRESETS, SpeedConfig, parse_setting, with_overrides
+from pdgs.trainer.config import (
+    FOLLOW_LR,
+    LIVE_LOOKAHEAD,
+    LIVE_PHONEME_LOOKAHEAD,
+    PRESETS,
+    SpeedConfig,
+    parse_setting,
+    with_overrides,
+)
 from pdgs.trainer.motion import FUSIONS
 
 
@@ -21,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lookahead", type=int, metavar="L",
                     help="a live bundle: the motion generator sees at most L future frames (40 ms each;"
                          " default: symmetric windows, 15 frames)")
+    ap.add_argument("--live", action="store_true",
+                    help=f"a bundle for live playback: --lookahead {LIVE_LOOKAHEAD} --phoneme-lookahead "
+                         f"{LIVE_PHONEME_LOOKAHEAD} unless given (docs/live.md has the measurements)")
     ap.add_argument("--phoneme-lookahead", type=int, metavar="P",
                     help="with --lookahead: the phoneme stream sees at most P <= L future frames (the live "
                          "phones' delay then overlaps the audio lookahead; docs/live.md)")
@@ -60,6 +71,9 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise PdgsError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
+    if args.live and args.lookahead is None:
+        args.lookahead = LIVE_LOOKAHEAD
+        args.phoneme_lookahead = LIVE_PHONEME_LOOKAHEAD if args.phoneme_lookahead is None else args.phoneme_lookahead
     if args.lookahead is not None and args.lookahead < 1:
         raise PdgsError(f"--lookahead must be at least 1 frame, got {args.lookahead}")
     if args.phoneme_lookahead is not None and (args.lookahead is None or not 1 <= args.phoneme_lookahead

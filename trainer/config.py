@@ -97,6 +97,10 @@ class TrainConfig:
 
 
 FOLLOW_LR = 1e-2  # optim.lr_follow of `pdgs-train --torso-follow`
+# `pdgs-train --live`: the motion model of a live bundle. Chosen from docs/live.md's table (the Obama
+# clip, quick preset): lookahead 4 with the phoneme stream at 2 closed 12 of 13 /p b m/ of new
+# speech (symmetric 13, L8 11, L4 9, L2 7) at 209 ms p95 behind the speech (0.1 s phones).
+LIVE_LOOKAHEAD, LIVE_PHONEME_LOOKAHEAD = 4, 2
 
 PRESETS = {
     # This 2-core CPU: a 30 s clip in well under an hour.

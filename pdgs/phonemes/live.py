@@ -19,7 +19,10 @@ from pdgs.phonemes.sphinx import PAD_S, _decoder, _ps, decode_chunk, stream_segm
 from pdgs.phonemes.vocab import SIL, SP
 from pdgs.timebase import SAMPLE_RATE
 
-COMMIT_DELAY_S = 0.2  # a phone ending this long before the newest sample is final
+# a phone ending this long before the newest sample is final: 0.1 s agrees with offline recognition
+# as well as 0.2 s did (0.48 / 0.48 on the fixture, 0.64 / 0.66 on LJ001-0001; docs/live.md) and
+# lets a --live bundle stay under 250 ms behind the speech
+COMMIT_DELAY_S = 0.1
 PAUSE_S = 0.3  # a final silence this long ends the utterance
 MAX_UTTERANCE_S = 10.0  # ... as does this much speech without one (at the next phone boundary)
 

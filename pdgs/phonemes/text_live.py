@@ -28,7 +28,7 @@ import numpy as np
 from pdgs.phonemes.final import DITHER, FinalPhones
 from pdgs.phonemes.g2p import normalize_words, pronounce
 from pdgs.phonemes.intervals import Interval, spread_word_phones
-from pdgs.phonemes.live import COMMIT_DELAY_S, PAUSE_S
+from pdgs.phonemes.live import PAUSE_S
 from pdgs.phonemes.sphinx import (
     _FILLERS,
     PAD_S,
@@ -41,6 +41,7 @@ from pdgs.phonemes.sphinx import (
 )
 from pdgs.timebase import SAMPLE_RATE
 
+COMMIT_DELAY_S = 0.2  # a word ending this long before the newest sample is final (the search revises later)
 MAX_DELAY_S = 0.6  # no frame's token waits longer than this behind the newest sample
 CONTEXT_MARGIN_S = 0.1  # audio around a final word for its phone alignment
 # the phones of a word still running when its first frames reach max_delay_s are aligned on the

@@ -105,9 +105,14 @@ def test_not_a_bundle(tmp_path):
         bf.read_manifest(tmp_path)
 
 
-def test_the_shipped_bundle_passes_the_checks():
+@pytest.mark.parametrize("name", ["obama", "andrew", "cnn_anchor", "obama_live"])
+def test_the_shipped_bundles_pass_the_checks(name):
+    """obama_live is the live one (`pdgs-train --live`): the motion model waits 4 frames of audio
+    and 2 of phonemes."""
     from media import REPO
 
-    manifest = bf.read_manifest(REPO / "exported_models" / "obama")
-    bf.verify_files(REPO / "exported_models" / "obama", manifest)
+    manifest = bf.read_manifest(REPO / "exported_models" / name)
+    bf.verify_files(REPO / "exported_models" / name, manifest)
     assert manifest["motion"]["receptive_field"] == 31
+    if name == "obama_live":
+        assert (manifest["motion"]["lookahead"], manifest["motion"]["phoneme_lookahead"]) == (4, 2)
