@@ -83,9 +83,12 @@ class LiveMotion:
     """push(samples) -> [LiveFrame] of the frames whose inputs are complete; flush() -> the rest."""
 
     def __init__(self, bundle, model: MotionModel | None = None, phones: TokenSource | None = None,
-                 pose_mode: str = "loop"):
+                 pose_mode: str = "loop", phone_delay_s: float | None = None):
+        """phone_delay_s: the user's commit delay (None: each phone source's default), kept for a
+        switch to the text aligner (push_text)."""
         if phones is None:
-            phones = make_phones()
+            phones = make_phones(phone_delay_s)
+        self.phone_delay_s = phone_delay_s
         self.bundle = bundle
         self.model = model or MotionModel.of(bundle, threads=1)
         self.phones = phones
@@ -132,7 +135,7 @@ class LiveMotion:
         if not hasattr(self.phones, "push_text"):
             if self.phones.samples_in > 0:
                 raise PdgsError("text must come before the first audio: this stream's phones are being recognised")
-            self.phones = make_phones(getattr(self.phones, "commit_delay_s", None), "")
+            self.phones = make_phones(self.phone_delay_s, "")
         self.phones.push_text(text, at_sample)
 
     def flush(self) -> list[LiveFrame]:

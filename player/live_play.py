@@ -257,7 +257,7 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
     start = time.perf_counter()
     bundle = load_bundle(bundle_path)
     phones = make_phones(commit_delay_s, text)
-    live = LiveMotion(bundle, phones=phones, pose_mode=pose_mode)
+    live = LiveMotion(bundle, phones=phones, pose_mode=pose_mode, phone_delay_s=commit_delay_s)
     loop = LiveLoop(live, stall_s=stall_s)
     if output == "window":
         from pdgs.player.live_window import live_window

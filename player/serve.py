@@ -63,7 +63,8 @@ class Session:
         self.queue: queue.Queue = queue.Queue()
         from pdgs.player.live import make_phones
 
-        live = LiveMotion(server.bundle, phones=make_phones(server.phone_delay_s, text), pose_mode=server.pose_mode)
+        live = LiveMotion(server.bundle, phones=make_phones(server.phone_delay_s, text), pose_mode=server.pose_mode,
+                          phone_delay_s=server.phone_delay_s)
         self.loop = LiveLoop(live, stall_s=server.stall_s)
         self._emit, self._done = emit, done
         self.error: BaseException | None = None

@@ -152,9 +152,12 @@ def test_live_motion_switches_to_the_text_aligner_only_before_any_audio(tiny_bun
     from pdgs.phonemes.text_live import TextPhones
 
     b = load_bundle(tiny_bundle[1])
-    live = LiveMotion(b, phones=LivePhones(commit_delay_s=0.1))
+    live = LiveMotion(b, phones=LivePhones(commit_delay_s=0.15), phone_delay_s=0.15)
     live.push_text("Peter Piper", 0)
-    assert isinstance(live.phones, TextPhones) and live.phones.commit_delay_s == 0.1
+    assert isinstance(live.phones, TextPhones) and live.phones.commit_delay_s == 0.15
+    default = LiveMotion(b)  # no delay given: the text aligner's own (words wait longer than phones)
+    default.push_text("Peter Piper", 0)
+    assert default.phones.commit_delay_s == 0.2
     late = LiveMotion(b, phones=LivePhones())
     late.push(np.zeros(640, np.float32))
     with pytest.raises(PdgsError, match="before the first audio"):
