@@ -34,7 +34,9 @@ STALL_S = 0.25  # no input for this long: silence is fed and the face rests
 
 class PcmSource:
     """Raw s16le mono 16 kHz from a binary stream (stdin), read by a thread into a queue of float32
-    chunks; None marks the end."""
+    chunks; None marks the end. A stream that starts with a WAV header is read as WAV when it is
+    16 kHz mono 16-bit (the header skipped) and refused otherwise: the queue then carries a
+    PdgsError, which LiveLoop.run raises (raw PCM has no header: its rate cannot be checked)."""
 
     def __init__(self, stream, chunk_samples: int = 320):
         self.queue: queue.Queue = queue.Queue()
@@ -43,24 +45,67 @@ class PcmSource:
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
 
+    def _read_some(self, n: int) -> bytes:
+        return self._stream.read1(n) if hasattr(self._stream, "read1") else self._stream.read(n)
+
     def _read(self) -> None:
         rest = b""
         try:
-            while True:
-                buf = self._stream.read1(self._chunk) if hasattr(self._stream, "read1") else self._stream.read(
-                    self._chunk)
+            head = b""
+            while len(head) < 12:  # enough to tell a WAV header from samples
+                buf = self._read_some(12 - len(head))
                 if not buf:
                     break
-                buf = rest + buf
-                n = len(buf) // 2 * 2
-                rest = buf[n:]
+                head += buf
+            rest = skip_wav_header(head, self._read_some) if head[:4] == b"RIFF" and head[8:12] == b"WAVE" else head
+            while True:
+                buf = self._read_some(self._chunk)
+                data = rest + buf
+                n = len(data) // 2 * 2
                 if n:
-                    self.queue.put(np.frombuffer(buf[:n], "<i2").astype(np.float32) / 32768.0)
+                    self.queue.put(np.frombuffer(data[:n], "<i2").astype(np.float32) / 32768.0)
+                rest = data[n:]  # half a sample waits for the next read
+                if not buf:
+                    break
+        except PdgsError as exc:
+            self.queue.put(exc)
         finally:
             self.queue.put(None)
 
     def close(self) -> None:
         pass
+
+
+def skip_wav_header(head: bytes, read) -> bytes:
+    """After a stream's first 12 bytes `head` (RIFF....WAVE): read chunks until "data", checking
+    the "fmt " chunk is 16 kHz mono 16-bit PCM; -> b"" (the samples follow). PdgsError otherwise."""
+    import struct
+
+    def exactly(n: int) -> bytes:
+        out = b""
+        while len(out) < n:
+            buf = read(n - len(out))
+            if not buf:
+                raise PdgsError("--live -: stdin ended inside its WAV header")
+            out += buf
+        return out
+
+    fmt = None
+    while True:
+        cid, size = struct.unpack("<4sI", exactly(8))
+        if cid == b"data":
+            break
+        body = exactly(size + (size & 1))
+        if cid == b"fmt ":
+            fmt = struct.unpack("<HHIIHH", body[:16])
+    if fmt is None:
+        raise PdgsError("--live -: stdin's WAV has no fmt chunk before its data")
+    tag, channels, rate, _, _, bits = fmt
+    if (tag, channels, rate, bits) != (1, 1, SAMPLE_RATE, 16):
+        raise PdgsError(f"--live -: stdin is a WAV of {rate} Hz, {channels} channel(s), {bits}-bit"
+                        f"{'' if tag == 1 else ' (not PCM)'}; it takes 16 kHz mono 16-bit "
+                        f"(ffmpeg -i IN -ar {SAMPLE_RATE} -ac 1 -f s16le -)")
+    return b""
 
 
 class MicrophoneSource:
@@ -193,6 +238,8 @@ class LiveLoop:
                     if chunk is None:
                         ended = True
                         break
+                    if isinstance(chunk, BaseException):  # the source's bad input, in one line
+                        raise chunk
                     if isinstance(chunk, str):  # the text of the audio that follows (the TTS case)
                         self._text(chunk, self.fed + pending.size)
                         continue

@@ -234,3 +234,56 @@ def test_live_command_line_refuses_bad_input_in_one_line(tiny_bundle, tmp_path, 
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pdgs-play: error: ") and says in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_stdin_with_a_wav_header_is_read_or_refused_in_one_line():
+    """`--live -` takes raw 16 kHz s16le; a WAV on stdin is read when it is 16 kHz mono 16-bit (its
+    header skipped) and refused with what it is and how to convert it otherwise."""
+    import io
+
+    from pdgs.errors import PdgsError
+    from pdgs.player.live_play import PcmSource
+
+    def drain(data: bytes):
+        src = PcmSource(io.BytesIO(data))
+        items = []
+        while True:
+            item = src.queue.get(timeout=10)
+            if item is None:
+                return items
+            items.append(item)
+
+    def wav(rate: int, channels: int, samples: np.ndarray) -> bytes:
+        buf = io.BytesIO()
+        import soundfile
+
+        soundfile.write(buf, samples.reshape(-1, channels), rate, subtype="PCM_16", format="WAV")
+        return buf.getvalue()
+
+    x = (np.sin(np.arange(1601) / 5.0) * 0.5).astype(np.float32)
+    raw = (x * 32767).astype("<i2").tobytes()
+    for data in (raw, wav(16000, 1, x)):
+        got = np.concatenate(drain(data))
+        assert got.size == x.size and np.abs(got - x).max() < 1e-3
+    for rate, channels in ((44100, 1), (16000, 2)):
+        items = drain(wav(rate, channels, np.tile(x, channels)))
+        assert len(items) == 1 and isinstance(items[0], PdgsError)
+        assert f"{rate} Hz, {channels} channel(s)" in str(items[0]) and "ffmpeg" in str(items[0])
+    assert drain(raw[:1]) == []  # half a sample: nothing, and the end
+
+
+def test_live_command_line_refuses_a_44k_wav_on_stdin_in_one_line(tiny_bundle, tmp_path, capsys, monkeypatch):
+    import io
+    import sys
+
+    import soundfile
+
+    from pdgs.player.cli import main
+
+    buf = io.BytesIO()
+    soundfile.write(buf, np.zeros(44100, np.float32), 44100, subtype="PCM_16", format="WAV")
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(buf.getvalue())))
+    assert main([str(tiny_bundle[1]), "--live", "-", "--out", str(tmp_path / "x.mp4"), "--quiet"]) == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error" in ln]
+    assert len(err) == 1 and "stdin is a WAV of 44100 Hz" in err[0], err
+    assert list(tmp_path.iterdir()) == []
