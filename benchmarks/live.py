@@ -10,6 +10,9 @@ them) through the live path of `pdgs-play --live`, per frame:
                      (the first sample's arrival + (t + 1) x 40 ms) to the frame leaving it: the
                      same as behind_own_audio for live input; less with --ahead (a TTS)
 
+and then the process's RSS at the start and the end, and the lag behind the schedule in the first
+and the last minute (a backlog that grows shows there; memory that grows in the RSS).
+
     .venv/bin/python -P benchmarks/live.py BUNDLE [BUNDLE ...] [--speech F] [--seconds S] [--render]
         [--commit-delay S] [--text] [--ahead S]
 
@@ -59,6 +62,15 @@ class RealTimeFile:
         threading.Thread(target=run, daemon=True).start()
 
 
+def rss_mb() -> float:
+    """This process's resident memory now, MB (Linux /proc)."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
 def _stats(values_s) -> dict:
     v = np.array(values_s) * 1000
     return {"p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
@@ -86,12 +98,15 @@ def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: fl
         # behind the speech's own schedule: its end of frame is due (index + 1) / 25 s after the start
         schedule.append(time.perf_counter() - loop.clock.start - (index + 1) / FPS)
 
+    rss_start = rss_mb()
     t0 = time.perf_counter()
     loop.run(RealTimeFile(audio, ahead_s=ahead_s), write)
     wall = time.perf_counter() - t0
     out = latency_summary(loop)
-    out.update(frames=len(frames), wall_s=wall, name=bundle_path.name,
-               phone_delay_ms=_stats(phones.delays_s), behind_schedule=_stats(schedule))
+    minute = 60 * FPS
+    out.update(frames=len(frames), wall_s=wall, name=bundle_path.name, rss_start_mb=rss_start, rss_end_mb=rss_mb(),
+               phone_delay_ms=_stats(phones.delays_s), behind_schedule=_stats(schedule),
+               first_minute=_stats(schedule[:minute]), last_minute=_stats(schedule[-minute:]))
     return out
 
 
@@ -128,6 +143,9 @@ def main(argv=None) -> int:
         r = measure(b, audio, args.render, args.commit_delay, text, args.ahead)
         print(f"{r['name']:<22} {r['lookahead_ms']:>6.0f} ms {r['frames']:>6}  {fmt(r, 'phone_delay_ms'):>30}  "
               f"{fmt(r, 'after_last_input'):>30}  {fmt(r, 'behind_own_audio'):>30}  {fmt(r, 'behind_schedule'):>30}")
+        print(f"{'':<22} RSS {r['rss_start_mb']:.0f} MB at the start, {r['rss_end_mb']:.0f} MB at the end; behind "
+              f"the schedule, first minute {fmt(r, 'first_minute')}, last minute {fmt(r, 'last_minute')}; "
+              f"{r['wall_s']:.1f} s wall for {audio.size / SAMPLE_RATE:.1f} s of speech", file=sys.stderr)
     return 0
 
 

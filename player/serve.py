@@ -28,13 +28,18 @@ import queue
 import struct
 import sys
 import threading
+import time
 from importlib import resources
 
 import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
+from pdgs.timebase import FPS
 
 JPEG_QUALITY = 85
+# a session's frames may lag their audio by the lookahead plus this; later ones repeat the last
+# picture (with their own sound) instead of being rendered, so a slow renderer keeps real time
+MAX_LAG_S = 0.4
 
 
 def _page() -> bytes:
@@ -67,6 +72,8 @@ class Session:
                           phone_delay_s=server.phone_delay_s)
         self.loop = LiveLoop(live, stall_s=server.stall_s)
         self._emit, self._done = emit, done
+        self._last: np.ndarray | None = None  # the last rendered picture
+        self.skipped = 0
         self.error: BaseException | None = None
         self.thread = threading.Thread(target=self._run, daemon=True)
 
@@ -98,7 +105,24 @@ class Session:
     def _write(self, index, deform, pose, samples) -> None:
         from pdgs.pixels import to_rgb8
 
-        self._emit(index, to_rgb8(self.server.player.frame(deform, pose)), samples)
+        start = self.loop.clock.start
+        behind = 0.0 if start is None else time.perf_counter() - start - (index + 1) / FPS
+        if self._last is not None and behind > self._allowed_behind_s():
+            # the renderer cannot keep up (a CPU renderer): this frame shows the last picture, with its
+            # own sound, so the lag stays bounded instead of growing
+            self.skipped += 1
+        else:
+            self._last = to_rgb8(self.server.player.frame(deform, pose))
+        self._emit(index, self._last, samples)
+
+    def _allowed_behind_s(self) -> float:
+        """How far behind its audio's schedule a frame is still rendered: the lookahead's wait and
+        the phones' delay (the text aligner's bound, or the recogniser's commit delay) are part of
+        every frame's lag, then --max-lag."""
+        live = self.loop.live
+        phones = live.phones
+        delay = getattr(phones, "max_delay_s", getattr(phones, "commit_delay_s", 0.0))
+        return max(live.lookahead / FPS, live.phoneme_lookahead / FPS + delay) + self.server.max_lag_s
 
     def stats(self) -> dict:
         """The session's closing message: frames, latency (live_play.latency_summary), any error."""
@@ -106,7 +130,7 @@ class Session:
 
         phones = self.loop.live.phones
         out = {"type": "stats", "frames": len(self.loop.rest), "latency_ms": latency_summary(self.loop),
-               "phones": "text" if hasattr(phones, "push_text") else "recognised"}
+               "phones": "text" if hasattr(phones, "push_text") else "recognised", "repeated_pictures": self.skipped}
         if hasattr(phones, "words_final"):
             out["words_aligned"] = phones.words_final
         if self.error is not None:
@@ -126,7 +150,7 @@ class Server:
     """The bundle, its GPU player (made once) and the one-session lock."""
 
     def __init__(self, bundle_path, pose_mode: str = "loop", stall_s: float | None = None,
-                 phone_delay_s: float | None = None):
+                 phone_delay_s: float | None = None, max_lag_s: float = MAX_LAG_S):
         from pdgs.player.bundle import load_bundle
         from pdgs.player.live_play import STALL_S
         from pdgs.player.play import BundlePlayer
@@ -136,6 +160,7 @@ class Server:
         self.pose_mode = pose_mode
         self.stall_s = STALL_S if stall_s is None else stall_s
         self.phone_delay_s = phone_delay_s
+        self.max_lag_s = max_lag_s
         self.busy = False
         self.sessions = 0
 
@@ -247,12 +272,14 @@ class Server:
 
 
 def serve(bundle_path, host: str = "127.0.0.1", port: int = 8765, pose_mode: str = "loop",
-          phone_delay_s: float | None = None) -> None:
+          phone_delay_s: float | None = None, max_lag_s: float = MAX_LAG_S) -> None:
     try:
         from aiohttp import web
     except ImportError:
         raise PdgsError("pdgs-serve needs aiohttp (pip install aiohttp)") from None
-    server = Server(bundle_path, pose_mode, phone_delay_s=phone_delay_s)
+    if not 0.0 <= max_lag_s <= 60.0:
+        raise PdgsError(f"--max-lag must be between 0 and 60 s, got {max_lag_s}")
+    server = Server(bundle_path, pose_mode, phone_delay_s=phone_delay_s, max_lag_s=max_lag_s)
 
     async def main():
         runner = web.AppRunner(server.app())
@@ -278,9 +305,12 @@ def main(argv=None) -> int:
     ap.add_argument("--phone-delay", type=float, metavar="S", default=None,
                     help="how far behind the newest sample a recognised phone is final (default 0.1 s; "
                          "with text, a word 0.2 s)")
+    ap.add_argument("--max-lag", type=float, metavar="S", default=MAX_LAG_S,
+                    help=f"frames later than the lookahead plus S behind their sound repeat the last picture "
+                         f"instead of being rendered (default {MAX_LAG_S} s; a large value renders every frame)")
     args = ap.parse_args(argv)
     return exit_code_of("pdgs-serve", serve, args.bundle, args.host, args.port, args.pose, args.phone_delay,
-                        interrupted="stopped")
+                        args.max_lag, interrupted="stopped")
 
 
 if __name__ == "__main__":

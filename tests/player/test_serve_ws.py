@@ -93,3 +93,25 @@ def test_a_client_that_vanishes_mid_stream_frees_the_server(serving):
             break
         time.sleep(0.25)
     assert got == "ready"
+
+
+def test_a_session_repeats_the_last_picture_when_the_renderer_falls_behind(tiny_bundle):
+    """A CPU renderer slower than real time: a frame later than the lookahead plus --max-lag behind
+    its sound shows the last picture (with its own sound) instead of being rendered, so the lag
+    stays bounded; frames on time are rendered."""
+    from pdgs.player.serve import Server, Session
+
+    server = Server(tiny_bundle[1], pose_mode="still", max_lag_s=0.2)
+    sent = []
+    session = Session(server, lambda i, rgb, samples: sent.append((i, rgb, samples)), lambda: None)
+    v = server.bundle.num_vertices
+    pose = server.bundle.reference_pose
+    session.loop.clock.start = time.perf_counter()  # frame 0 is due 40 ms from now: on time
+    session._write(0, np.zeros((v, 3), np.float32), pose, np.zeros(640, np.float32))
+    session.loop.clock.start = time.perf_counter() - 5.0  # frame 1 is 5 s late: repeated
+    session._write(1, np.full((v, 3), 0.01, np.float32), pose, np.ones(640, np.float32))
+    session.loop.clock.start = time.perf_counter() - 0.04 * 3  # frame 2 on time again: rendered
+    session._write(2, np.full((v, 3), 0.01, np.float32), pose, np.ones(640, np.float32))
+    assert [i for i, _, _ in sent] == [0, 1, 2] and session.skipped == 1
+    assert sent[1][1] is sent[0][1] and sent[2][1] is not sent[0][1]
+    assert sent[1][2].max() == 1.0  # the repeated picture carries the late frame's own sound
