@@ -76,7 +76,7 @@ def _stats(values_s) -> dict:
     return {"p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
 
 
-def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: float, text: str | None = None,
+def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: float | None, text: str | None = None,
             ahead_s: float = 0.0) -> dict:
     from pdgs.player.bundle import load_bundle
     from pdgs.player.live import LiveMotion, make_phones
@@ -116,7 +116,8 @@ def main(argv=None) -> int:
     ap.add_argument("--speech", type=Path, default=SHARED / "speech" / "lj001_0001.flac")
     ap.add_argument("--seconds", type=float, default=None, help="use only the first S seconds")
     ap.add_argument("--render", action="store_true", help="render each frame (lavapipe here: slow)")
-    ap.add_argument("--commit-delay", type=float, default=0.2, help="the live phones' commit delay, s")
+    ap.add_argument("--commit-delay", type=float, default=None,
+                    help="the live phones' commit delay, s (default: the player's, 0.1 recognised / 0.2 text)")
     ap.add_argument("--text", action="store_true", help="send the speech's transcript (its .txt) with it: the "
                     "phones are aligned to the text as it comes (the TTS case) instead of recognised")
     ap.add_argument("--ahead", type=float, default=0.0, metavar="S",
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
     text = args.speech.with_suffix(".txt").read_text() if args.text else None
     print(f"live latency: {args.speech.name} ({audio.size / SAMPLE_RATE:.1f} s) fed in real time, 20 ms chunks, "
           f"{'rendered' if args.render else 'motion only'}, phones {'aligned to its text' if text else 'recognised'}"
-          f", commit {1000 * args.commit_delay:.0f} ms, "
+          f", commit {'default' if args.commit_delay is None else f'{1000 * args.commit_delay:.0f} ms'}, "
           f"{os.cpu_count()} CPU cores", file=sys.stderr)
     print(f"{'bundle':<22} {'lookahead':>9} {'frames':>6}  {'phone track delay p50/p95/max':>30}  "
           f"{'after last input p50/p95/max':>30}  {'behind own audio p50/p95/max':>30}  "
