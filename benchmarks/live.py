@@ -89,12 +89,14 @@ def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: fl
         player = BundlePlayer(bundle)
     phones = make_phones(commit_delay, text)
     loop = LiveLoop(LiveMotion(bundle, phones=phones, pose_mode="loop"))
-    frames, schedule = [], []
+    frames, schedule, rss_each_minute = [], [], []
 
     def write(index, deform, pose, samples):
         if player is not None:
             player.frame(deform, pose)
         frames.append(index)
+        if index % (60 * FPS) == 0:
+            rss_each_minute.append(rss_mb())
         # behind the speech's own schedule: its end of frame is due (index + 1) / 25 s after the start
         schedule.append(time.perf_counter() - loop.clock.start - (index + 1) / FPS)
 
@@ -105,6 +107,7 @@ def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: fl
     out = latency_summary(loop)
     minute = 60 * FPS
     out.update(frames=len(frames), wall_s=wall, name=bundle_path.name, rss_start_mb=rss_start, rss_end_mb=rss_mb(),
+               rss_each_minute_mb=rss_each_minute,
                phone_delay_ms=_stats(phones.delays_s), behind_schedule=_stats(schedule),
                first_minute=_stats(schedule[:minute]), last_minute=_stats(schedule[-minute:]))
     return out
@@ -146,7 +149,8 @@ def main(argv=None) -> int:
               f"{fmt(r, 'after_last_input'):>30}  {fmt(r, 'behind_own_audio'):>30}  {fmt(r, 'behind_schedule'):>30}")
         print(f"{'':<22} RSS {r['rss_start_mb']:.0f} MB at the start, {r['rss_end_mb']:.0f} MB at the end; behind "
               f"the schedule, first minute {fmt(r, 'first_minute')}, last minute {fmt(r, 'last_minute')}; "
-              f"{r['wall_s']:.1f} s wall for {audio.size / SAMPLE_RATE:.1f} s of speech", file=sys.stderr)
+              f"{r['wall_s']:.1f} s wall for {audio.size / SAMPLE_RATE:.1f} s of speech; RSS each minute "
+              f"{' '.join(f'{m:.0f}' for m in r['rss_each_minute_mb'])} MB", file=sys.stderr)
     return 0
 
 
