@@ -21,6 +21,7 @@ import queue
 import sys
 import threading
 import time
+from array import array
 from collections import deque
 
 import numpy as np
@@ -160,9 +161,10 @@ class LiveLoop:
         self._audio = deque()  # fed samples not yet handed out with their frame
         self._audio_base = 0  # sample index of the first sample in _audio
         self.silent_frames: set[int] = set()  # frames whose samples were inserted silence
-        self.latency_s: list[float] = []  # per frame: from the last sample it depends on to written
-        self.behind_s: list[float] = []  # per frame: from its own audio (its last sample) to written
-        self.rest: list[float] = []  # per frame: 1 motion, 0 rest face
+        # per frame (float32 arrays: 12 bytes a frame for the three, ~1 MB an hour):
+        self.latency_s = array("f")  # from the last sample it depends on to written
+        self.behind_s = array("f")  # from its own audio (its last sample) to written
+        self.rest = array("f")  # 1 motion, 0 rest face
         self._weight = 1.0
         self._quiet = 0  # quiet frames in a row
         self._levels: deque = deque(maxlen=30 * FPS)  # the last 30 s of frame levels (dBFS): the speech level

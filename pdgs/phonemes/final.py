@@ -8,6 +8,8 @@ sample time minus the frame's centre): the phone track's delay."""
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from pdgs.phonemes.intervals import Interval, clean_intervals
@@ -27,7 +29,7 @@ class FinalPhones:
         self.final: list[Interval] = []  # final phones, tiling [0, final_s) (only the recent ones kept)
         self.final_s = 0.0
         self.frames_out = 0
-        self.delays_s: list[float] = []
+        self.delays_s = array("f")  # per frame (4 bytes each)
 
     def _dithered(self, samples: np.ndarray) -> np.ndarray | None:
         """The pushed samples [n] as the decoder takes them (a little dither: exact digital zeros
