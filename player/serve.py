@@ -120,9 +120,7 @@ class Session:
         the phones' delay (the text aligner's bound, or the recogniser's commit delay) are part of
         every frame's lag, then --max-lag."""
         live = self.loop.live
-        phones = live.phones
-        delay = getattr(phones, "max_delay_s", getattr(phones, "commit_delay_s", 0.0))
-        return max(live.lookahead / FPS, live.phoneme_lookahead / FPS + delay) + self.server.max_lag_s
+        return max(live.lookahead / FPS, live.phoneme_lookahead / FPS + live.phones.max_delay_s) + self.server.max_lag_s
 
     def stats(self) -> dict:
         """The session's closing message: frames, latency (live_play.latency_summary), any error."""

@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "phones' delay then overlaps the audio lookahead; docs/live.md)")
     ap.add_argument("--torso-follow", action="store_true",
                     help="learn how far each torso Gaussian follows the head (neck and collar move with it; "
-                         "docs/training.md: +0.4 dB on the Obama clip, fewer rendered closures in one run)")
+                         "docs/training.md: +0.4 dB on the Obama clip, fewer rendered closures in two runs)")
     ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--init-from", metavar="CKPT",

@@ -64,7 +64,8 @@ class MotionConfig:
             raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
         if self.lookahead is not None and self.lookahead < 1:
             raise ValueError("lookahead must be >= 1 frame (the closure blend looks one frame ahead)")
-        if self.phoneme_lookahead is not None and not 1 <= self.phoneme_lookahead <= (self.lookahead or 1 << 30):
+        if self.phoneme_lookahead is not None and (
+                self.phoneme_lookahead < 1 or (self.lookahead is not None and self.phoneme_lookahead > self.lookahead)):
             raise ValueError("phoneme_lookahead must be >= 1 frame and at most the lookahead")
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")

@@ -41,6 +41,11 @@ class LivePhones(FinalPhones):
         self._in_utt = False
         self._recent = np.zeros(0, np.float32)  # the newest samples (dithered), to decode again after a restart
 
+    @property
+    def max_delay_s(self) -> float:
+        """The longest a frame's token waits behind the newest sample (a chunk comes on top)."""
+        return self.commit_delay_s
+
     def push(self, samples: np.ndarray) -> None:
         pcm = self._dithered(samples)
         if pcm is None:

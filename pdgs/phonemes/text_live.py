@@ -11,8 +11,9 @@ context, on their own audio and `CONTEXT_MARGIN_S` around it (one reused decoder
 the silence between words is SIL. Tokens by the frame-centre rule as offline (FinalPhones).
 
 The delay is bounded: a frame whose centre is `max_delay_s` behind the newest sample gets its
-token even inside a word still being spoken (that word's dictionary phones laid out from its start
-at `MEAN_PHONE_S` each, and the rest of the word once it is final). Audio before the first chunk, or
+token even inside a word still being spoken (the word's first dictionary phones, as many as its
+length so far allows at `MEAN_PHONE_S` each, aligned on the audio up to the horizon; the rest of
+the word once it is final). Audio before the first chunk, or
 after all of a chunk's words were spoken, is SIL. A chunk's utterance is restarted in a pause after
 `RESTART_AFTER_S` of speech so the decoding cost stays flat on long chunks. Words of a chunk the
 audio never speaks are dropped at the next chunk.
@@ -207,9 +208,8 @@ class TextPhones(FinalPhones):
             phones = self._aligned(self._prev, seg, CONTEXT_MARGIN_S)
         except AlignmentError:
             phones = []
-        if not phones:
-            phones = spread_word_phones([seg], pronounce)
-        # the word's span is the streaming search's: first phone from s, last to e
+        # the word's span is the streaming search's: first phone from s, last to e (without an
+        # alignment, its dictionary phones share the span)
         phones = [(max(p0, s), min(p1, e), lab) for p0, p1, lab in phones if p1 > s and p0 < e] or \
             spread_word_phones([seg], pronounce)
         phones[0] = (s, phones[0][1], phones[0][2])
