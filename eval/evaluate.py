@@ -1,7 +1,8 @@
 """`pdgs-eval RUN_OR_BUNDLE DATASET --out REPORT`: the paper's measurements on the dataset's test
 split, rendered with that split's real head poses and blinks and driven by its audio (the field's
 protocol, docs/metrics.md), plus a no-motion baseline (the canonical avatar alone) for the mouth.
-`--compare A B C` puts several avatars of one dataset in one table (the fusion ablation). The closure
+`--compare A B C` puts several avatars of one dataset in one table (the fusion ablation);
+`--compare gated=A0,A1 concat=B0,B1` adds each variant's mean and seed spread (eval/ablation.py). The closure
 ladder (eval/ladder.py) follows lip closures from the real frames through tracking, rendering and the
 motion model to new speech (`--speech`). `pdgs-eval --grid BUNDLE... --speech F` makes the phoneme x
 avatar grid instead (eval/grid.py)."""
@@ -18,10 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
+from pdgs.eval import ablation
 from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, speech_pairs
 from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
-from pdgs.eval.metrics.report import side_by_side_writer, write_report
+from pdgs.eval.metrics.report import label, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
@@ -118,11 +120,13 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     m["lpips"] = _lpips(rendered.frames, real, lpips_weights)
     m["sync_conf"] = quality.syncnet_not_computed()
     m["player_fps"] = len(ids) / rendered.render_seconds
+    m["gate_mean"] = m["gate_std"] = NotComputed(f"the {rendered.fusion} fusion has no gate")
     fps = float(FPS)
     start = ids[0] / fps
     intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
                  for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
     if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
+        m["gate_mean"], m["gate_std"] = float(np.mean(rendered.gate)), float(np.std(rendered.gate))
         plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
                   title="Mean LFM gate activation on the test split")
     if video:
@@ -191,7 +195,9 @@ def main(argv=None) -> int:
     ap.add_argument("target", nargs="?", help="a bundle (pdgs-export) or a pdgs-train run folder")
     ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
     ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png")
-    ap.add_argument("--compare", nargs="+", metavar="RUN", help="several runs of this dataset in one table")
+    ap.add_argument("--compare", nargs="+", metavar="RUN",
+                    help="several runs of this dataset in one table; VARIANT=RUN,RUN,... groups seeds of one "
+                         "variant (mean and spread, and whether a difference exceeds the spread)")
     ap.add_argument("--lpips-weights", nargs="+", metavar="FILE", help="AlexNet + LPIPS linear weights")
     ap.add_argument("--niqe-params", metavar="FILE", help="NIQE pristine parameters (.npz or MATLAB .mat)")
     ap.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
@@ -215,8 +221,7 @@ def main(argv=None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    targets = args.compare or ([args.target] if args.target else [])
-    if not targets:
+    if not (args.compare or args.target):
         raise PdgsError("give a run folder, or --compare RUN RUN ...")
     speech = speech_pairs(args.speech, args.transcript)
     if args.ladder_seconds <= 0:
@@ -224,18 +229,29 @@ def _run(args: argparse.Namespace) -> int:
     seconds = None if args.no_ladder else args.ladder_seconds
     if args.source_video is not None and not args.source_video.is_file():
         raise PdgsError(f"{args.source_video}: source video not found")
+    runs = (ablation.parse_compare(args.compare) if args.compare
+            else [("", Path(args.target).name if Path(args.target).is_dir() else Path(args.target).parent.name,
+                   Path(args.target))])
     results, ladders = {}, {}
-    for target in targets:
-        name = Path(target).name if Path(target).is_dir() else Path(target).parent.name
-        sub = out / name if len(targets) > 1 else out
+    for _, name, target in runs:
+        sub = out / name if len(runs) > 1 else out
         print(f"pdgs-eval: measuring {target}", file=sys.stderr)
-        results[name], ladders[name] = evaluate(Path(target), Path(args.dataset), sub, args.lpips_weights,
+        results[name], ladders[name] = evaluate(target, Path(args.dataset), sub, args.lpips_weights,
                                                 args.niqe_params, not args.no_video, speech, seconds,
                                                 args.source_video)
-        if len(targets) > 1:
+        if len(runs) > 1:
             write_report(sub, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name])
-    if len(targets) > 1:
-        write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation")
+    if len(runs) > 1:
+        members: dict[str, list[str]] = {}
+        for variant, name, _ in runs:
+            members.setdefault(variant, []).append(name)
+        extra = {}
+        if any(len(m) > 1 for m in members.values()):  # seeds: each variant's mean and spread
+            summary = ablation.summarize(results, members)
+            found = ablation.verdicts(summary)
+            extra = {"extra_json": {"ablation": {"variants": summary, "verdicts": found, "runs": members}},
+                     "extra_lines": ablation.markdown(summary, found, label)}
+        write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation", **extra)
     else:
         name = next(iter(results))
         write_report(out, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name])

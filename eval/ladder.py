@@ -255,7 +255,9 @@ def _not(reason: str) -> dict:
 
 def ladder_summary(rows: list[LadderRow]) -> dict:
     """Flat report keys: closure_rate / median_segment_min of the model on the test split beside the
-    real frames' there, and the mean closure rate over the new speech rows."""
+    real frames' there; train_speech_closure_rate; over the new speech rows the mean of their
+    closure rates, the pooled rate (closed segments / segments) and segment count, and the median of
+    their median segment minima and of their open-vowel gaps."""
     out: dict = {}
     by = {r.name: r for r in rows}
     if "model, test split" in by:
@@ -263,9 +265,19 @@ def ladder_summary(rows: list[LadderRow]) -> dict:
         out["closure_rate"] = t.stats["closure_rate"]
         out["closure_rate_real"] = t.real["closure_rate"]
         out["median_segment_min"] = t.stats["median_segment_min"]
-    speech = [r.stats["closure_rate"] for r in rows if r.name.startswith("speech ")]
+    if "model, training speech" in by:
+        out["train_speech_closure_rate"] = by["model, training speech"].stats["closure_rate"]
+    speech = [r.stats for r in rows if r.name.startswith("speech ")]
     if speech:
-        scored = [v for v in speech if not isinstance(v, NotComputed)]
-        out["new_speech_closure_rate"] = (float(np.mean(scored)) if scored
-                                          else NotComputed("no new speech with a measured /p b m/ segment"))
+        none = NotComputed("no new speech with a measured /p b m/ segment")
+        scored = [s for s in speech if not isinstance(s["closure_rate"], NotComputed) and s["n_segments"] > 0]
+        out["new_speech_closure_rate"] = float(np.mean([s["closure_rate"] for s in scored])) if scored else none
+        n = sum(s["n_segments"] for s in scored)
+        out["new_speech_pooled_closure"] = (sum(s["closure_rate"] * s["n_segments"] for s in scored) / n
+                                            if n else none)
+        out["new_speech_segments"] = n
+        for key in ("median_segment_min", "open_vowel_gap"):
+            values = [s[key] for s in speech if not isinstance(s[key], NotComputed)]
+            out[f"new_speech_{key}"] = (float(np.median(values)) if values
+                                        else NotComputed(f"no {key.replace('_', ' ')} on the new speech"))
     return out

@@ -147,6 +147,11 @@ class Trainer:
             self.rng.bit_generator.state = ckpt["rng"]["numpy"]
             torch.set_rng_state(ckpt["rng"]["torch"])
             if init_from is not None:
+                # Stage 2 draws its frames from this run's seed, not from the Stage 1 run's state:
+                # variants of one Stage 1 with different --seed differ in their sampling order too
+                # (the ablation's seed spread), and one seed repeats exactly.
+                self.rng = np.random.default_rng([cfg.seed, 2])
+                torch.manual_seed(cfg.seed + 2)
                 self._copy_history(Path(init_from).parent / "metrics.jsonl")
             self.history = self._read_history(self.step)
         else:  # a fresh run in a used folder (e.g. killed before its first checkpoint) starts a fresh log

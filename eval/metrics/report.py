@@ -12,7 +12,7 @@ from pdgs.atomic import atomic_write_text
 from pdgs.eval.metrics.result import MetricValue, NotComputed, format_metric, from_json, to_json
 from pdgs.eval.metrics.video import SideBySideWriter, side_by_side, side_by_side_writer
 
-__all__ = ["DESCRIPTIONS", "SideBySideWriter", "ladder_table", "read_ladder", "read_metrics", "side_by_side",
+__all__ = ["DESCRIPTIONS", "SideBySideWriter", "label", "ladder_table", "read_ladder", "read_metrics", "side_by_side",
            "side_by_side_writer", "write_report"]
 REPORT_VERSION = 1
 
@@ -51,11 +51,22 @@ DESCRIPTIONS = {
     "median_segment_min": ("Median /p b m/ segment min gap, test split", "lower", "lip gap / mouth width"),
     "new_speech_closure_rate": ("Closure rate /p b m/, new speech (mean)", "higher",
                                 "mean over the --speech rows of the closure ladder"),
+    "new_speech_pooled_closure": ("Closure rate /p b m/, new speech (pooled)", "higher",
+                                  "closed segments / segments over all the --speech rows"),
+    "new_speech_segments": ("/p b m/ segments, new speech", "", "how many the pooled rate counts"),
+    "new_speech_median_segment_min": ("Median segment min gap, new speech", "lower",
+                                      "median over the --speech rows of their median segment minima"),
+    "new_speech_open_vowel_gap": ("Open-vowel gap, new speech", "higher",
+                                  "median over the --speech rows of their open-vowel gaps"),
+    "train_speech_closure_rate": ("Closure rate /p b m/, training speech", "higher",
+                                  "the model on the clip's own training-split speech (closure ladder)"),
+    "gate_mean": ("LFM gate mean, test split", "", "mean over frames of the mean gate activation"),
+    "gate_std": ("LFM gate variation, test split", "higher", "std over frames of the mean gate activation"),
     "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
 }
 
 
-def _label(key: str) -> str:
+def label(key: str) -> str:
     return DESCRIPTIONS.get(key, (key, "", ""))[0]
 
 
@@ -69,19 +80,23 @@ def _cell(value) -> str:
 
 def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | int | str],
                  compare: dict[str, dict[str, MetricValue | int | str]] | None = None,
-                 title: str = "PD-GS evaluation", ladder=None) -> tuple[Path, Path]:
+                 title: str = "PD-GS evaluation", ladder=None, extra_json: dict | None = None,
+                 extra_lines: list[str] | None = None) -> tuple[Path, Path]:
     """Write out_dir/metrics.json and out_dir/report.md (both atomically); returns their paths.
 
     metrics: metric key -> float | NotComputed (| int | str for counts and notes); standard keys in
     DESCRIPTIONS. compare: avatar name -> such a dict, for the ablation table (rows avatars, columns
     the union of their keys in first-seen order). ladder: the closure ladder's rows (objects with
-    `to_dict()`, pdgs.eval.ladder.LadderRow), under "ladder" in metrics.json and as a table."""
+    `to_dict()`, pdgs.eval.ladder.LadderRow), under "ladder" in metrics.json and as a table. extra_json:
+    more top-level entries of metrics.json, extra_lines: more report lines after the comparison (the ablation's
+    summary, eval/ablation.py)."""
     out = Path(out_dir)
     doc = {"report_version": REPORT_VERSION, "metrics": {k: to_json(v) for k, v in metrics.items()}}
     if compare:
         doc["compare"] = {name: {k: to_json(v) for k, v in m.items()} for name, m in compare.items()}
     if ladder:
         doc["ladder"] = [_json_row(r.to_dict()) for r in ladder]
+    doc.update(extra_json or {})
     json_path, md_path = out / "metrics.json", out / "report.md"
     atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
@@ -90,17 +105,17 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
              "around the real frame's face landmarks (see docs/metrics.md).", "",
              "| metric | value | better | definition |", "|---|---|---|---|"]
     for k, v in metrics.items():
-        label, better, definition = DESCRIPTIONS.get(k, (k, "", ""))
-        lines.append(f"| {_esc(label)} | {_cell(v)} | {better} | {_esc(definition)} |")
+        name, better, definition = DESCRIPTIONS.get(k, (k, "", ""))
+        lines.append(f"| {_esc(name)} | {_cell(v)} | {better} | {_esc(definition)} |")
     not_computed = [k for k, v in metrics.items() if isinstance(v, NotComputed)]
     if not_computed:
-        lines += ["", f"Not computed here: {', '.join(_label(k) for k in not_computed)}."]
+        lines += ["", f"Not computed here: {', '.join(label(k) for k in not_computed)}."]
     if compare:
         keys: list[str] = []
         for m in compare.values():
             keys += [k for k in m if k not in keys]
         lines += ["", "## Comparison", "",
-                  "| avatar | " + " | ".join(_esc(_label(k)) for k in keys) + " |",
+                  "| avatar | " + " | ".join(_esc(label(k)) for k in keys) + " |",
                   "|---|" + "---|" * len(keys)]
         reasons: list[str] = []  # long reasons once, under the table, instead of in every row
 
@@ -118,6 +133,7 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
             lines.append(f"| {_esc(name)} | " + " | ".join(cmp_cell(m, k) for k in keys) + " |")
         if reasons:
             lines += [""] + [f"[{i + 1}] not computed: {r}  " for i, r in enumerate(reasons)]
+    lines += extra_lines or []
     if ladder:
         lines += ladder_table([r.to_dict() for r in ladder])
     atomic_write_text(md_path, "\n".join(lines) + "\n")

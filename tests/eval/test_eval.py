@@ -50,6 +50,20 @@ def test_compare_table(two_runs, obama, tmp_path):
     assert (out / "gated" / "gate.png").is_file()
 
 
+def test_compare_variants_over_seeds(two_runs, obama, tmp_path):
+    out = tmp_path / "seeds"
+    gated, none = str(two_runs / "gated"), str(two_runs / "none")
+    assert main([str(obama), "--compare", f"gated={gated},{gated}", f"none={none},{none}", "--out", str(out),
+                 "--no-video", "--no-ladder"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert set(doc["compare"]) == {"gated-1", "gated-2", "none-1", "none-2"}
+    assert doc["ablation"]["runs"] == {"gated": ["gated-1", "gated-2"], "none": ["none-1", "none-2"]}
+    psnr = doc["ablation"]["variants"]["gated"]["psnr_full"]
+    assert psnr["n"] == 2 and psnr["min"] == psnr["max"] == doc["compare"]["gated-1"]["psnr_full"]
+    assert "gate_std" in doc["ablation"]["variants"]["gated"] and "gate_std" not in doc["ablation"]["variants"]["none"]
+    assert "## Ablation over seeds" in (out / "report.md").read_text()
+
+
 def test_a_bundle_measures_like_its_run(two_runs, obama, tmp_path):
     from pdgs.trainer.export import export_bundle
 

@@ -50,6 +50,21 @@ def test_ladder_in_report_round_trips(tmp_path):
     assert s["closure_rate"] == 0.25 and s["closure_rate_real"] == 0.5 and s["new_speech_closure_rate"] == 0.5
 
 
+def test_summary_pools_new_speech_by_segments():
+    a, b = _row("speech a.wav", 1.0, 1.0), _row("speech b.wav", 0.5, 1.0)
+    b.stats.update(n_segments=12, median_segment_min=0.09, open_vowel_gap=NotComputed("no vowel"))
+    empty = _row("speech c.wav", NotComputed("no /p b m/"), 1.0)
+    empty.stats.update(n_segments=0, median_segment_min=NotComputed("no /p b m/"))
+    s = ladder_summary([_row("model, training speech", 0.75, 0.75), a, b, empty])
+    assert s["train_speech_closure_rate"] == 0.75
+    assert s["new_speech_closure_rate"] == 0.75  # the mean of 1.0 and 0.5
+    assert s["new_speech_pooled_closure"] == pytest.approx((4 + 6) / 16)  # 4 of 4 and 6 of 12
+    assert s["new_speech_segments"] == 16
+    assert s["new_speech_median_segment_min"] == pytest.approx(0.07)  # median of 0.05 and 0.09
+    assert s["new_speech_open_vowel_gap"] == 0.15
+    assert isinstance(ladder_summary([empty])["new_speech_pooled_closure"], NotComputed)
+
+
 def test_speech_pairs(tmp_path):
     a, b = tmp_path / "a.wav", tmp_path / "b.wav"
     a.write_bytes(b"x")

@@ -103,6 +103,13 @@ def test_stage2_variants_start_from_one_stage1_checkpoint(obama, tmp_path):
     torch.testing.assert_close(other.avatar.means.detach(), ref, rtol=0, atol=0)
     other.run()
     assert other.step == 6
+    # Stage 2's frame order comes from its own seed: seeds of one variant differ, one seed repeats.
+    def order(seed):
+        t = Trainer(obama, tmp_path / f"s{seed}", tiny(canonical=4, joint=2, seed=seed), progress=False,
+                    init_from=stage1)
+        return [int(t.rng.choice(t.data.train_ids)) for _ in range(16)]
+
+    assert order(0) == order(0) != order(1)
     with pytest.raises(Exception, match="past Stage 1"):
         Trainer(obama, tmp_path / "x", tiny(canonical=4, joint=2), progress=False,
                 init_from=tmp_path / "gated" / "checkpoint.pt")
