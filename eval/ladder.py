@@ -91,14 +91,36 @@ class _Renderer:
         return closure.track_frames(self.frames(deform, poses))
 
 
+# What does not depend on the avatar is measured once per process: `pdgs-eval --compare` measures
+# the same real frames and aligns the same speech for every run. Key -> result; the results are only read.
+_MEMO: dict = {}
+
+
+def _memo(key, compute):
+    if key not in _MEMO:
+        _MEMO[key] = compute()
+    return _MEMO[key]
+
+
+def _file_key(path) -> tuple:
+    p = Path(path).resolve()
+    return str(p), p.stat().st_mtime_ns
+
+
 def real_track(ds, first: int, end: int) -> tuple[np.ndarray, np.ndarray]:
     """(gap, width) of the dataset's frames [first, end) at the dataset's size."""
-    return closure.track_frames(ds.frame(t) for t in range(first, end))
+    return _memo(("real", *_file_key(ds.root / "dataset.json"), first, end),
+                 lambda: closure.track_frames(ds.frame(t) for t in range(first, end)))
 
 
 def speech_inputs(speech: Path, transcript: Path | None):
     """New speech -> (features [T, 4, 81], phone intervals [(start s, end s, label)], tokens [T] int64,
     the phoneme info), as the player prepares it, keeping the intervals (their sub-frame timing)."""
+    key = ("speech", *_file_key(speech), *(_file_key(transcript) if transcript is not None else ()))
+    return _memo(key, lambda: _speech_inputs(speech, transcript))
+
+
+def _speech_inputs(speech: Path, transcript: Path | None):
     from pdgs.features import compute_features
     from pdgs.phonemes import phonemes_for_audio, tokens_for_frames
     from pdgs.player.speech import load_speech_audio, read_transcript
@@ -115,10 +137,14 @@ def source_video_track(path: Path, seconds: float) -> tuple[np.ndarray, np.ndarr
     """(gap, width, fps) of the first `seconds` of a video at its own frame rate (imageio-ffmpeg's
     decoder, mediapipe on every frame). Its time 0 is the dataset's time 0 (pdgs-prepare cuts only
     the end)."""
-    import imageio_ffmpeg
-
     if not Path(path).is_file():
         raise PdgsError(f"{path}: source video not found")
+    return _memo(("video", *_file_key(path), seconds), lambda: _video_track(path, seconds))
+
+
+def _video_track(path: Path, seconds: float) -> tuple[np.ndarray, np.ndarray, float]:
+    import imageio_ffmpeg
+
     gen = imageio_ffmpeg.read_frames(str(path))
     meta = next(gen)
     fps, (w, h) = float(meta["fps"]), meta["size"]

@@ -4,6 +4,7 @@ ladder table and its JSON round trip, the grid's frame picks and layout (no medi
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -63,6 +64,21 @@ def test_summary_pools_new_speech_by_segments():
     assert s["new_speech_median_segment_min"] == pytest.approx(0.07)  # median of 0.05 and 0.09
     assert s["new_speech_open_vowel_gap"] == 0.15
     assert isinstance(ladder_summary([empty])["new_speech_pooled_closure"], NotComputed)
+
+
+def test_speech_is_prepared_once_per_file_version(tmp_path, monkeypatch):
+    from pdgs.eval import ladder
+
+    calls = []
+    monkeypatch.setattr(ladder, "_speech_inputs", lambda sp, tr: calls.append((sp, tr)) or len(calls))
+    monkeypatch.setattr(ladder, "_MEMO", {})
+    wav, txt = tmp_path / "a.wav", tmp_path / "a.txt"
+    wav.write_bytes(b"x")
+    txt.write_text("hello")
+    assert ladder.speech_inputs(wav, txt) == ladder.speech_inputs(wav, txt) == 1  # --compare's second run
+    assert ladder.speech_inputs(wav, None) == 2  # without the transcript: aligned otherwise
+    os.utime(txt, ns=(1, 1))  # an edited transcript is aligned again
+    assert ladder.speech_inputs(wav, txt) == 3 and len(calls) == 3
 
 
 def test_speech_pairs(tmp_path):
