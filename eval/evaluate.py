@@ -23,7 +23,7 @@ from pdgs.eval import ablation
 from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, speech_pairs
 from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
-from pdgs.eval.metrics.report import label, side_by_side_writer, write_report
+from pdgs.eval.metrics.report import label, read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
@@ -198,6 +198,9 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", nargs="+", metavar="RUN",
                     help="several runs of this dataset in one table; VARIANT=RUN,RUN,... groups seeds of one "
                          "variant (mean and spread, and whether a difference exceeds the spread)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="with --compare: a run whose REPORT/NAME/metrics.json exists is read, not measured again "
+                         "(a killed comparison goes on; runs measured one by one are summarised)")
     ap.add_argument("--lpips-weights", nargs="+", metavar="FILE", help="AlexNet + LPIPS linear weights")
     ap.add_argument("--niqe-params", metavar="FILE", help="NIQE pristine parameters (.npz or MATLAB .mat)")
     ap.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
@@ -235,6 +238,10 @@ def _run(args: argparse.Namespace) -> int:
     results, ladders = {}, {}
     for _, name, target in runs:
         sub = out / name if len(runs) > 1 else out
+        if args.reuse and len(runs) > 1 and (sub / "metrics.json").is_file():
+            print(f"pdgs-eval: reusing {sub / 'metrics.json'}", file=sys.stderr)
+            results[name], _ = read_metrics(sub / "metrics.json")
+            continue
         print(f"pdgs-eval: measuring {target}", file=sys.stderr)
         results[name], ladders[name] = evaluate(target, Path(args.dataset), sub, args.lpips_weights,
                                                 args.niqe_params, not args.no_video, speech, seconds,

@@ -62,6 +62,14 @@ def test_compare_variants_over_seeds(two_runs, obama, tmp_path):
     assert psnr["n"] == 2 and psnr["min"] == psnr["max"] == doc["compare"]["gated-1"]["psnr_full"]
     assert "gate_std" in doc["ablation"]["variants"]["gated"] and "gate_std" not in doc["ablation"]["variants"]["none"]
     assert "## Ablation over seeds" in (out / "report.md").read_text()
+    # --reuse reads the runs' reports instead of measuring again: an edited one shows in the summary.
+    sub = json.loads((out / "none-2" / "metrics.json").read_text())
+    sub["metrics"]["psnr_full"] = 99.0
+    (out / "none-2" / "metrics.json").write_text(json.dumps(sub))
+    assert main([str(obama), "--compare", f"gated={gated},{gated}", f"none={none},{none}", "--out", str(out),
+                 "--no-video", "--no-ladder", "--reuse"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["ablation"]["variants"]["none"]["psnr_full"]["max"] == 99.0
 
 
 def test_a_bundle_measures_like_its_run(two_runs, obama, tmp_path):

@@ -11,7 +11,7 @@ import torch
 
 from pdgs.errors import PdgsError
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
-from pdgs.trainer.visemes import closure_pose_of, relative_gaps
+from pdgs.trainer.visemes import closure_pose_of, image_gaps, relative_gaps
 
 V = 478
 ART = np.array([13, 14, 61, 291, 0, 17])
@@ -25,18 +25,38 @@ def _meshes(t=12):
     return neutral, res
 
 
-def test_the_pose_is_the_most_closed_third_of_the_bilabial_frames():
+def test_the_pose_is_the_most_closed_sixth_of_the_bilabial_frames_and_at_least_four():
     neutral, res = _meshes()
     tokens = np.zeros(12, np.int64)
-    tokens[[2, 3, 5, 8, 9, 11]] = 7  # /p/ on six frames; the most closed third: frames 2 and 3
+    tokens[[2, 3, 5, 8, 9, 11]] = 7  # /p/ on six frames: a sixth is one, so the four most closed: 2, 3, 5, 8
     pose, info = closure_pose_of(neutral, res, tokens, np.arange(12), ART, [7])
-    assert info["frames"] == 2 and pose.shape == (len(ART), 3)
-    np.testing.assert_allclose(pose[1], [0, -0.0025, 0], atol=1e-9)  # lower lip: mean of 2 and 3 mm
+    assert info["frames"] == 4 and pose.shape == (len(ART), 3)
+    np.testing.assert_allclose(pose[1], [0, -0.0045, 0], atol=1e-9)  # lower lip: mean of 2, 3, 5, 8 mm
     np.testing.assert_allclose(relative_gaps(neutral[None] + res[[4]]), [0.004 / 0.05])
+    _, info_many = closure_pose_of(neutral, np.concatenate([res] * 3), np.full(36, 7), np.arange(36), ART, [7])
+    assert info_many["frames"] == 6  # 36 /p/ frames: a sixth of them
     pose_train, _ = closure_pose_of(neutral, res, tokens, np.arange(5, 12), ART, [7])  # training frames only
     assert pose_train[1, 1] < pose[1, 1]
     with pytest.raises(PdgsError, match="closure_blend"):
         closure_pose_of(neutral, res, np.zeros(12, np.int64), np.arange(12), ART, [7])
+
+
+def test_frames_are_ranked_by_the_gap_their_camera_sees():
+    """Closed lips with the lower lip behind the upper one: a 3-D gap, none in the image."""
+    neutral, res = _meshes()
+    res[:] = 0
+    tokens = np.zeros(12, np.int64)
+    sel = [2, 3, 5, 8, 9, 11]
+    tokens[sel] = 7
+    for t, opening_mm, behind_mm in zip(sel, (0.5, 0.5, 3, 4, 5, 6), (8, 8, 0, 0, 0, 0), strict=True):
+        res[t, 14] = (0, -opening_mm / 1000, behind_mm / 1000)
+    front = lambda t, v: v[:, :2] * 1000.0  # noqa: E731 - a camera looking down z (pixels = mm)
+    pose_3d, _ = closure_pose_of(neutral, res, tokens, np.arange(12), ART, [7])
+    pose_img, info = closure_pose_of(neutral, res, tokens, np.arange(12), ART, [7], project=front)
+    np.testing.assert_allclose(pose_3d[1, 1], -0.0045, atol=1e-9)  # 5, 8, 9, 11: the 8 mm step counts in 3-D
+    np.testing.assert_allclose(pose_img[1, 1], -0.002, atol=1e-9)  # 2, 3, 5, 8: as the frames show the lips
+    assert info["gap"] == pytest.approx(np.median([0.5, 0.5, 3, 4]) / 50)
+    np.testing.assert_allclose(image_gaps(front(0, neutral + res[2])[None]), [0.5 / 50])
 
 
 def _model(blend=1.0):
