@@ -128,7 +128,8 @@ class Trainer:
         if cfg.motion.closure_blend > 0:  # the speaker's closed lips (trainer/visemes.py)
             bilabial = [phone_to_id(p) for p in BILABIALS]
             pose, self.closure_info = closure_pose_of(self.ds.neutral, self.ds.residuals, self.ds.phone_tokens,
-                                                      self.data.train_ids, self.ds.articulation_ids, bilabial)
+                                                      self.data.train_ids, self.ds.articulation_ids, bilabial,
+                                                      project=self.ds.project)
             self.motion_args.update(closure_pose=torch.as_tensor(pose), closure_tokens=torch.tensor(bilabial))
         with torch.random.fork_rng():  # the same initial weights whatever Stage 1 consumed
             torch.manual_seed(cfg.seed + 1)
