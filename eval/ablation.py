@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.eval.metrics.report import label
 from pdgs.eval.metrics.result import NotComputed, format_metric
 
 # What the ablation is about, in the table's order: closures on new speech and on the clip's own
@@ -86,7 +87,7 @@ def verdicts(summary: dict[str, dict[str, dict]]) -> list[dict]:
     return out
 
 
-def markdown(summary: dict[str, dict[str, dict]], found: list[dict], label) -> list[str]:
+def markdown(summary: dict[str, dict[str, dict]], found: list[dict]) -> list[str]:
     """The report's lines: mean [min, max] (n runs) per variant and key; the verdicts below."""
     keys = [k for k in SUMMARY_KEYS if any(k in s for s in summary.values())]
     lines = ["", "## Ablation over seeds", "",

@@ -23,7 +23,7 @@ from pdgs.eval import ablation
 from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, speech_pairs
 from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
-from pdgs.eval.metrics.report import label, read_metrics, side_by_side_writer, write_report
+from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
@@ -257,7 +257,7 @@ def _run(args: argparse.Namespace) -> int:
             summary = ablation.summarize(results, members)
             found = ablation.verdicts(summary)
             extra = {"extra_json": {"ablation": {"variants": summary, "verdicts": found, "runs": members}},
-                     "extra_lines": ablation.markdown(summary, found, label)}
+                     "extra_lines": ablation.markdown(summary, found)}
         write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation", **extra)
     else:
         name = next(iter(results))

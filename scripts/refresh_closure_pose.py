@@ -23,7 +23,7 @@ from pdgs.errors import PdgsError, exit_code_of
 from pdgs.phonemes import BILABIALS, phone_to_id
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.visemes import closure_pose_of, image_gaps
+from pdgs.trainer.visemes import closure_pose_of, seen_gaps
 
 
 def refresh(run: Path, out: Path) -> dict:
@@ -50,8 +50,7 @@ def refresh(run: Path, out: Path) -> dict:
     def seen(p):
         meshes = np.repeat(np.asarray(ds.neutral, np.float64)[None], len(sel), 0)
         meshes[:, ids] += p
-        return float(np.median(image_gaps(np.stack([ds.project(int(t), m) for t, m in zip(sel, meshes,
-                                                                                             strict=True)]))))
+        return float(np.median(seen_gaps(meshes, sel, ds.project)))
 
     part = out.with_name(out.name + ".partial")  # a killed copy leaves no run-looking folder
     if part.exists():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdgs.errors import PdgsError
+from pdgs.eval.metrics.closure import lip_gap
 
 UPPER_INNER, LOWER_INNER = 13, 14  # mediapipe mesh: inner-lip midpoints (the closure measure's)
 MOUTH_CORNERS = (61, 291)  # mediapipe mesh: mouth corners (the gap's scale)
@@ -25,11 +26,10 @@ def relative_gaps(meshes: np.ndarray) -> np.ndarray:
     return gap / np.maximum(width, 1e-9)
 
 
-def image_gaps(points: np.ndarray) -> np.ndarray:
-    """The same gap [N] of projected meshes [N, V, 2] (pixels): what the closure measure reads on frames."""
-    gap = np.linalg.norm(points[:, UPPER_INNER] - points[:, LOWER_INNER], axis=1)
-    width = np.linalg.norm(points[:, MOUTH_CORNERS[0]] - points[:, MOUTH_CORNERS[1]], axis=1)
-    return gap / np.maximum(width, 1e-9)
+def seen_gaps(meshes: np.ndarray, frames: np.ndarray, project) -> np.ndarray:
+    """The closure measure's lip gap [N] (`pdgs.eval.metrics.closure.lip_gap`) of meshes [N, V, 3]
+    seen through their frames' cameras: project(t, vertices [V, 3]) -> pixels [V, 2]."""
+    return lip_gap(np.stack([project(int(t), m) for t, m in zip(frames, meshes, strict=True)]))
 
 
 def closure_pose_of(neutral: np.ndarray, residuals: np.ndarray, tokens: np.ndarray, frames: np.ndarray,
@@ -50,7 +50,7 @@ def closure_pose_of(neutral: np.ndarray, residuals: np.ndarray, tokens: np.ndarr
     if project is None:
         gaps = relative_gaps(meshes)
     else:
-        gaps = image_gaps(np.stack([project(int(t), m) for t, m in zip(sel, meshes, strict=True)]))
+        gaps = seen_gaps(meshes, sel, project)
     n = min(len(sel), max(MIN_FRAMES, round(CLOSED_SHARE * len(sel))))
     keep = np.argsort(gaps, kind="stable")[:n]
     pose = res[keep][:, np.asarray(articulation_ids)].mean(0)

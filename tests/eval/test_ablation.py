@@ -45,6 +45,6 @@ def test_summary_and_verdicts_known_answers():
     psnr = found[("concat", "psnr_full")]  # +0.05 dB against a 0.1 dB seed spread
     assert psnr["verdict"] == WITHIN
     assert not any(v == "single" for v, _ in found)  # one run: no spread, no verdict
-    lines = "\n".join(markdown(s, list(found.values()), label))
+    lines = "\n".join(markdown(s, list(found.values())))
     assert "| gated | 0.850 [0.800, 0.900] (2) |" in lines
     assert f"concat, {label('new_speech_pooled_closure')}: -0.325 ({EXCEEDS}, spread 0.100)" in lines

@@ -11,7 +11,7 @@ import torch
 
 from pdgs.errors import PdgsError
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
-from pdgs.trainer.visemes import closure_pose_of, image_gaps, relative_gaps
+from pdgs.trainer.visemes import closure_pose_of, relative_gaps, seen_gaps
 
 V = 478
 ART = np.array([13, 14, 61, 291, 0, 17])
@@ -56,7 +56,7 @@ def test_frames_are_ranked_by_the_gap_their_camera_sees():
     np.testing.assert_allclose(pose_3d[1, 1], -0.0045, atol=1e-9)  # 5, 8, 9, 11: the 8 mm step counts in 3-D
     np.testing.assert_allclose(pose_img[1, 1], -0.002, atol=1e-9)  # 2, 3, 5, 8: as the frames show the lips
     assert info["gap"] == pytest.approx(np.median([0.5, 0.5, 3, 4]) / 50)
-    np.testing.assert_allclose(image_gaps(front(0, neutral + res[2])[None]), [0.5 / 50])
+    np.testing.assert_allclose(seen_gaps((neutral + res[2])[None], [2], front), [0.5 / 50])
 
 
 def _model(blend=1.0):
