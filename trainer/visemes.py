@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.eval.metrics.closure import lip_gap
 
 UPPER_INNER, LOWER_INNER = 13, 14  # mediapipe mesh: inner-lip midpoints (the closure measure's)
 MOUTH_CORNERS = (61, 291)  # mediapipe mesh: mouth corners (the gap's scale)
@@ -20,16 +19,17 @@ MIN_FRAMES = 4  # ... and at least this many of them
 
 
 def relative_gaps(meshes: np.ndarray) -> np.ndarray:
-    """Inner-lip gap over mouth width [N] of meshes [N, V, 3] (in 3-D, head coordinates)."""
+    """Inner-lip gap over mouth width [N] of meshes [N, V, 3] (in 3-D, head coordinates) or of their
+    projections [N, V, 2] (pixels: the closure measure's lip gap, pdgs.eval.metrics.closure.lip_gap)."""
     gap = np.linalg.norm(meshes[:, UPPER_INNER] - meshes[:, LOWER_INNER], axis=1)
     width = np.linalg.norm(meshes[:, MOUTH_CORNERS[0]] - meshes[:, MOUTH_CORNERS[1]], axis=1)
     return gap / np.maximum(width, 1e-9)
 
 
 def seen_gaps(meshes: np.ndarray, frames: np.ndarray, project) -> np.ndarray:
-    """The closure measure's lip gap [N] (`pdgs.eval.metrics.closure.lip_gap`) of meshes [N, V, 3]
-    seen through their frames' cameras: project(t, vertices [V, 3]) -> pixels [V, 2]."""
-    return lip_gap(np.stack([project(int(t), m) for t, m in zip(frames, meshes, strict=True)]))
+    """The lip gap [N] of meshes [N, V, 3] seen through their frames' cameras, as the closure measure
+    reads it on a frame: project(t, vertices [V, 3]) -> pixels [V, 2]."""
+    return relative_gaps(np.stack([project(int(t), m) for t, m in zip(frames, meshes, strict=True)]))
 
 
 def closure_pose_of(neutral: np.ndarray, residuals: np.ndarray, tokens: np.ndarray, frames: np.ndarray,
