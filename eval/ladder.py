@@ -213,16 +213,12 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     train = (int(train_ids[0]), int(train_ids[0]) + min(len(train_ids), n_cap)) if len(train_ids) else None
     test = (int(test_ids[0]), int(test_ids[-1]) + 1) if len(test_ids) else None
 
-    cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-
-    def real(w):
+    def real(w):  # a window inside the clip is a slice of the clip's track (real_track keeps each one)
         a, b = w
-        if clip in cache and a >= clip[0] and b <= clip[1]:
-            g, wd = cache[clip]
+        if a >= clip[0] and b <= clip[1]:
+            g, wd = real_track(ds, *clip)
             return g[a - clip[0]:b - clip[0]], wd[a - clip[0]:b - clip[0]]
-        if w not in cache:
-            cache[w] = real_track(ds, a, b)
-        return cache[w]
+        return real_track(ds, a, b)
 
     def real_stats(w):
         return stats_on(*real(w), ivs, w[0])
