@@ -27,7 +27,7 @@ from collections import deque
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.player.motion import QUIET_FRAMES, ease_step, frame_levels_db, quiet_below  # the pause rule, as offline
+from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES, ease_step, frame_levels_db, quiet_below  # as offline
 from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
 STALL_S = 0.25  # no input for this long: silence is fed and the face rests
@@ -164,8 +164,10 @@ class LiveLoop:
         # per frame (float32 arrays: 12 bytes a frame for the three, ~1 MB an hour):
         self.latency_s = array("f")  # from the last sample it depends on to written
         self.behind_s = array("f")  # from its own audio (its last sample) to written
-        self.rest = array("f")  # 1 motion, 0 rest face
-        self._weight = 1.0
+        self.rest = array("f")  # 1 motion, 0 rest face ...
+        self.hold = array("f")  # ... 1 the pause face, 0 the closed neutral (pdgs.pauses)
+        self._weight = 1.0  # pdgs.pauses' move weight ...
+        self._hold = 1.0  # ... and hold weight (0: the closed neutral of a long pause)
         self._quiet = 0  # quiet frames in a row
         self._levels: deque = deque(maxlen=30 * FPS)  # the last 30 s of frame levels (dBFS): the speech level
 
@@ -208,17 +210,20 @@ class LiveLoop:
             level = float(frame_levels_db(samples, 1)[0])
             self._levels.append(level)
             self._quiet = self._quiet + 1 if level < quiet_below(np.array(self._levels)) else 0
-            # rest in a stall (inserted silence) and in a pause of the speech itself (voice activity)
+            # rest in a stall (inserted silence) and in a pause of the speech itself (voice activity);
+            # the pause face, and the closed neutral once the silence is long (pdgs.pauses)
             target = 0.0 if f.index in self.silent_frames or self._quiet >= QUIET_FRAMES else 1.0
             self._weight = ease_step(self._weight, target)
+            self._hold = ease_step(self._hold, 0.0 if self._quiet >= LONG_PAUSE_FRAMES else 1.0)
             self.silent_frames.discard(f.index)
             own = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + 1)) - 1)
             need = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + la) + 760) - 1)
-            write(f.index, f.deform * np.float32(self._weight), f.pose, samples)
+            write(f.index, self.live.model.rest(f.deform, self._weight, self._hold), f.pose, samples)
             done = time.perf_counter()
             self.latency_s.append(done - need)
             self.behind_s.append(done - own)
             self.rest.append(self._weight)
+            self.hold.append(self._hold)
             self._forget_before(SAMPLES_PER_FRAME * (f.index + 1))
 
     def _text(self, text: str, at_sample: int) -> None:

@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 from pdgs.errors import FormatError
-from pdgs.timebase import SAMPLES_PER_FRAME
+from pdgs.pauses import rest_blend, rest_weights
 
 BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call
 
@@ -17,10 +17,14 @@ class MotionModel:
     """motion.onnx: (audio [1, T, F], phonemes [1, T], blink [1, T]) -> (deform [1, T, V, 3], gate [1, T])."""
 
     def __init__(self, path: str | os.PathLike, receptive_field: int, threads: int | None = None,
-                 history: int | None = None, lookahead: int | None = None):
+                 history: int | None = None, lookahead: int | None = None,
+                 rest_face: np.ndarray | None = None, rest_mask: np.ndarray | None = None):
         """receptive_field: frames of context of the model, from the bundle's manifest (the export
         reads it off the model); never assumed here. history / lookahead: the past / future frames
-        one output depends on (bundle.history / bundle.lookahead; default receptive_field // 2)."""
+        one output depends on (bundle.history / bundle.lookahead; default receptive_field // 2).
+        rest_face [V, 3] / rest_mask [V]: how the face rests in pauses (pdgs.pauses; the bundle's
+        tracks); None: the closed-lip neutral on every vertex."""
+        self.rest_face, self.rest_mask = rest_face, rest_mask
         import onnxruntime as ort
         from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
 
@@ -47,7 +51,8 @@ class MotionModel:
     @classmethod
     def of(cls, bundle, threads: int | None = None) -> MotionModel:
         """The motion model of a loaded bundle (player.bundle.Bundle), with its context sizes."""
-        return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead)
+        return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead,
+                   bundle.rest_face, bundle.rest_mask)
 
     def run(self, features: np.ndarray, tokens: np.ndarray, blink: np.ndarray,
             block: int = BLOCK_FRAMES, audio: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +61,7 @@ class MotionModel:
         Blocks of `block` frames each see `history` frames more before and `lookahead` after and keep
         their centre, which equals one run over the whole sequence (the model is convolutional in time).
         audio [S] (16 kHz, the samples the features came from): the face rests in its pauses
-        (`pause_weights`), as the player shows it; None: the model's output as it is."""
+        (`rest`), as the player shows it; None: the model's output as it is."""
         t = len(features)
         rows = np.ascontiguousarray(np.asarray(features, np.float32).reshape(t, -1))
         if isinstance(self.feature_dim, int) and rows.shape[1] != self.feature_dim:
@@ -76,62 +81,16 @@ class MotionModel:
             gates.append(g[0, start - lo:end - lo])
         deform = np.concatenate(deforms).astype(np.float32)
         if audio is not None:
-            deform *= pause_weights(audio, t)[:, None, None]
+            deform = self.rest(deform, *rest_weights(audio, t))
         return deform, np.concatenate(gates).astype(np.float32)
 
-
-# The rest face in pauses (offline and live alike): a frame is quiet when its own samples are below
-# -50 dBFS or QUIET_BELOW_DB under the speech level (the 95th percentile of the frame levels: the
-# whole clip's offline, the last 30 s live; a recording's noise floor is not silence), and a run of
-# at least QUIET_FRAMES quiet frames is a pause. The deformation eases to zero there by REST_EASE
-# of the way per frame, and back (offline starting before the speech resumes, as people open to speak).
-QUIET_DBFS = -50.0
-QUIET_BELOW_DB = 28.0
-QUIET_FRAMES = 12  # 0.48 s: a breath between phrases is not a rest
-REST_EASE = 0.5
-LEVELS_BEFORE_RELATIVE = 25  # a second of frame levels before the relative rule applies
-
-
-def frame_levels_db(audio: np.ndarray, n_frames: int) -> np.ndarray:
-    """Level in dBFS [T] of each frame's own 640 samples (silence past the end)."""
-    a = np.zeros(n_frames * SAMPLES_PER_FRAME, np.float64)
-    x = np.asarray(audio, np.float64)[: a.size]
-    a[: x.size] = x
-    return 10.0 * np.log10(np.mean(a.reshape(n_frames, SAMPLES_PER_FRAME) ** 2, axis=1) + 1e-20)
-
-
-def quiet_below(levels_db: np.ndarray) -> float:
-    """The level under which a frame is quiet, from the levels of the speech heard (dBFS)."""
-    if len(levels_db) < LEVELS_BEFORE_RELATIVE:
-        return QUIET_DBFS
-    return max(QUIET_DBFS, float(np.percentile(levels_db, 95)) - QUIET_BELOW_DB)
-
-
-def pause_weights(audio: np.ndarray, n_frames: int) -> np.ndarray:
-    """[T] float32 in [0, 1]: 1 where the avatar moves, 0 in pauses (runs of >= QUIET_FRAMES quiet
-    frames), eased in both directions (the max of a forward and a backward exponential ease)."""
-    levels = frame_levels_db(audio, n_frames)
-    quiet = levels < quiet_below(levels)
-    target = np.ones(n_frames)
-    t = 0
-    while t < n_frames:
-        if quiet[t]:
-            end = t
-            while end < n_frames and quiet[end]:
-                end += 1
-            if end - t >= QUIET_FRAMES:
-                target[t:end] = 0.0
-            t = end
-        else:
-            t += 1
-
-    def ease(values):
-        out, w = np.empty(n_frames), 1.0
-        for i, v in enumerate(values):
-            out[i] = w = ease_step(w, v)
-        return out
-
-    return np.maximum(ease(target), ease(target[::-1])[::-1]).astype(np.float32)
+    def rest(self, deform: np.ndarray, move, hold) -> np.ndarray:
+        """deform [T, V, 3] (or [V, 3] with scalar weights) resting by the weights move / hold
+        (pdgs.pauses.rest_weights, or the live loop's) towards this model's rest face."""
+        v = deform.shape[-2]
+        face = np.zeros((v, 3), np.float32) if self.rest_face is None else self.rest_face
+        mask = np.ones(v, np.float32) if self.rest_mask is None else self.rest_mask
+        return rest_blend(deform, move, hold, face, mask)
 
 
 def loop_index(k, first: int, end: int):
@@ -149,12 +108,6 @@ def loop_index(k, first: int, end: int):
 def ping_pong(t: int, first: int, end: int) -> np.ndarray:
     """Track indices [t] int64 for t frames looping [first, end) back and forth (loop_index)."""
     return loop_index(np.arange(t), first, end)
-
-
-def ease_step(w: float, target: float) -> float:
-    """One frame of the rest ease: REST_EASE of the way to target, snapped once within 0.02."""
-    w += REST_EASE * (target - w)
-    return target if abs(w - target) < 0.02 else w
 
 
 def playback_tracks(bundle, t: int, pose_mode: str = "loop") -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,7 @@ from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
 
 OPSET = 17
 
@@ -76,6 +77,17 @@ def static_follow(avatar: Avatar) -> np.ndarray:
     return f.numpy().astype(np.float32)
 
 
+def write_tracks(path: Path, ds) -> dict:
+    """tracks.npz of the dataset: the playback tracks and the rest in pauses (trainer/rest_face.py:
+    the speaker's pause face from the training split, the mask of what rests) -> {"pause_frames": n}."""
+    train = ds.train_ids
+    face, info = pause_face_of(ds.residuals, ds.audio(), train)
+    np.savez(path, head_pose=np.asarray(ds.head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
+             train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
+             rest_mask=rest_mask_of(ds.neutral))
+    return {"pause_frames": info["frames"]}
+
+
 def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     """Write the bundle folder; returns its path."""
     state, avatar, motion = load_run(ckpt_path)
@@ -97,9 +109,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
                  bind_weights=avatar.bind_weights.numpy().astype(np.float32),
                  follow=static_follow(avatar))
-        train = ds.train_ids
-        np.savez(tmp / "tracks.npz", head_pose=poses, blink=np.asarray(ds.blink, np.float32),
-                 train_frames=np.array([train[0], train[-1] + 1], np.int64))
+        write_tracks(tmp / "tracks.npz", ds)
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
         manifest = build_manifest(

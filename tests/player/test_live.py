@@ -197,14 +197,15 @@ def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bund
     t = 2 * 25
     loop = LiveLoop(LiveMotion(b, phones=GivenTokens(np.full(200, 5, np.int16))), stall_s=0.25)
     got = []
+    rests = b.rest_mask == 1  # the mouth and lower face rest; the eyes go on (pdgs.pauses)
     loop.run(_PacedSource([audio[:16000], audio[16000:]], pause_s=1.5),
-             lambda i, d, p, s: got.append((i, np.abs(d).max(), s)))
+             lambda i, d, p, s: got.append((i, d[rests], s)))
     idx = [g[0] for g in got]
     assert idx == list(range(len(got))) and len(got) >= t + 25  # the pause is on the timeline
-    moving = np.array([g[1] for g in got])
-    rest = np.array(loop.rest)
-    assert (rest == 0).sum() >= 20 and moving[rest == 0].max() == 0  # the rest face in the pause
-    assert moving[:20].min() > 0 and moving[-10:].max() > 0  # moving before, and again after
+    rest, hold = np.array(loop.rest), np.array(loop.hold)
+    off_face = np.array([np.abs(g[1] - h * b.rest_face[rests]).max() for g, h in zip(got, hold, strict=True)])
+    assert (rest == 0).sum() >= 20 and off_face[rest == 0].max() < 1e-7  # the rest face in the pause
+    assert off_face[:20].min() > 0 and off_face[-10:].max() > 0  # moving before, and again after
     sound = np.concatenate([g[2] for g in got])
     # each frame carries its own 640 samples: the speech, the inserted silence, the speech again
     assert sound.size == 640 * len(got)

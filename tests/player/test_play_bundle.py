@@ -94,16 +94,16 @@ def test_unreadable_ply_with_a_matching_checksum(bundle_copy):
         load_bundle(bundle_copy)
 
 
-def _rewrite_binding(root, **arrays) -> None:
-    """binding.npz with `arrays` changed (None: removed), its checksum in the manifest to match."""
-    path = root / "binding.npz"
+def _rewrite_npz(root, name, **arrays) -> None:
+    """root/name (an npz) with `arrays` changed (None: removed), its checksum in the manifest to match."""
+    path = root / name
     with np.load(path) as z:
         data = {k: z[k] for k in z}
     for k, v in arrays.items():
-        data.pop(k) if v is None else data.__setitem__(k, v)
+        data.pop(k, None) if v is None else data.__setitem__(k, v)
     np.savez(path, **data)
     manifest = json.loads((root / "bundle.json").read_text())
-    manifest["files"]["binding.npz"] = {"bytes": path.stat().st_size,
+    manifest["files"][name] = {"bytes": path.stat().st_size,
                                         "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     (root / "bundle.json").write_text(json.dumps(manifest))
 
@@ -113,11 +113,34 @@ def test_follow_weights_are_optional_and_checked(bundle_copy):
     (nothing follows); values outside [0, 1] are refused."""
     b = load_bundle(bundle_copy)
     assert b.follow.shape == b.group.shape and np.all(b.follow[b.group != 0] == 0)
-    _rewrite_binding(bundle_copy, follow=None)
+    _rewrite_npz(bundle_copy, "binding.npz", follow=None)
     assert np.all(load_bundle(bundle_copy).follow == 0)
-    _rewrite_binding(bundle_copy, follow=np.full(len(b.group), 1.5, np.float32))
+    _rewrite_npz(bundle_copy, "binding.npz", follow=np.full(len(b.group), 1.5, np.float32))
     with pytest.raises(FormatError, match="follow must be"):
         load_bundle(bundle_copy)
+
+
+def test_rest_face_and_mask_are_optional_and_checked(bundle_copy):
+    """tracks.npz's `rest_face` [V, 3] and `rest_mask` [V] (pdgs.pauses): read as written; a bundle of
+    before has neither (every vertex rests at the closed neutral: zeros, ones); bad ones are refused."""
+    b = load_bundle(bundle_copy)
+    v = b.num_vertices
+    face = np.random.default_rng(0).normal(0, 1e-3, (v, 3)).astype(np.float32)
+    mask = np.linspace(0, 1, v, dtype=np.float32)
+    _rewrite_npz(bundle_copy, "tracks.npz", rest_face=face, rest_mask=mask)
+    b = load_bundle(bundle_copy)
+    np.testing.assert_array_equal(b.rest_face, face)
+    np.testing.assert_array_equal(b.rest_mask, mask)
+    _rewrite_npz(bundle_copy, "tracks.npz", rest_face=None, rest_mask=None)
+    b = load_bundle(bundle_copy)
+    assert np.all(b.rest_face == 0) and b.rest_face.shape == (v, 3) and np.all(b.rest_mask == 1)
+    for arrays, says in (({"rest_face": face[:-1]}, "rest_face must be"),
+                         ({"rest_face": np.full((v, 3), np.nan, np.float32)}, "rest_face must be"),
+                         ({"rest_mask": mask * 2}, "rest_mask must be")):
+        _rewrite_npz(bundle_copy, "tracks.npz", **arrays)
+        with pytest.raises(FormatError, match=says):
+            load_bundle(bundle_copy)
+        _rewrite_npz(bundle_copy, "tracks.npz", rest_face=None, rest_mask=None)
 
 
 def test_not_a_bundle(tmp_path):

@@ -45,27 +45,35 @@ def test_silent_audio_is_idle_speech_and_empty_audio_is_refused(tmp_path):
 
 
 def test_the_face_rests_in_pauses_of_the_speech(tiny_bundle):
-    """pause_weights: 1 in speech, 0 inside a pause of >= 8 quiet frames, eased both ways; a short
-    gap (a stop closure) is not a pause. MotionModel.run(audio=...) applies it (as pdgs-play does)."""
-    from pdgs.player.motion import QUIET_FRAMES, pause_weights
+    """MotionModel.run(audio=...) rests in the speech's pauses (pdgs.pauses, as pdgs-play does): a
+    short pause holds the bundle's pause face on the masked vertices, the unmasked ones keep the
+    model's motion; a 2 s pause closes to the neutral."""
+    import dataclasses
+
+    from pdgs.pauses import LONG_PAUSE_FRAMES
 
     tone = (0.1 * np.sin(np.arange(16000) * 0.2)).astype(np.float32)
-    audio = np.concatenate([tone, np.zeros(16000, np.float32), tone[:8000], np.zeros(640 * 4, np.float32), tone])
-    t = -(-audio.size // 640)
-    w = pause_weights(audio, t)
-    assert w.shape == (t,) and w.dtype == np.float32
-    assert np.all(w[:20] == 1) and np.all(w[30:45] == 0)  # speech, then the 1 s pause (frames 25-49)
-    assert 0 < w[25] < 1 and 0 < w[49] < 1  # eased into and out of it
-    assert np.all(w[50 + 12:50 + 12 + 4] == 1)  # a 4-frame gap (< QUIET_FRAMES) is speech
-    assert QUIET_FRAMES > 4
+    audio = np.concatenate([tone, np.zeros(16000, np.float32), tone[:8000], np.zeros(32000, np.float32), tone])
+    t = -(-audio.size // 640)  # speech 0-24, a 1 s pause 25-49, speech 50-62, a 2 s pause 62/63-112, speech
+    assert 50 > LONG_PAUSE_FRAMES > 25
     b = load_bundle(tiny_bundle[1])
-    model = MotionModel.of(b)
+    v = b.num_vertices
+    model = MotionModel.of(dataclasses.replace(b, rest_face=np.zeros((v, 3), np.float32),
+                                               rest_mask=np.ones(v, np.float32)))  # as a bundle of before
     from pdgs.features import compute_features
 
     feats = compute_features(audio)
     tokens = np.full(t, 5, np.int64)
     blink = np.zeros(t, np.float32)
     raw, _ = model.run(feats, tokens, blink)
-    rested, _ = model.run(feats, tokens, blink, audio=audio)
+    rested, _ = model.run(feats, tokens, blink, audio=audio)  # no pause face: every vertex rests closed
     assert np.abs(raw[30:45]).max() > 0 and np.abs(rested[30:45]).max() == 0
+    np.testing.assert_array_equal(rested[:20], raw[:20])
+    face = np.full((v, 3), 1e-3, np.float32)
+    mask = (np.arange(v) % 2).astype(np.float32)  # odd vertices rest, even ones move on
+    model = MotionModel.of(dataclasses.replace(b, rest_face=face, rest_mask=mask))
+    rested, _ = model.run(feats, tokens, blink, audio=audio)
+    np.testing.assert_allclose(rested[30:45, 1::2], 1e-3, rtol=0, atol=1e-7)  # the pause face in the short pause
+    np.testing.assert_array_equal(rested[30:45, 0::2], raw[30:45, 0::2])  # unmasked: the model's motion
+    assert np.abs(rested[70:105, 1::2]).max() == 0  # the long pause: the closed neutral
     np.testing.assert_array_equal(rested[:20], raw[:20])

@@ -1,0 +1,102 @@
+"""Pauses in speech, and how the face rests in them: one rule for the player (offline and live) and
+for the export, which takes the speaker's own pause face from the training video with it.
+
+A frame is quiet when its own 640 samples are below -50 dBFS or QUIET_BELOW_DB under the speech
+level (the 95th percentile of the frame levels: the whole clip's offline, the last 30 s live; a
+recording's noise floor is not silence); a run of at least QUIET_FRAMES quiet frames is a pause.
+A person between two phrases keeps the face they pause with (some speakers part their lips there);
+one silent for longer closes the mouth. So in a pause the mouth eases to the speaker's pause face
+(the rest face, `rest_face` of the bundle: zero = the closed-lip neutral when the speaker has no
+pauses to learn it from), and in a pause of LONG_PAUSE_FRAMES or more to the closed neutral, by
+REST_EASE of the way per frame (offline starting before the speech resumes, as people open to
+speak; live as the quiet frames come).
+
+Shapes: audio [S] float (16 kHz), T frames; weights [T] float32 in [0, 1].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdgs.timebase import SAMPLES_PER_FRAME
+
+QUIET_DBFS = -50.0
+QUIET_BELOW_DB = 28.0
+QUIET_FRAMES = 12  # 0.48 s: a breath between phrases is not a pause
+LONG_PAUSE_FRAMES = 38  # 1.52 s: from here on the mouth closes instead of holding the pause face
+REST_EASE = 0.5
+LEVELS_BEFORE_RELATIVE = 25  # a second of frame levels before the relative rule applies
+
+
+def frame_levels_db(audio: np.ndarray, n_frames: int) -> np.ndarray:
+    """Level in dBFS [T] of each frame's own 640 samples (silence past the end)."""
+    a = np.zeros(n_frames * SAMPLES_PER_FRAME, np.float64)
+    x = np.asarray(audio, np.float64)[: a.size]
+    a[: x.size] = x
+    return 10.0 * np.log10(np.mean(a.reshape(n_frames, SAMPLES_PER_FRAME) ** 2, axis=1) + 1e-20)
+
+
+def quiet_below(levels_db: np.ndarray) -> float:
+    """The level under which a frame is quiet, from the levels of the speech heard (dBFS)."""
+    if len(levels_db) < LEVELS_BEFORE_RELATIVE:
+        return QUIET_DBFS
+    return max(QUIET_DBFS, float(np.percentile(levels_db, 95)) - QUIET_BELOW_DB)
+
+
+def pause_runs(audio: np.ndarray, n_frames: int) -> list[tuple[int, int]]:
+    """[start, end) frame ranges of the pauses: runs of >= QUIET_FRAMES quiet frames."""
+    levels = frame_levels_db(audio, n_frames)
+    quiet = np.concatenate([levels < quiet_below(levels), [False]])
+    out, start = [], None
+    for t, q in enumerate(quiet):
+        if q and start is None:
+            start = t
+        elif not q and start is not None:
+            if t - start >= QUIET_FRAMES:
+                out.append((start, t))
+            start = None
+    return out
+
+
+def ease_step(w: float, target: float) -> float:
+    """One frame of the rest ease: REST_EASE of the way to target, snapped once within 0.02."""
+    w += REST_EASE * (target - w)
+    return target if abs(w - target) < 0.02 else w
+
+
+def eased(targets: np.ndarray) -> np.ndarray:
+    """[T] float32: targets in {0, 1} eased both ways (the max of a forward and a backward ease from
+    1), so a 0-run is reached after it starts and left before it ends."""
+    def ease(values):
+        out, w = np.empty(len(values)), 1.0
+        for i, v in enumerate(values):
+            out[i] = w = ease_step(w, v)
+        return out
+
+    targets = np.asarray(targets, np.float64)
+    return np.maximum(ease(targets), ease(targets[::-1])[::-1]).astype(np.float32)
+
+
+def rest_weights(audio: np.ndarray, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """(move [T], hold [T]) float32 in [0, 1]: move is 1 where the avatar moves and 0 in pauses;
+    hold is 1 except in pauses of >= LONG_PAUSE_FRAMES, where the pause face gives way to the closed
+    neutral. Both eased (`eased`)."""
+    move, hold = np.ones(n_frames), np.ones(n_frames)
+    for start, end in pause_runs(audio, n_frames):
+        move[start:end] = 0.0
+        if end - start >= LONG_PAUSE_FRAMES:
+            hold[start:end] = 0.0
+    return eased(move), eased(hold)
+
+
+def rest_blend(deform: np.ndarray, move, hold, rest_face: np.ndarray, rest_mask: np.ndarray) -> np.ndarray:
+    """The deformation the player shows [T, V, 3] (or one frame [V, 3] with scalar move / hold):
+    on each vertex, by its rest_mask m [V] (1 on the mouth and lower face, 0 on the eyes and brows,
+    which go on blinking), D + m (1 - move) (hold rest_face - D). rest_face [V, 3]."""
+    d = np.asarray(deform, np.float32)
+    move = np.asarray(move, np.float32)
+    hold = np.asarray(hold, np.float32)
+    if d.ndim == 3:
+        move, hold = move[:, None, None], hold[:, None, None]
+    k = np.asarray(rest_mask, np.float32)[:, None] * (1.0 - move)
+    return (d + k * (hold * np.asarray(rest_face, np.float32) - d)).astype(np.float32)

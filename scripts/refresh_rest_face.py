@@ -1,0 +1,66 @@
+"""Give an exported bundle the rest in pauses of the current export (tracks.npz's `rest_face` and
+`rest_mask`, trainer/rest_face.py) from the dataset it was trained on, without the run: a bundle
+exported before the pause face existed rests at the closed-lip neutral in every pause.
+
+    .venv/bin/python -P scripts/refresh_rest_face.py BUNDLE DATASET
+
+tracks.npz is written by the export's own `write_tracks`, the manifest's checksums are rebuilt, and
+the bundle is replaced whole (a copy renamed into place). The dataset must be the bundle's: its
+frame count (the manifest's training.dataset_frames) and tracks must match."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pdgs.bundle_format import file_entries, read_manifest, write_manifest
+from pdgs.errors import PdgsError, exit_code_of
+from pdgs.trainer.export import write_tracks
+from pdgs.trainer.prepare.dataset import load_dataset
+
+
+def refresh(bundle: Path, dataset: Path) -> dict:
+    """Rewrite bundle/tracks.npz from the dataset -> {"pause_frames": n} (0: the closed neutral)."""
+    manifest = read_manifest(bundle)
+    ds = load_dataset(dataset)
+    frames = manifest.get("training", {}).get("dataset_frames")
+    with np.load(bundle / "tracks.npz", allow_pickle=False) as z:
+        poses = z["head_pose"]
+    if frames not in (None, ds.n_frames) or len(poses) != ds.n_frames \
+            or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=1e-5):
+        raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on (its frames or head poses differ)")
+    part = bundle.with_name(bundle.name + ".partial")
+    if part.exists():
+        shutil.rmtree(part)
+    shutil.copytree(bundle, part)
+    info = write_tracks(part / "tracks.npz", ds)
+    manifest["files"] = file_entries(part)
+    write_manifest(part, manifest)
+    old = bundle.with_name(bundle.name + ".old")
+    bundle.rename(old)
+    part.rename(bundle)
+    shutil.rmtree(old)
+    return info
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="refresh_rest_face", description=__doc__.splitlines()[0])
+    ap.add_argument("bundle", type=Path, help="an exported bundle folder")
+    ap.add_argument("dataset", type=Path, help="the pdgs-prepare dataset it was trained on")
+    args = ap.parse_args(argv)
+
+    def go() -> int:
+        info = refresh(args.bundle, args.dataset)
+        print(json.dumps({"bundle": str(args.bundle), **info}))
+        return 0
+
+    return exit_code_of("refresh_rest_face", go)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""pdgs.pauses: the pause rule shared by the player (offline and live) and the export, on
+synthetic audio with known pauses, and the rest blend's known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES, eased, pause_runs, rest_blend, rest_weights
+from pdgs.timebase import SAMPLES_PER_FRAME
+
+
+def _speech_and_silences(*parts: tuple[str, int]) -> np.ndarray:
+    """Audio of ("tone" | "silence", frames) parts."""
+    out = []
+    for kind, frames in parts:
+        n = frames * SAMPLES_PER_FRAME
+        out.append(0.1 * np.sin(np.arange(n) * 0.3) if kind == "tone" else np.zeros(n))
+    return np.concatenate(out).astype(np.float32)
+
+
+def test_pauses_are_quiet_runs_of_at_least_quiet_frames():
+    audio = _speech_and_silences(("tone", 30), ("silence", QUIET_FRAMES - 1), ("tone", 20),
+                                 ("silence", QUIET_FRAMES), ("tone", 20), ("silence", 50))
+    assert pause_runs(audio, len(audio) // SAMPLES_PER_FRAME) == [
+        (30 + QUIET_FRAMES - 1 + 20, 30 + 2 * QUIET_FRAMES - 1 + 20), (50 + 2 * QUIET_FRAMES + 19, 50 + 2 * QUIET_FRAMES + 69)]
+    # a recording's noise floor is quiet too: 40 dB under the speech
+    noisy = audio + np.float32(0.001) * np.random.default_rng(0).standard_normal(audio.size).astype(np.float32)
+    assert len(pause_runs(noisy, len(audio) // SAMPLES_PER_FRAME)) == 2
+
+
+def test_short_pauses_hold_the_pause_face_long_ones_close():
+    audio = _speech_and_silences(("tone", 30), ("silence", 25), ("tone", 30), ("silence", LONG_PAUSE_FRAMES + 10),
+                                 ("tone", 30))
+    move, hold = rest_weights(audio, len(audio) // SAMPLES_PER_FRAME)
+    assert move.dtype == hold.dtype == np.float32
+    assert np.all(move[:28] == 1) and np.all(move[36:49] == 0) and 0 < move[30] < 1 and 0 < move[54] < 1
+    assert np.all(hold[:85] == 1)  # the 1 s pause keeps the pause face
+    long_ = slice(85 + 6, 85 + LONG_PAUSE_FRAMES + 10 - 6)  # six frames of ease at each end
+    assert np.all(move[long_] == 0) and np.all(hold[long_] == 0)
+    assert np.all(move[-25:] == 1) and np.all(hold[-25:] == 1)
+
+
+def test_eased_reaches_a_zero_run_inside_it_and_leaves_before_its_end():
+    w = eased(np.r_[np.ones(10), np.zeros(16), np.ones(10)])  # zeros at 10..25
+    assert w[9] == 1 and 0 < w[10] < 1 and np.all(w[15:21] == 0) and 0 < w[25] < 1 and w[26] == 1
+    np.testing.assert_array_equal(w[10:26], w[10:26][::-1])  # the same ease out as in
+
+
+def test_rest_blend_known_answers():
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(4, 5, 3)).astype(np.float32)
+    face = rng.normal(size=(5, 3)).astype(np.float32)
+    mask = np.array([1, 1, 0.5, 0, 0], np.float32)
+    move, hold = np.array([1, 0, 0, 0.5], np.float32), np.array([1, 1, 0, 1], np.float32)
+    out = rest_blend(d, move, hold, face, mask)
+    np.testing.assert_array_equal(out[0], d[0])  # speaking: the model's motion
+    np.testing.assert_allclose(out[1, :2], face[:2], rtol=1e-6)  # a pause: the pause face where masked
+    np.testing.assert_allclose(out[1, 2], (d[1, 2] + face[2]) / 2, rtol=1e-5)
+    np.testing.assert_array_equal(out[1:, 3:], d[1:, 3:])  # eyes and brows go on
+    assert np.all(out[2, :2] == 0)  # a long pause: the closed neutral
+    np.testing.assert_allclose(out[3, 0], (d[3, 0] + face[0]) / 2, rtol=1e-5)
+    for t in range(4):  # one frame with scalar weights (the live loop) = the batch
+        np.testing.assert_array_equal(rest_blend(d[t], move[t], hold[t], face, mask), out[t])

@@ -1,0 +1,108 @@
+"""trainer/rest_face.py: the speaker's pause face (mean tracked motion in short pauses of the
+training frames) and the mask of what rests, on synthetic tracks with known answers; the export
+writes both into tracks.npz, and scripts/refresh_rest_face.py gives them to a bundle of before."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import shutil
+
+import numpy as np
+from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES
+from pdgs.player.bundle import load_bundle
+from pdgs.timebase import SAMPLES_PER_FRAME
+from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.prepare.topology import EYELIDS, N_MESH
+from pdgs.trainer.rest_face import EDGE_FRAMES, MIN_FRAMES, pause_face_of, pause_frames, rest_mask_of
+
+from media import REPO
+
+_spec = importlib.util.spec_from_file_location("refresh_rest_face", REPO / "scripts" / "refresh_rest_face.py")
+refresh_rest_face = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(refresh_rest_face)
+
+
+def _audio(quiet_ranges, n_frames):
+    """A tone with silence on the [start, end) frame ranges."""
+    a = (0.1 * np.sin(np.arange(n_frames * SAMPLES_PER_FRAME) * 0.3)).astype(np.float32)
+    for s, e in quiet_ranges:
+        a[s * SAMPLES_PER_FRAME:e * SAMPLES_PER_FRAME] = 0
+    return a
+
+
+def test_pause_face_is_the_mean_motion_inside_short_pauses_of_the_training_frames():
+    n, v = 300, 6
+    short, long_, outside = (40, 65), (100, 100 + LONG_PAUSE_FRAMES + 5), (250, 275)
+    audio = _audio([short, long_, outside], n)
+    res = np.zeros((n, v, 3), np.float32)
+    inner = slice(short[0] + EDGE_FRAMES, short[1] - EDGE_FRAMES)
+    res[inner] = 2.0  # the held pause face
+    res[short[0]:inner.start] = res[inner.stop:short[1]] = 7.0  # still closing, already opening: left out
+    res[long_[0]:long_[1]] = -5.0  # a long silence: the closed neutral's business, not the pause face's
+    res[outside[0]:outside[1]] = 9.0  # not a training frame
+    train = np.arange(0, 230)
+    sel = pause_frames(audio, n, train)
+    np.testing.assert_array_equal(sel, np.arange(inner.start, inner.stop))
+    face, info = pause_face_of(res, audio, train)
+    assert face.dtype == np.float32 and face.shape == (v, 3) and info["frames"] == len(sel)
+    np.testing.assert_array_equal(face, 2.0)
+    # too few pause frames (a pause of QUIET_FRAMES leaves QUIET_FRAMES - 2 EDGE_FRAMES < MIN_FRAMES): none
+    assert QUIET_FRAMES - 2 * EDGE_FRAMES < MIN_FRAMES
+    few = _audio([(40, 40 + QUIET_FRAMES)], n)
+    face, info = pause_face_of(res + 1, few, train)
+    assert info["frames"] == 0 and np.all(face == 0)
+
+
+def test_rest_mask_covers_the_lower_face_and_spares_the_eyes(obama):
+    ds = load_dataset(obama)
+    mask = rest_mask_of(ds.neutral)
+    assert mask.dtype == np.float32 and mask.shape == (len(ds.neutral),)
+    assert np.all(mask[np.asarray(ds.articulation_ids)] == 1)  # lips, jaw, chin: what articulates rests
+    assert np.all(mask[[i for lid in EYELIDS for i in lid]] == 0) and np.all(mask[N_MESH:] == 0)
+    y = np.asarray(ds.neutral)[:N_MESH, 1]
+    order = np.argsort(y)  # downwards: the mask never falls
+    assert np.all(np.diff(mask[:N_MESH][order]) >= 0)
+    assert 0 < ((mask > 0) & (mask < 1)).sum()  # a band, not a seam
+
+
+def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(tiny_bundle, obama, tmp_path, capsys):
+    run, bundle = tiny_bundle
+    ds = load_dataset(obama)
+    with np.load(bundle / "tracks.npz") as z:
+        tracks = {k: z[k] for k in z}
+    want, _ = pause_face_of(ds.residuals, ds.audio(), ds.train_ids)
+    np.testing.assert_array_equal(tracks["rest_face"], want)
+    np.testing.assert_array_equal(tracks["rest_mask"], rest_mask_of(ds.neutral))
+
+    old = tmp_path / "old"
+    shutil.copytree(bundle, old)
+    np.savez(old / "tracks.npz", **{k: v for k, v in tracks.items() if not k.startswith("rest_")})
+    manifest = json.loads((old / "bundle.json").read_text())
+    path = old / "tracks.npz"
+    manifest["files"]["tracks.npz"] = {"bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    (old / "bundle.json").write_text(json.dumps(manifest))
+    assert np.all(load_bundle(old).rest_mask == 1)  # a bundle of before
+
+    assert refresh_rest_face.main([str(old), str(obama)]) == 0
+    assert '"pause_frames"' in capsys.readouterr().out
+    b = load_bundle(old)  # checksums rebuilt
+    np.testing.assert_array_equal(b.rest_face, want)
+    np.testing.assert_array_equal(b.rest_mask, rest_mask_of(ds.neutral))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]  # no .partial / .old left
+    for name in ("avatar.ply", "motion.onnx", "binding.npz"):
+        assert (old / name).read_bytes() == (bundle / name).read_bytes()
+
+
+def test_refresh_refuses_another_dataset_in_one_line(tiny_bundle, obama, tmp_path, capsys):
+    other = tmp_path / "b"
+    shutil.copytree(tiny_bundle[1], other)
+    manifest = json.loads((other / "bundle.json").read_text())
+    manifest["training"]["dataset_frames"] += 1  # as a bundle trained on another clip
+    (other / "bundle.json").write_text(json.dumps(manifest))
+    before = (other / "tracks.npz").read_bytes()
+    assert refresh_rest_face.main([str(other), str(obama)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not the dataset" in err[0], err
+    assert (other / "tracks.npz").read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["b"]

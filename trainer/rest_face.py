@@ -1,0 +1,53 @@
+"""The speaker's pause face, shipped in the bundle for the player's rest in pauses (pdgs.pauses):
+the mean tracked motion over the training video's short pauses, and the per-vertex mask of what
+rests (the mouth and lower face; the eyes and brows go on with the motion model, blinks included).
+
+Shapes: residuals [T, V, 3] (tracked mesh motion, metres, head coordinates), audio [S] (16 kHz),
+frames [N] int (the training frames), neutral [V, 3] -> rest_face [V, 3], rest_mask [V] float32.
+Torch-free.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdgs.pauses import LONG_PAUSE_FRAMES, pause_runs
+from pdgs.trainer.prepare.topology import EYE_OUTER, N_MESH, SUBNASALE
+
+EDGE_FRAMES = 3  # frames left out at each end of a pause (the lips still closing or already opening)
+MIN_FRAMES = 8  # fewer pause frames than this: no pause face (the closed-lip neutral)
+MASK_BAND = 0.25  # the mask falls from 1 at the subnasale to 0 this far above it (x the eye distance)
+
+
+def pause_frames(audio: np.ndarray, n_frames: int, frames: np.ndarray) -> np.ndarray:
+    """The frames [M] of `frames` inside a short pause (pdgs.pauses: >= QUIET_FRAMES quiet frames and
+    under LONG_PAUSE_FRAMES) of audio, EDGE_FRAMES off each end: where the speaker holds a pause face."""
+    inside = np.zeros(n_frames, bool)
+    for start, end in pause_runs(audio, n_frames):
+        if end - start < LONG_PAUSE_FRAMES:
+            inside[start + EDGE_FRAMES:end - EDGE_FRAMES] = True
+    frames = np.asarray(frames, np.int64)
+    return frames[inside[frames]]
+
+
+def pause_face_of(residuals: np.ndarray, audio: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, dict]:
+    """-> (rest_face [V, 3] float32, {"frames": how many made it}): the mean tracked motion over the
+    pause frames (`pause_frames`) among `frames`; zeros (the closed-lip neutral) with fewer than
+    MIN_FRAMES of them."""
+    residuals = np.asarray(residuals)
+    sel = pause_frames(audio, len(residuals), frames)
+    if len(sel) < MIN_FRAMES:
+        return np.zeros(residuals.shape[1:], np.float32), {"frames": 0}
+    return np.asarray(residuals[sel], np.float64).mean(0).astype(np.float32), {"frames": int(len(sel))}
+
+
+def rest_mask_of(neutral: np.ndarray) -> np.ndarray:
+    """[V] float32 in [0, 1]: 1 at and below the subnasale (lips, jaw, chin, lower cheeks: the
+    articulation stream's vertices), falling linearly to 0 at MASK_BAND eye distances above it, 0 on
+    the eyes, brows and the iris points. Head coordinates: y grows downwards (topology.articulation_ids)."""
+    neutral = np.asarray(neutral, np.float64)
+    eye = np.linalg.norm(neutral[EYE_OUTER[0]] - neutral[EYE_OUTER[1]])
+    above = neutral[SUBNASALE, 1] - neutral[:, 1]  # > 0 above the subnasale
+    mask = np.clip(1.0 - above / (MASK_BAND * eye), 0.0, 1.0)
+    mask[N_MESH:] = 0.0
+    return mask.astype(np.float32)
