@@ -3,7 +3,10 @@ for the export, which takes the speaker's own pause face from the training video
 
 A frame is quiet when its own 640 samples are below -50 dBFS or QUIET_BELOW_DB under the speech
 level (the 95th percentile of the frame levels: the whole clip's offline, the last 30 s live; a
-recording's noise floor is not silence); a run of at least QUIET_FRAMES quiet frames is a pause.
+recording's noise floor is not silence), or, where the recording's noise floor (the 10th
+percentile) sits higher than that, within FLOOR_MARGIN_DB of the floor but never closer than
+MIN_BELOW_DB to the speech (a phone in a room: pauses 20 dB under the speech); a run of at least
+QUIET_FRAMES quiet frames is a pause.
 A person between two phrases keeps the face they pause with (some speakers part their lips there);
 one silent for longer closes the mouth. So in a pause the mouth eases to the speaker's pause face
 (the rest face, `rest_face` of the bundle: zero = the closed-lip neutral when the speaker has no
@@ -22,6 +25,8 @@ from pdgs.timebase import SAMPLES_PER_FRAME
 
 QUIET_DBFS = -50.0
 QUIET_BELOW_DB = 28.0
+FLOOR_MARGIN_DB = 4.0
+MIN_BELOW_DB = 15.0
 QUIET_FRAMES = 12  # 0.48 s: a breath between phrases is not a pause
 LONG_PAUSE_FRAMES = 38  # 1.52 s: from here on the mouth closes instead of holding the pause face
 REST_EASE = 0.5
@@ -40,7 +45,8 @@ def quiet_below(levels_db: np.ndarray) -> float:
     """The level under which a frame is quiet, from the levels of the speech heard (dBFS)."""
     if len(levels_db) < LEVELS_BEFORE_RELATIVE:
         return QUIET_DBFS
-    return max(QUIET_DBFS, float(np.percentile(levels_db, 95)) - QUIET_BELOW_DB)
+    speech, floor = (float(p) for p in np.percentile(levels_db, [95, 10]))
+    return max(QUIET_DBFS, speech - QUIET_BELOW_DB, min(floor + FLOOR_MARGIN_DB, speech - MIN_BELOW_DB))
 
 
 def pause_runs(audio: np.ndarray, n_frames: int) -> list[tuple[int, int]]:

@@ -61,3 +61,16 @@ def test_rest_blend_known_answers():
     np.testing.assert_allclose(out[3, 0], (d[3, 0] + face[0]) / 2, rtol=1e-5)
     for t in range(4):  # one frame with scalar weights (the live loop) = the batch
         np.testing.assert_array_equal(rest_blend(d[t], move[t], hold[t], face, mask), out[t])
+
+
+def test_pauses_of_a_noisy_recording_are_found_at_its_floor():
+    """A phone in a room: the pauses sit 20 dB under the speech, above the 28 dB rule; they are
+    pauses at the floor's level, and speech 10 dB softer than the rest never is."""
+    rng = np.random.default_rng(2)
+    n = 60 * SAMPLES_PER_FRAME
+    loud = 0.1 * np.sin(np.arange(n) * 0.3)
+    soft = 0.03 * np.sin(np.arange(n) * 0.3)  # ~10 dB under the loud speech
+    floor = 0.1 * 10 ** (-20 / 20) / np.sqrt(2) * rng.standard_normal(n)  # 20 dB under
+    audio = np.concatenate([loud, floor[:25 * SAMPLES_PER_FRAME], loud, soft, loud, floor]).astype(np.float32)
+    got = pause_runs(audio, len(audio) // SAMPLES_PER_FRAME)
+    assert got == [(60, 85), (265, 325)], got
