@@ -35,6 +35,8 @@ class Bundle:
     train_frames: tuple[int, int]  # [first, end) of the training split within the tracks
     rest_face: np.ndarray          # [V, 3] float32: the deformation of the speaker's pause face (pdgs.pauses)
     rest_mask: np.ndarray          # [V] float32 in [0, 1]: how far each vertex rests in pauses
+    blink_shape: np.ndarray        # [V, 3] float32: the deformation per unit of blink, added x (blink_t - blink_mean)
+    blink_mean: float              # the training frames' mean blink, where the motion model's eyelids are
     reference_pose: np.ndarray     # [4, 4] float64
     background: np.ndarray         # [H, W, 3] float32 in [0, 1]
     camera: Camera                 # identity extrinsics, black background
@@ -98,17 +100,23 @@ def _follow(path: Path, n: int) -> np.ndarray:
     return f
 
 
-def _rest(path: Path, v: int) -> tuple[np.ndarray, np.ndarray]:
-    """tracks.npz's optional `rest_face` [V, 3] and `rest_mask` [V] (a bundle of before has neither:
-    every vertex rests at the closed-lip neutral)."""
+def _face_extras(path: Path, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """tracks.npz's optional `rest_face` [V, 3], `rest_mask` [V], `blink_shape` [V, 3] and
+    `blink_mean` [] (a bundle of before has none: every vertex rests at the closed-lip neutral,
+    blinks are the model's own)."""
     with np.load(path, allow_pickle=False) as z:
         face = z["rest_face"].astype(np.float32) if "rest_face" in z else np.zeros((v, 3), np.float32)
         mask = z["rest_mask"].astype(np.float32) if "rest_mask" in z else np.ones(v, np.float32)
-    if face.shape != (v, 3) or not np.all(np.isfinite(face)):
-        raise FormatError(f"{path}: rest_face must be [{v}, 3] finite values, got shape {face.shape}")
+        blink = z["blink_shape"].astype(np.float32) if "blink_shape" in z else np.zeros((v, 3), np.float32)
+        mean = z["blink_mean"] if "blink_mean" in z else np.zeros((), np.float32)
+    for name, a in (("rest_face", face), ("blink_shape", blink)):
+        if a.shape != (v, 3) or not np.all(np.isfinite(a)):
+            raise FormatError(f"{path}: {name} must be [{v}, 3] finite values, got shape {a.shape}")
     if mask.shape != (v,) or not np.all((mask >= 0) & (mask <= 1)):
         raise FormatError(f"{path}: rest_mask must be [{v}] values in [0, 1], got shape {mask.shape}")
-    return face, mask
+    if mean.shape != () or not 0 <= float(mean) <= 1:
+        raise FormatError(f"{path}: blink_mean must be one value in [0, 1], got shape {mean.shape}")
+    return face, mask, blink, float(mean)
 
 
 def _camera(manifest: dict) -> Camera:
@@ -166,7 +174,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     if len(blink) != len(head_pose) or not (0 <= first < end <= len(head_pose)):
         raise FormatError(f"{root / 'tracks.npz'}: inconsistent tracks (train_frames {first}..{end} of "
                           f"{len(head_pose)} poses, {len(blink)} blinks)")
-    rest_face, rest_mask = _rest(root / "tracks.npz", v)
+    rest_face, rest_mask, blink_shape, blink_mean = _face_extras(root / "tracks.npz", v)
     reference = np.asarray(manifest["reference_pose"], np.float64)
     if reference.shape != (4, 4) or not np.all(np.isfinite(reference)):
         raise FormatError(f"{root / MANIFEST}: reference_pose must be a finite 4x4 matrix")
@@ -177,4 +185,5 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
                   follow=follow,
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
-                  train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, reference_pose=reference, background=background, camera=camera)
+                  train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape, blink_mean=blink_mean,
+                  reference_pose=reference, background=background, camera=camera)

@@ -94,15 +94,16 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
 
     t0 = time.perf_counter()
     poses, blink = playback_tracks(bundle, speech.num_frames, pose_mode)
-    if speech.idle:  # nothing said: the rest face (no deformation); head and eyes follow the tracks
-        perf.add("motion", time.perf_counter() - t0)
-        t = speech.num_frames
-        return np.zeros((t, bundle.num_vertices, 3), np.float32), poses, np.zeros(t, np.float32)
     model = MotionModel.of(bundle)
-    deform, gate = model.run(speech.features, speech.tokens, blink, audio=speech.audio)  # rests in pauses
+    # rests in the speech's pauses; nothing said (idle): a listening face, every frame a long pause
+    # (the mouth at the closed-lip neutral, the eyes blinking as the tracks say)
+    deform, gate = model.run(speech.features, speech.tokens, blink, audio=None if speech.idle else speech.audio)
     if deform.shape[1:] != (bundle.num_vertices, 3):
         raise FormatError(f"{bundle.motion_path}: deform has {deform.shape[1:]} per frame, the manifest says "
                           f"[{bundle.num_vertices}, 3]")
+    if speech.idle:
+        still = np.zeros(len(deform), np.float32)
+        deform = model.rest(deform, still, still)
     perf.add("motion", time.perf_counter() - t0)
     return deform, poses, gate
 

@@ -27,6 +27,7 @@ from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.blink_shape import blink_shape_of
 from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
 
 OPSET = 17
@@ -78,14 +79,17 @@ def static_follow(avatar: Avatar) -> np.ndarray:
 
 
 def write_tracks(path: Path, ds) -> dict:
-    """tracks.npz of the dataset: the playback tracks and the rest in pauses (trainer/rest_face.py:
-    the speaker's pause face from the training split, the mask of what rests) -> {"pause_frames": n}."""
+    """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
+    speaker's pause face from the training split, the mask of what rests) and the blink shape
+    (trainer/blink_shape.py) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
     train = ds.train_ids
     face, info = pause_face_of(ds.residuals, ds.audio(), train)
+    blink, blink_info = blink_shape_of(ds.residuals, ds.blink, train, ds.neutral)
     np.savez(path, head_pose=np.asarray(ds.head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
-             rest_mask=rest_mask_of(ds.neutral))
-    return {"pause_frames": info["frames"]}
+             rest_mask=rest_mask_of(ds.neutral), blink_shape=blink,
+             blink_mean=np.float32(blink_info["blink_mean"]))
+    return {"pause_frames": info["frames"], "lid_closing_mm": blink_info["lid_closing_mm"]}
 
 
 def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:

@@ -120,9 +120,10 @@ def test_follow_weights_are_optional_and_checked(bundle_copy):
         load_bundle(bundle_copy)
 
 
-def test_rest_face_and_mask_are_optional_and_checked(bundle_copy):
-    """tracks.npz's `rest_face` [V, 3] and `rest_mask` [V] (pdgs.pauses): read as written; a bundle of
-    before has neither (every vertex rests at the closed neutral: zeros, ones); bad ones are refused."""
+def test_rest_face_mask_and_blink_shape_are_optional_and_checked(bundle_copy):
+    """tracks.npz's `rest_face` [V, 3], `rest_mask` [V] (pdgs.pauses), `blink_shape` [V, 3] and
+    `blink_mean` []: read as written; a bundle of before has none (every vertex rests at the closed
+    neutral: zeros, ones; no blink shape: zeros, 0); bad ones are refused."""
     b = load_bundle(bundle_copy)
     v = b.num_vertices
     face = np.random.default_rng(0).normal(0, 1e-3, (v, 3)).astype(np.float32)
@@ -134,13 +135,22 @@ def test_rest_face_and_mask_are_optional_and_checked(bundle_copy):
     _rewrite_npz(bundle_copy, "tracks.npz", rest_face=None, rest_mask=None)
     b = load_bundle(bundle_copy)
     assert np.all(b.rest_face == 0) and b.rest_face.shape == (v, 3) and np.all(b.rest_mask == 1)
+    _rewrite_npz(bundle_copy, "tracks.npz", blink_shape=face, blink_mean=np.float32(0.25))
+    b = load_bundle(bundle_copy)
+    np.testing.assert_array_equal(b.blink_shape, face)
+    assert b.blink_mean == 0.25
+    _rewrite_npz(bundle_copy, "tracks.npz", blink_shape=None, blink_mean=None)
+    b = load_bundle(bundle_copy)
+    assert np.all(b.blink_shape == 0) and b.blink_mean == 0  # a bundle of before: the model's blinks
     for arrays, says in (({"rest_face": face[:-1]}, "rest_face must be"),
+                         ({"blink_shape": face[:, :2]}, "blink_shape must be"),
+                         ({"blink_mean": np.float32([0.2, 0.3])}, "blink_mean must be"),
                          ({"rest_face": np.full((v, 3), np.nan, np.float32)}, "rest_face must be"),
                          ({"rest_mask": mask * 2}, "rest_mask must be")):
         _rewrite_npz(bundle_copy, "tracks.npz", **arrays)
         with pytest.raises(FormatError, match=says):
             load_bundle(bundle_copy)
-        _rewrite_npz(bundle_copy, "tracks.npz", rest_face=None, rest_mask=None)
+        _rewrite_npz(bundle_copy, "tracks.npz", rest_face=None, rest_mask=None, blink_shape=None, blink_mean=None)
 
 
 def test_not_a_bundle(tmp_path):

@@ -37,6 +37,28 @@ def _rest_frame() -> np.ndarray:
                                               bundle.reference_pose))
 
 
+def _mouth_box(rest: np.ndarray) -> tuple[slice, slice]:
+    """Rows and columns of the mouth (mediapipe's outer lip points, a quarter mouth width around)."""
+    from pdgs.eval.metrics.landmarks import MediapipeLips
+
+    with MediapipeLips(video=False) as mp:
+        m = mp.mesh(rest)
+    lips = m[[61, 291, 0, 17]]
+    pad = 0.25 * (lips[1, 0] - lips[0, 0])
+    (x0, y0), (x1, y1) = lips.min(0) - pad, lips.max(0) + pad
+    return slice(int(y0), int(y1) + 1), slice(int(x0), int(x1) + 1)
+
+
+def _assert_listening(frames) -> None:
+    """The mouth at the closed-lip neutral in every frame (the upper face is the motion model's:
+    brows and blinks go on; Gaussians bound across the rest mask's band above the lip move a little)."""
+    rest = _rest_frame()
+    rows, cols = _mouth_box(rest)
+    for f in frames:
+        diff = np.abs(f[rows, cols].astype(int) - rest[rows, cols])
+        assert diff.max() <= 3 and diff.mean() <= 0.2, (diff.max(), diff.mean())
+
+
 def _frames(folder) -> list[np.ndarray]:
     return [cv2.imread(str(p))[..., ::-1] for p in sorted(folder.glob("frame_*.png"))]
 
@@ -51,9 +73,7 @@ def test_silent_speech_plays_the_rest_face_with_one_warning(tmp_path, capfd):
         and "idle clip with the rest face" in err[0], err
     frames = _frames(out)
     assert len(frames) == -(-SAMPLES // SAMPLES_PER_FRAME)
-    rest = _rest_frame()
-    for f in frames:
-        assert np.abs(f.astype(int) - rest).max() <= 1  # the rest face, every frame
+    _assert_listening(frames)
 
 
 def test_speech_without_a_voiced_phone_is_idle_too(tmp_path, capfd):
@@ -67,8 +87,7 @@ def test_speech_without_a_voiced_phone_is_idle_too(tmp_path, capfd):
                  "--pose", "still", "--quiet"]) == 0
     err = capfd.readouterr().err
     assert "no voiced phone" in err and "pdgs-play: error" not in err
-    rest = _rest_frame()
-    assert all(np.abs(f.astype(int) - rest).max() <= 1 for f in _frames(out))
+    _assert_listening(_frames(out))
 
 
 def test_progress_bar_and_quiet_and_permissions(tmp_path, capfd):
@@ -85,3 +104,40 @@ def test_progress_bar_and_quiet_and_permissions(tmp_path, capfd):
     assert main([str(BUNDLE), "--audio", str(audio), "--frames", str(tmp_path / "f")]) == 0
     assert f"{frames}/{frames}" in capfd.readouterr().err
     assert all(stat.S_IMODE(os.stat(p).st_mode) == 0o666 & ~current_umask() for p in (tmp_path / "f").iterdir())
+
+
+def test_the_listening_face_blinks(tmp_path):
+    """Silence with --pose loop: the eyes follow the training video's blink track (the motion model
+    moves the eyes; only the lower face rests): at the track's strongest blink the eyes differ from
+    the undeformed avatar at the same pose far more than where the eyes are open."""
+    from pdgs.eval.metrics.landmarks import MediapipeLips
+    from pdgs.pixels import to_rgb8
+    from pdgs.player.bundle import load_bundle
+    from pdgs.player.motion import playback_tracks
+    from pdgs.player.play import BundlePlayer
+
+    bundle = load_bundle(BUNDLE)
+    first = bundle.train_frames[0]
+    n = 75
+    blinks = bundle.blink[first:first + n]
+    shut, open_ = int(np.argmax(blinks)), int(np.argmin(blinks))
+    assert blinks[shut] > 0.5 > blinks[open_]
+    audio = tmp_path / "silence.wav"
+    write_wav16(audio, np.zeros(n * SAMPLES_PER_FRAME, np.float32))
+    out = tmp_path / "frames"
+    assert main([str(BUNDLE), "--audio", str(audio), "--frames", str(out), "--pose", "loop", "--quiet"]) == 0
+    frames = _frames(out)
+    poses, _ = playback_tracks(bundle, n, "loop")
+    player = BundlePlayer(bundle)
+    still = np.zeros((bundle.num_vertices, 3), np.float32)
+
+    def eye_change(k):
+        undeformed = to_rgb8(player.frame(still, poses[k]))
+        with MediapipeLips(video=False) as mp:
+            m = mp.mesh(undeformed)
+        eyes = m[[33, 133, 159, 145, 362, 263, 386, 374]]
+        (x0, y0), (x1, y1) = eyes.min(0) - 4, eyes.max(0) + 4
+        box = (slice(int(y0), int(y1) + 1), slice(int(x0), int(x1) + 1))
+        return np.abs(frames[k][box].astype(int) - undeformed[box]).mean()
+
+    assert eye_change(shut) > 2 * eye_change(open_) and eye_change(shut) > 2.0

@@ -1,6 +1,6 @@
 """trainer/rest_face.py: the speaker's pause face (mean tracked motion in short pauses of the
 training frames) and the mask of what rests, on synthetic tracks with known answers; the export
-writes both into tracks.npz, and scripts/refresh_rest_face.py gives them to a bundle of before."""
+writes both into tracks.npz, and scripts/refresh_tracks.py gives them to a bundle of before."""
 
 from __future__ import annotations
 
@@ -19,9 +19,9 @@ from pdgs.trainer.rest_face import EDGE_FRAMES, MIN_FRAMES, pause_face_of, pause
 
 from media import REPO
 
-_spec = importlib.util.spec_from_file_location("refresh_rest_face", REPO / "scripts" / "refresh_rest_face.py")
-refresh_rest_face = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(refresh_rest_face)
+_spec = importlib.util.spec_from_file_location("refresh_tracks", REPO / "scripts" / "refresh_tracks.py")
+refresh_tracks = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(refresh_tracks)
 
 
 def _audio(quiet_ranges, n_frames):
@@ -85,7 +85,7 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     (old / "bundle.json").write_text(json.dumps(manifest))
     assert np.all(load_bundle(old).rest_mask == 1)  # a bundle of before
 
-    assert refresh_rest_face.main([str(old), str(obama)]) == 0
+    assert refresh_tracks.main([str(old), str(obama)]) == 0
     assert '"pause_frames"' in capsys.readouterr().out
     b = load_bundle(old)  # checksums rebuilt
     np.testing.assert_array_equal(b.rest_face, want)
@@ -102,7 +102,7 @@ def test_refresh_refuses_another_dataset_in_one_line(tiny_bundle, obama, tmp_pat
     manifest["training"]["dataset_frames"] += 1  # as a bundle trained on another clip
     (other / "bundle.json").write_text(json.dumps(manifest))
     before = (other / "tracks.npz").read_bytes()
-    assert refresh_rest_face.main([str(other), str(obama)]) == 2
+    assert refresh_tracks.main([str(other), str(obama)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is not the dataset" in err[0], err
     assert (other / "tracks.npz").read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["b"]

@@ -1,8 +1,9 @@
-"""Give an exported bundle the rest in pauses of the current export (tracks.npz's `rest_face` and
-`rest_mask`, trainer/rest_face.py) from the dataset it was trained on, without the run: a bundle
-exported before the pause face existed rests at the closed-lip neutral in every pause.
+"""Give an exported bundle the tracks.npz of the current export from the dataset it was trained on,
+without the run: the rest in pauses (`rest_face`, `rest_mask`, trainer/rest_face.py) and the blink
+shape (`blink_shape`, trainer/blink_shape.py); a bundle exported before them rests at the closed-lip
+neutral in every pause and blinks only as far as its motion model learned to.
 
-    .venv/bin/python -P scripts/refresh_rest_face.py BUNDLE DATASET
+    .venv/bin/python -P scripts/refresh_tracks.py BUNDLE DATASET
 
 tracks.npz is written by the export's own `write_tracks`, the manifest's checksums are rebuilt, and
 the bundle is replaced whole (a copy renamed into place). The dataset must be the bundle's: its
@@ -25,7 +26,8 @@ from pdgs.trainer.prepare.dataset import load_dataset
 
 
 def refresh(bundle: Path, dataset: Path) -> dict:
-    """Rewrite bundle/tracks.npz from the dataset -> {"pause_frames": n} (0: the closed neutral)."""
+    """Rewrite bundle/tracks.npz from the dataset -> write_tracks' summary ({"pause_frames": n (0: the
+    closed neutral), "lid_closing_mm": of a full blink})."""
     manifest = read_manifest(bundle)
     ds = load_dataset(dataset)
     frames = manifest.get("training", {}).get("dataset_frames")
@@ -49,7 +51,7 @@ def refresh(bundle: Path, dataset: Path) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="refresh_rest_face", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="refresh_tracks", description=__doc__.splitlines()[0])
     ap.add_argument("bundle", type=Path, help="an exported bundle folder")
     ap.add_argument("dataset", type=Path, help="the pdgs-prepare dataset it was trained on")
     args = ap.parse_args(argv)
@@ -59,7 +61,7 @@ def main(argv=None) -> int:
         print(json.dumps({"bundle": str(args.bundle), **info}))
         return 0
 
-    return exit_code_of("refresh_rest_face", go)
+    return exit_code_of("refresh_tracks", go)
 
 
 if __name__ == "__main__":
