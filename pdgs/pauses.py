@@ -6,7 +6,8 @@ level (the 95th percentile of the frame levels: the whole clip's offline, the la
 recording's noise floor is not silence), or, where the recording's noise floor (the 10th
 percentile) sits higher than that, within FLOOR_MARGIN_DB of the floor but never closer than
 MIN_BELOW_DB to the speech (a phone in a room: pauses 20 dB under the speech); a run of at least
-QUIET_FRAMES quiet frames is a pause.
+QUIET_FRAMES quiet frames is a pause. Where the frames' phonemes are known, only the pause's silent
+frames (SIL / SP) rest: a stop's closure is quiet too, and the /b/ that ends a pause must close.
 A person between two phrases keeps the face they pause with (some speakers part their lips there);
 one silent for longer closes the mouth. So in a pause the mouth eases to the speaker's pause face
 (the rest face, `rest_face` of the bundle: zero = the closed-lip neutral when the speaker has no
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pdgs.phonemes import SIL, SP, phone_to_id
 from pdgs.timebase import SAMPLES_PER_FRAME
 
 QUIET_DBFS = -50.0
@@ -83,13 +85,19 @@ def eased(targets: np.ndarray) -> np.ndarray:
     return np.maximum(ease(targets), ease(targets[::-1])[::-1]).astype(np.float32)
 
 
-def rest_weights(audio: np.ndarray, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """(move [T], hold [T]) float32 in [0, 1]: move is 1 where the avatar moves and 0 in pauses;
-    hold is 1 except in pauses of >= LONG_PAUSE_FRAMES, where the pause face gives way to the closed
-    neutral. Both eased (`eased`)."""
+def silent_token(tokens) -> np.ndarray:
+    """bool [T]: the frames whose phoneme token is a silence (SIL or SP)."""
+    return np.isin(np.asarray(tokens), [phone_to_id(SIL), phone_to_id(SP)])
+
+
+def rest_weights(audio: np.ndarray, n_frames: int, tokens=None) -> tuple[np.ndarray, np.ndarray]:
+    """(move [T], hold [T]) float32 in [0, 1]: move is 1 where the avatar moves and 0 in pauses (with
+    tokens [T]: on the pauses' silent frames only); hold is 1 except in pauses of >=
+    LONG_PAUSE_FRAMES, where the pause face gives way to the closed neutral. Both eased (`eased`)."""
     move, hold = np.ones(n_frames), np.ones(n_frames)
+    speech = np.zeros(n_frames, bool) if tokens is None else ~silent_token(tokens)
     for start, end in pause_runs(audio, n_frames):
-        move[start:end] = 0.0
+        move[start:end] = np.where(speech[start:end], 1.0, 0.0)
         if end - start >= LONG_PAUSE_FRAMES:
             hold[start:end] = 0.0
     return eased(move), eased(hold)

@@ -28,6 +28,7 @@ class LiveFrame:
     index: int
     deform: np.ndarray  # [V, 3] float32
     pose: np.ndarray  # [4, 4] float64
+    token: int = 0  # the frame's own phoneme token (pdgs.phonemes id)
 
 
 class TokenSource(Protocol):
@@ -162,7 +163,8 @@ class LiveMotion:
             toks = np.concatenate([toks, np.full(feats.shape[0] - toks.size, toks[-1], np.int64)])
         blink = np.array([self._pose_blink(t)[1] for t in range(lo, hi)], np.float32)
         deform, _ = self.model.run(feats, toks, blink, block=max(1, hi - lo))
-        out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0]) for t in range(self.frames_out, last)]
+        out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0], int(toks[t - lo]))
+               for t in range(self.frames_out, last)]
         self.frames_out = last
         # keep only what later frames can still see
         drop = max(0, self.frames_out - self.history - 1 - self._base)  # (tokens may run ahead of features)

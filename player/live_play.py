@@ -27,7 +27,8 @@ from collections import deque
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES, ease_step, frame_levels_db, quiet_below  # as offline
+from pdgs.pauses import (LONG_PAUSE_FRAMES, QUIET_FRAMES, ease_step, frame_levels_db, quiet_below,  # as offline
+                         silent_token)
 from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
 STALL_S = 0.25  # no input for this long: silence is fed and the face rests
@@ -212,7 +213,8 @@ class LiveLoop:
             self._quiet = self._quiet + 1 if level < quiet_below(np.array(self._levels)) else 0
             # rest in a stall (inserted silence) and in a pause of the speech itself (voice activity);
             # the pause face, and the closed neutral once the silence is long (pdgs.pauses)
-            target = 0.0 if f.index in self.silent_frames or self._quiet >= QUIET_FRAMES else 1.0
+            pause = self._quiet >= QUIET_FRAMES and bool(silent_token([f.token])[0])
+            target = 0.0 if f.index in self.silent_frames or pause else 1.0
             self._weight = ease_step(self._weight, target)
             self._hold = ease_step(self._hold, 0.0 if self._quiet >= LONG_PAUSE_FRAMES else 1.0)
             self.silent_frames.discard(f.index)

@@ -87,7 +87,7 @@ class MotionModel:
         if self.blink_shape is not None:
             deform += (blink - self.blink_mean)[:, None, None] * self.blink_shape[None]
         if audio is not None:
-            deform = self.rest(deform, *rest_weights(audio, t))
+            deform = self.rest(deform, *rest_weights(audio, t, tokens))
         return deform, np.concatenate(gates).astype(np.float32)
 
     def rest(self, deform: np.ndarray, move, hold) -> np.ndarray:

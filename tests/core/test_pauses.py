@@ -40,6 +40,19 @@ def test_short_pauses_hold_the_pause_face_long_ones_close():
     assert np.all(move[-25:] == 1) and np.all(hold[-25:] == 1)
 
 
+def test_with_tokens_only_the_silent_frames_of_a_pause_rest():
+    from pdgs.phonemes import SIL, SP, phone_to_id
+
+    audio = _speech_and_silences(("tone", 30), ("silence", 25), ("tone", 30))
+    n = len(audio) // SAMPLES_PER_FRAME
+    tokens = np.full(n, phone_to_id("AA"))
+    tokens[30:45], tokens[45:50], tokens[50:55] = phone_to_id(SIL), phone_to_id(SP), phone_to_id("B")
+    move, _ = rest_weights(audio, n, tokens)
+    assert np.all(move[36:44] == 0) and np.all(move[51:55] == 1)  # the /b/ ending the pause moves
+    untokened, _ = rest_weights(audio, n)
+    assert np.all(untokened[36:49] == 0)
+
+
 def test_eased_reaches_a_zero_run_inside_it_and_leaves_before_its_end():
     w = eased(np.r_[np.ones(10), np.zeros(16), np.ones(10)])  # zeros at 10..25
     assert w[9] == 1 and 0 < w[10] < 1 and np.all(w[15:21] == 0) and 0 < w[25] < 1 and w[26] == 1

@@ -63,12 +63,20 @@ def test_the_face_rests_in_pauses_of_the_speech(tiny_bundle):
     from pdgs.features import compute_features
 
     feats = compute_features(audio)
+    from pdgs.phonemes import SIL, phone_to_id
+
     tokens = np.full(t, 5, np.int64)
+    tokens[25:50] = tokens[63:113] = phone_to_id(SIL)  # the aligner's silences
     blink = np.zeros(t, np.float32)
     raw, _ = model.run(feats, tokens, blink)
     rested, _ = model.run(feats, tokens, blink, audio=audio)  # no pause face: every vertex rests closed
     assert np.abs(raw[30:45]).max() > 0 and np.abs(rested[30:45]).max() == 0
     np.testing.assert_array_equal(rested[:20], raw[:20])
+    tokens[46:50] = phone_to_id("B")  # a /b/ closure is quiet too: the pause ends with it, it is not rested
+    ended, _ = model.run(feats, tokens, blink, audio=audio)
+    np.testing.assert_array_equal(ended[46:50], model.run(feats, tokens, blink)[0][46:50])
+    np.testing.assert_array_equal(ended[30:40], rested[30:40])
+    tokens[46:50] = phone_to_id(SIL)
     face = np.full((v, 3), 1e-3, np.float32)
     mask = (np.arange(v) % 2).astype(np.float32)  # odd vertices rest, even ones move on
     model = MotionModel.of(dataclasses.replace(b, rest_face=face, rest_mask=mask))
