@@ -185,5 +185,6 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
                   follow=follow,
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
-                  train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape, blink_mean=blink_mean,
+                  train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,
+                  blink_mean=blink_mean,
                   reference_pose=reference, background=background, camera=camera)

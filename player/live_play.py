@@ -27,8 +27,14 @@ from collections import deque
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.pauses import (LONG_PAUSE_FRAMES, QUIET_FRAMES, ease_step, frame_levels_db, quiet_below,  # as offline
-                         silent_token)
+from pdgs.pauses import (  # as offline
+    LONG_PAUSE_FRAMES,
+    QUIET_FRAMES,
+    ease_step,
+    frame_levels_db,
+    quiet_below,
+    silent_token,
+)
 from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
 STALL_S = 0.25  # no input for this long: silence is fed and the face rests

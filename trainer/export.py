@@ -22,12 +22,12 @@ from pdgs.ply import write_ply
 from pdgs.png import write_png
 from pdgs.timebase import FPS
 from pdgs.trainer.avatar import Avatar
+from pdgs.trainer.blink_shape import blink_shape_of
 from pdgs.trainer.checkpoint import load_checkpoint
 from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.blink_shape import blink_shape_of
 from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
 
 OPSET = 17

@@ -21,8 +21,9 @@ def _speech_and_silences(*parts: tuple[str, int]) -> np.ndarray:
 def test_pauses_are_quiet_runs_of_at_least_quiet_frames():
     audio = _speech_and_silences(("tone", 30), ("silence", QUIET_FRAMES - 1), ("tone", 20),
                                  ("silence", QUIET_FRAMES), ("tone", 20), ("silence", 50))
+    second = 30 + QUIET_FRAMES - 1 + 20  # the first quiet run is one frame short of a pause
     assert pause_runs(audio, len(audio) // SAMPLES_PER_FRAME) == [
-        (30 + QUIET_FRAMES - 1 + 20, 30 + 2 * QUIET_FRAMES - 1 + 20), (50 + 2 * QUIET_FRAMES + 19, 50 + 2 * QUIET_FRAMES + 69)]
+        (second, second + QUIET_FRAMES), (second + QUIET_FRAMES + 20, second + QUIET_FRAMES + 70)]
     # a recording's noise floor is quiet too: 40 dB under the speech
     noisy = audio + np.float32(0.001) * np.random.default_rng(0).standard_normal(audio.size).astype(np.float32)
     assert len(pause_runs(noisy, len(audio) // SAMPLES_PER_FRAME)) == 2

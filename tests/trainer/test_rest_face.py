@@ -10,6 +10,7 @@ import json
 import shutil
 
 import numpy as np
+
 from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES
 from pdgs.player.bundle import load_bundle
 from pdgs.timebase import SAMPLES_PER_FRAME
@@ -81,7 +82,8 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     np.savez(old / "tracks.npz", **{k: v for k, v in tracks.items() if not k.startswith("rest_")})
     manifest = json.loads((old / "bundle.json").read_text())
     path = old / "tracks.npz"
-    manifest["files"]["tracks.npz"] = {"bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    manifest["files"]["tracks.npz"] = {"bytes": path.stat().st_size,
+                                       "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     (old / "bundle.json").write_text(json.dumps(manifest))
     assert np.all(load_bundle(old).rest_mask == 1)  # a bundle of before
 
