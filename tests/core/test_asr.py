@@ -156,6 +156,18 @@ def shared_speech():
             for name in SHARED_SPEECH}
 
 
+@needs_whisper
+def test_whisper_gives_the_same_words_every_time_on_unclear_speech():
+    """Spanish speech makes tiny.en fall back to sampling; seeded (asr.WHISPER_SEED), two runs agree."""
+    from pdgs.features import load_audio
+    from pdgs.phonemes.asr import transcribe
+
+    audio = load_audio(REPO / "tests" / "trainer" / "data" / "es_espeak_3s.wav")
+    choice = choose_asr("whisper", None)
+    first, second = transcribe(audio, choice), transcribe(audio, choice)
+    assert first.words == second.words and first.confidence == second.confidence
+
+
 @needs_shared
 @needs_whisper
 def test_whisper_has_fewer_word_errors_than_pocketsphinx(shared_speech):
