@@ -6,8 +6,8 @@ neutral in every pause and blinks only as far as its motion model learned to.
     .venv/bin/python -P scripts/refresh_tracks.py BUNDLE DATASET
 
 tracks.npz is written by the export's own `write_tracks`, the manifest's checksums are rebuilt, and
-the bundle is replaced whole (a copy renamed into place). The dataset must be the bundle's: its
-frame count (the manifest's training.dataset_frames) and tracks must match."""
+the bundle is replaced whole (`pdgs.atomic.atomic_dir`: a copy renamed into place). The dataset must
+be the bundle's: its frame count (the manifest's training.dataset_frames) and tracks must match."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pdgs.atomic import atomic_dir
 from pdgs.bundle_format import file_entries, read_manifest, write_manifest
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.trainer.export import write_tracks
@@ -36,17 +37,11 @@ def refresh(bundle: Path, dataset: Path) -> dict:
     if frames not in (None, ds.n_frames) or len(poses) != ds.n_frames \
             or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=1e-5):
         raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on (its frames or head poses differ)")
-    part = bundle.with_name(bundle.name + ".partial")
-    if part.exists():
-        shutil.rmtree(part)
-    shutil.copytree(bundle, part)
-    info = write_tracks(part / "tracks.npz", ds)
-    manifest["files"] = file_entries(part)
-    write_manifest(part, manifest)
-    old = bundle.with_name(bundle.name + ".old")
-    bundle.rename(old)
-    part.rename(bundle)
-    shutil.rmtree(old)
+    with atomic_dir(bundle) as part:
+        shutil.copytree(bundle, part, dirs_exist_ok=True)
+        info = write_tracks(part / "tracks.npz", ds)
+        manifest["files"] = file_entries(part)
+        write_manifest(part, manifest)  # last: a folder with a manifest is a finished bundle
     return info
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdgs.trainer.prepare.topology import EYE_OUTER, EYELIDS
+from pdgs.trainer.prepare.topology import EYELIDS, eye_distance
 
 EYE_RADIUS = 0.3  # vertices within this many eye distances of an eye centre take the full slope ...
 EYE_FALLOFF = 0.15  # ... falling to none this much further out
@@ -25,7 +25,7 @@ def eye_mask(neutral: np.ndarray) -> np.ndarray:
     """[V] float32 in [0, 1]: 1 around each eye (EYE_RADIUS eye distances of the mean of its lid and
     corner points), falling linearly to 0 over EYE_FALLOFF; the mouth and jaw are far outside."""
     neutral = np.asarray(neutral, np.float64)
-    eye = np.linalg.norm(neutral[EYE_OUTER[0]] - neutral[EYE_OUTER[1]])
+    eye = eye_distance(neutral)
     centres = np.stack([neutral[list(lid)].mean(0) for lid in EYELIDS])  # [2, 3]
     dist = np.linalg.norm(neutral[:, None] - centres[None], axis=2).min(1) / eye
     return np.clip(1.0 - (dist - EYE_RADIUS) / EYE_FALLOFF, 0.0, 1.0).astype(np.float32)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdgs.pauses import LONG_PAUSE_FRAMES, pause_runs
-from pdgs.trainer.prepare.topology import EYE_OUTER, N_MESH, SUBNASALE
+from pdgs.trainer.prepare.topology import N_MESH, SUBNASALE, eye_distance
 
 EDGE_FRAMES = 3  # frames left out at each end of a pause (the lips still closing or already opening)
 MIN_FRAMES = 8  # fewer pause frames than this: no pause face (the closed-lip neutral)
@@ -46,7 +46,7 @@ def rest_mask_of(neutral: np.ndarray) -> np.ndarray:
     articulation stream's vertices), falling linearly to 0 at MASK_BAND eye distances above it, 0 on
     the eyes, brows and the iris points. Head coordinates: y grows downwards (topology.articulation_ids)."""
     neutral = np.asarray(neutral, np.float64)
-    eye = np.linalg.norm(neutral[EYE_OUTER[0]] - neutral[EYE_OUTER[1]])
+    eye = eye_distance(neutral)
     above = neutral[SUBNASALE, 1] - neutral[:, 1]  # > 0 above the subnasale
     mask = np.clip(1.0 - above / (MASK_BAND * eye), 0.0, 1.0)
     mask[N_MESH:] = 0.0

@@ -4,13 +4,13 @@ writes both into tracks.npz, and scripts/refresh_tracks.py gives them to a bundl
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import shutil
 
 import numpy as np
 
+from pdgs.bundle_format import file_entries
 from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES
 from pdgs.player.bundle import load_bundle
 from pdgs.timebase import SAMPLES_PER_FRAME
@@ -81,9 +81,7 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     shutil.copytree(bundle, old)
     np.savez(old / "tracks.npz", **{k: v for k, v in tracks.items() if not k.startswith("rest_")})
     manifest = json.loads((old / "bundle.json").read_text())
-    path = old / "tracks.npz"
-    manifest["files"]["tracks.npz"] = {"bytes": path.stat().st_size,
-                                       "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    manifest["files"] = file_entries(old)
     (old / "bundle.json").write_text(json.dumps(manifest))
     assert np.all(load_bundle(old).rest_mask == 1)  # a bundle of before
 

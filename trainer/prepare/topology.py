@@ -26,6 +26,12 @@ EYELIDS = ((159, 145, 33, 133), (386, 374, 362, 263))
 NOMINAL_EYE_DISTANCE_M = 0.09  # outer eye corner distance of an average adult
 
 
+def eye_distance(points: np.ndarray) -> float:
+    """Outer eye corner distance of one mesh's points [V, 2|3] (the face's scale)."""
+    points = np.asarray(points, np.float64)
+    return float(np.linalg.norm(points[EYE_OUTER[0]] - points[EYE_OUTER[1]]))
+
+
 @functools.lru_cache(maxsize=1)
 def _connections():
     from mediapipe.python.solutions import face_mesh_connections as fmc
