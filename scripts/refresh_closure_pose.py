@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pdgs.atomic import atomic_dir
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.phonemes import BILABIALS, phone_to_id
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
@@ -52,12 +53,9 @@ def refresh(run: Path, out: Path) -> dict:
         meshes[:, ids] += p
         return float(np.median(seen_gaps(meshes, sel, ds.project)))
 
-    part = out.with_name(out.name + ".partial")  # a killed copy leaves no run-looking folder
-    if part.exists():
-        shutil.rmtree(part)
-    shutil.copytree(run, part, ignore=shutil.ignore_patterns(FILENAME))
-    save_checkpoint(part / FILENAME, ckpt)
-    part.rename(out)
+    with atomic_dir(out) as part:  # a killed copy leaves no run-looking folder
+        shutil.copytree(run, part, ignore=shutil.ignore_patterns(FILENAME), dirs_exist_ok=True)
+        save_checkpoint(part / FILENAME, ckpt)
     return {"old_gap": seen(old), "new_gap": seen(pose), "frames": info["frames"]}
 
 
