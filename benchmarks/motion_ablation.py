@@ -10,7 +10,7 @@ closure weight; trainer.train.Trainer.motion_losses), none of the image loss (wh
 also reaches the motion generator through the render). Then the mesh it predicts - neutral + D_total,
 projected with the frame's camera - is measured like pdgs-eval measures a rendered frame
 (eval.metrics.closure on the mediapipe-numbered mesh points): the closure rate of /p b m/, the
-median segment minimum, the rest gap and the open-vowel gap,
+median segment minimum, the rest gap, the open-vowel gap and the lip jitter,
   tracked   the dataset's tracked mesh on the training frames (the target: what the model can reach)
   train     the model on its own training speech (the same frames)
   new       the model on each --speech (its transcript beside it, a still pose), pooled over files
@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 ROWS = ("tracked", "train", "new", "new_adapted")
-KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap")
+KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap", "lip_jitter")
 
 
 def parse_variant(text: str) -> tuple[str, dict]:

@@ -279,7 +279,7 @@ def ladder_summary(rows: list[LadderRow]) -> dict:
     """Flat report keys: closure_rate / median_segment_min of the model on the test split beside the
     real frames' there; train_speech_closure_rate; over the new speech rows the mean of their
     closure rates, the pooled rate (closed segments / segments) and segment count, and the median of
-    their median segment minima and of their open-vowel gaps."""
+    their median segment minima, of their open-vowel gaps and of their lip jitter."""
     out: dict = {}
     by = {r.name: r for r in rows}
     if "model, test split" in by:
@@ -298,8 +298,8 @@ def ladder_summary(rows: list[LadderRow]) -> dict:
         out["new_speech_pooled_closure"] = (sum(s["closure_rate"] * s["n_segments"] for s in scored) / n
                                             if n else none)
         out["new_speech_segments"] = n
-        for key in ("median_segment_min", "open_vowel_gap"):
-            values = [s[key] for s in speech if not isinstance(s[key], NotComputed)]
+        for key in ("median_segment_min", "open_vowel_gap", "lip_jitter"):
+            values = [s[key] for s in speech if key in s and not isinstance(s[key], NotComputed)]
             out[f"new_speech_{key}"] = (float(np.median(values)) if values
                                         else NotComputed(f"no {key.replace('_', ' ')} on the new speech"))
     return out

@@ -42,7 +42,7 @@ OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY", "EH", "ER", "EY", "OW", "OY")
 ROUNDED = ("UW", "OW", "W")
 SPREAD = ("IY", "IH", "EH")
 STAT_KEYS = ("closure_rate", "n_segments", "median_segment_min", "rest_gap", "open_vowel_gap",
-             "rounding_ratio")
+             "rounding_ratio", "lip_jitter")
 
 
 def _points(landmarks) -> np.ndarray:
@@ -143,6 +143,23 @@ def segment_minima(gap, intervals, fps: float = FPS) -> np.ndarray:
     return np.array(mins, np.float64)
 
 
+def lip_jitter(gap, intervals, fps: float = FPS) -> float | NotComputed:
+    """Median over the speech frames (centred in an interval that is not SIL / SP, both neighbours
+    with a face) of |g_t - (g_t-1 + g_t+1) / 2|: how far each frame's gap leaves the line through its
+    neighbours. A mouth that flutters open and shut from frame to frame inside a vowel scores high;
+    the real speaker's value is the reference (a closure between two vowels scores too, as in speech)."""
+    g = np.asarray(gap, np.float64).reshape(-1)
+    n = len(g)
+    speech = np.zeros(n, bool)
+    for a, b, lab in _normalised(intervals):
+        if lab not in SILENCE:
+            speech[_centred(a, b, fps, n)] = True
+    if n < 3:
+        return NotComputed("no speech frame with a face on both sides")
+    second = np.abs(g[1:-1] - 0.5 * (g[:-2] + g[2:]))  # NaN where any of the three has no face
+    return _median(second[speech[1:-1]], "no speech frame with a face on both sides")
+
+
 def closure_stats(gap, intervals, fps: float = FPS, width=None) -> dict:
     """The closure statistics of one lip-gap track [T] (`lip_gap`) on its phone intervals:
     closure_rate       share of P/B/M segments (with a face) whose `segment_minima` < CLOSED_BELOW
@@ -152,7 +169,8 @@ def closure_stats(gap, intervals, fps: float = FPS, width=None) -> dict:
                        out at each end (NotComputed where the speech has no such silence)
     open_vowel_gap     median gap at the centre frames of the OPEN_VOWELS intervals
     rounding_ratio     median `mouth_width` at the centre frames of UW OW W over that of IY IH EH
-                       (lower is rounder; NotComputed without `width`)."""
+                       (lower is rounder; NotComputed without `width`)
+    lip_jitter         `lip_jitter`: the frame-to-frame flutter of the gap in speech."""
     g = np.asarray(gap, np.float64).reshape(-1)
     n = len(g)
     ivs = _normalised(intervals)
@@ -192,4 +210,5 @@ def closure_stats(gap, intervals, fps: float = FPS, width=None) -> dict:
             s["rounding_ratio"] = spread if isinstance(spread, NotComputed) else NotComputed("zero width")
         else:
             s["rounding_ratio"] = rounded / spread
+    s["lip_jitter"] = lip_jitter(g, ivs, fps)
     return {k: s[k] for k in STAT_KEYS}

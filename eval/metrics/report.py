@@ -58,6 +58,9 @@ DESCRIPTIONS = {
                                       "median over the --speech rows of their median segment minima"),
     "new_speech_open_vowel_gap": ("Open-vowel gap, new speech", "higher",
                                   "median over the --speech rows of their open-vowel gaps"),
+    "new_speech_lip_jitter": ("Lip jitter, new speech", "",
+                              "median over the --speech rows of their lip jitter (the real speaker's: the "
+                              "ladder's real-frames row)"),
     "train_speech_closure_rate": ("Closure rate /p b m/, training speech", "higher",
                                   "the model on the clip's own training-split speech (closure ladder)"),
     "gate_mean": ("LFM gate mean, test split", "", "mean over frames of the mean gate activation"),
@@ -142,7 +145,10 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
 
 LADDER_COLUMNS = (("closure_rate", "closure rate"), ("median_segment_min", "median segment min"),
                   ("rest_gap", "rest gap"), ("open_vowel_gap", "open-vowel gap"),
-                  ("rounding_ratio", "rounding ratio"))
+                  ("rounding_ratio", "rounding ratio"), ("lip_jitter", "lip jitter"))
+
+
+OLDER = NotComputed("not measured (a report of before the lip jitter)")  # a ladder row without a column
 
 
 def _json_row(row: dict) -> dict:
@@ -169,7 +175,8 @@ def ladder_table(rows: list[dict]) -> list[str]:
 
     for r in rows:
         real = r.get("real") or {}
-        cells = [_pair_cell(r[k], real[k], fmt) if k in real else fmt(r[k]) for k, _ in LADDER_COLUMNS]
+        cells = [_pair_cell(r.get(k, OLDER), real[k], fmt) if k in real else fmt(r.get(k, OLDER))
+                 for k, _ in LADDER_COLUMNS]
         lines.append(f"| {_esc(r['row'])} | {r['frames']} | {r['n_segments']} | " + " | ".join(_esc(c) for c in cells)
                      + f" | {_esc(r['scope'])} |")
     if reasons:

@@ -33,7 +33,7 @@ def test_stats_on_a_window_see_the_clip_track_shifted():
 
 def _row(name, rate, real_rate):
     stats = {"closure_rate": rate, "n_segments": 4, "median_segment_min": 0.05, "rest_gap": NotComputed("no pause"),
-             "open_vowel_gap": 0.15, "rounding_ratio": 0.9}
+             "open_vowel_gap": 0.15, "rounding_ratio": 0.9, "lip_jitter": 0.02}
     return LadderRow(name, "frames 0-9", 10, stats, {**stats, "closure_rate": real_rate})
 
 
@@ -51,6 +51,14 @@ def test_ladder_in_report_round_trips(tmp_path):
     assert s["closure_rate"] == 0.25 and s["closure_rate_real"] == 0.5 and s["new_speech_closure_rate"] == 0.5
 
 
+def test_a_report_of_before_the_lip_jitter_still_reads(tmp_path):
+    old = _row("speech a.wav", 0.5, 0.75)
+    del old.stats["lip_jitter"], old.real["lip_jitter"]
+    write_report(tmp_path, {"psnr_full": 30.0}, ladder=[old])
+    assert "not measured (a report of before the lip jitter)" in (tmp_path / "report.md").read_text()
+    assert isinstance(ladder_summary([old])["new_speech_lip_jitter"], NotComputed)
+
+
 def test_summary_pools_new_speech_by_segments():
     a, b = _row("speech a.wav", 1.0, 1.0), _row("speech b.wav", 0.5, 1.0)
     b.stats.update(n_segments=12, median_segment_min=0.09, open_vowel_gap=NotComputed("no vowel"))
@@ -63,6 +71,7 @@ def test_summary_pools_new_speech_by_segments():
     assert s["new_speech_segments"] == 16
     assert s["new_speech_median_segment_min"] == pytest.approx(0.07)  # median of 0.05 and 0.09
     assert s["new_speech_open_vowel_gap"] == 0.15
+    assert s["new_speech_lip_jitter"] == 0.02
     assert isinstance(ladder_summary([empty])["new_speech_pooled_closure"], NotComputed)
 
 

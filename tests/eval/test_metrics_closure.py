@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pdgs.eval.metrics.closure import CLOSED_BELOW, closure_stats, lip_gap, lip_measures, mouth_width, segment_minima
+from pdgs.eval.metrics.closure import (
+    CLOSED_BELOW,
+    closure_stats,
+    lip_gap,
+    lip_jitter,
+    lip_measures,
+    mouth_width,
+    segment_minima,
+)
 from pdgs.eval.metrics.result import NotComputed
 
 FPS = 25.0
@@ -118,6 +126,23 @@ def test_rounding_ratio():
     assert isinstance(closure_stats(gap, iv[1:2], FPS, width=width)["rounding_ratio"], NotComputed)
     with pytest.raises(ValueError):
         closure_stats(gap, iv, FPS, width=width[:50])
+
+
+def test_lip_jitter_sees_flutter_in_speech_not_in_silence():
+    iv = [(0.0, 2.0, "AA"), (2.0, 4.0, "SIL")]  # frames 0-49 speech, 50-99 silence
+    smooth = np.linspace(0.1, 0.3, 100)
+    assert lip_jitter(smooth, iv, FPS) == pytest.approx(0.0, abs=1e-12)
+    flutter = smooth.copy()
+    flutter[0:50:2] += 0.1  # open-shut-open inside the vowel: every speech frame 0.05 off the line
+    assert lip_jitter(flutter, iv, FPS) == pytest.approx(0.1)
+    silent_flutter = smooth.copy()
+    silent_flutter[52:100:2] += 0.1  # the same flutter in the silence does not count
+    assert lip_jitter(silent_flutter, iv, FPS) == pytest.approx(0.0, abs=1e-12)
+    assert closure_stats(flutter, iv, FPS)["lip_jitter"] == pytest.approx(0.1)
+    no_face = flutter.copy()
+    no_face[:51] = np.nan
+    assert isinstance(lip_jitter(no_face, iv, FPS), NotComputed)
+    assert isinstance(lip_jitter(smooth, [(0.0, 4.0, "SIL")], FPS), NotComputed)
 
 
 def test_other_frame_rates_and_intervals_past_the_track():

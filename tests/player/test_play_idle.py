@@ -108,13 +108,11 @@ def test_progress_bar_and_quiet_and_permissions(tmp_path, capfd):
 
 def test_the_listening_face_blinks(tmp_path):
     """Silence with --pose loop: the eyes follow the training video's blink track (the motion model
-    moves the eyes; only the lower face rests): at the track's strongest blink the eyes differ from
-    the undeformed avatar at the same pose far more than where the eyes are open."""
+    and the blink shape move the eyes; only the lower face rests): at the track's strongest blink the
+    rendered eyelids (mediapipe on the frames the user sees) are far closer than where the track's
+    eyes are open."""
     from pdgs.eval.metrics.landmarks import MediapipeLips
-    from pdgs.pixels import to_rgb8
     from pdgs.player.bundle import load_bundle
-    from pdgs.player.motion import playback_tracks
-    from pdgs.player.play import BundlePlayer
 
     bundle = load_bundle(BUNDLE)
     first = bundle.train_frames[0]
@@ -127,17 +125,14 @@ def test_the_listening_face_blinks(tmp_path):
     out = tmp_path / "frames"
     assert main([str(BUNDLE), "--audio", str(audio), "--frames", str(out), "--pose", "loop", "--quiet"]) == 0
     frames = _frames(out)
-    poses, _ = playback_tracks(bundle, n, "loop")
-    player = BundlePlayer(bundle)
-    still = np.zeros((bundle.num_vertices, 3), np.float32)
 
-    def eye_change(k):
-        undeformed = to_rgb8(player.frame(still, poses[k]))
+    def lid_gap(k):
+        """Mean over both eyes of the upper-lower lid distance over the eye's width."""
         with MediapipeLips(video=False) as mp:
-            m = mp.mesh(undeformed)
-        eyes = m[[33, 133, 159, 145, 362, 263, 386, 374]]
-        (x0, y0), (x1, y1) = eyes.min(0) - 4, eyes.max(0) + 4
-        box = (slice(int(y0), int(y1) + 1), slice(int(x0), int(x1) + 1))
-        return np.abs(frames[k][box].astype(int) - undeformed[box]).mean()
+            m = mp.mesh(frames[k])
+        return np.mean([np.linalg.norm(m[up] - m[lo]) / np.linalg.norm(m[a] - m[b])
+                        for up, lo, a, b in ((159, 145, 33, 133), (386, 374, 362, 263))])
 
-    assert eye_change(shut) > 2 * eye_change(open_) and eye_change(shut) > 2.0
+    # shipped obama: 0.23 against 0.35 (mediapipe reads a rendered blink as a half-closed eye; a
+    # motion model alone closes the lids by 0.2 of the 7 mm a real blink does)
+    assert lid_gap(shut) < 0.8 * lid_gap(open_)
