@@ -87,10 +87,8 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     densify: DensifyConfig = field(default_factory=lambda: DensifyConfig(
         start=300, stop=1800, interval=100, opacity_reset_interval=0, budget=30_000))
-    # The speaker's closed lips on /p b m/ frames (motion.closure_blend) and the lips moved by the
-    # articulation stream alone (motion.expression_on_lips: the audio-only expression stream made
-    # them flutter on new voices), docs/training.md "Keeping closures" and "Generalising to new speech".
-    motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0, expression_on_lips=False))
+    # The speaker's closed lips on /p b m/ frames (motion.closure_blend, docs/training.md).
+    motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0))
     speed: SpeedConfig = field(default_factory=SpeedConfig)
 
     @property

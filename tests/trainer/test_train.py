@@ -181,9 +181,8 @@ def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, cap
     from pdgs.trainer.config import PRESETS, parse_setting, with_overrides
 
     cfg = with_overrides(PRESETS["quick"], **dict(map(parse_setting, ["loss.mouth_weight=1.5", "seed=3",
-                                                                      "motion.expression_on_lips=true"])))
-    assert cfg.loss.mouth_weight == 1.5 and cfg.seed == 3 and cfg.motion.expression_on_lips is True
-    assert PRESETS["quick"].motion.expression_on_lips is False  # the lips from the articulation stream
+                                                                      "motion.expression_on_lips=false"])))
+    assert cfg.loss.mouth_weight == 1.5 and cfg.seed == 3 and cfg.motion.expression_on_lips is False
     for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2"):
         assert main([str(obama), "--out", str(tmp_path / "r"), "--set", bad, "--quiet"]) != 0
         err = capsys.readouterr().err.strip().splitlines()
