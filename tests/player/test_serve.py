@@ -106,8 +106,9 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, text, se
             assert state["stats"]["words_aligned"] >= 1
         lat = state["stats"]["latency_ms"]
         # a frame waits for the lookahead's audio, so it is shown at least that long after its own audio
-        # arrived - when the audio arrives as it is spoken; with the text, the browser's audio has come in
-        # bursts (its own and its lookahead's samples together): p50 583 ms in a fresh-clone run
+        # arrived - when the audio arrives as it is spoken. With the text it measured p50 583 ms in one
+        # fresh-clone run (both failures seen were with the text); audio arriving in a burst, a frame's own
+        # samples together with its lookahead's, gives that
         assert lat["lookahead_ms"] == 600 and lat["behind_own_audio"]["p50"] > (450 if text else 600)
         driver.save_screenshot(str(tmp_path / "page.png"))
     finally:
