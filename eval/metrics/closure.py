@@ -150,12 +150,12 @@ def lip_jitter(gap, intervals, fps: float = FPS) -> float | NotComputed:
     the real speaker's value is the reference (a closure between two vowels scores too, as in speech)."""
     g = np.asarray(gap, np.float64).reshape(-1)
     n = len(g)
+    if n < 3:
+        return NotComputed("no speech frame with a face on both sides")
     speech = np.zeros(n, bool)
     for a, b, lab in _normalised(intervals):
         if lab not in SILENCE:
             speech[_centred(a, b, fps, n)] = True
-    if n < 3:
-        return NotComputed("no speech frame with a face on both sides")
     second = np.abs(g[1:-1] - 0.5 * (g[:-2] + g[2:]))  # NaN where any of the three has no face
     return _median(second[speech[1:-1]], "no speech frame with a face on both sides")
 
