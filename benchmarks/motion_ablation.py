@@ -10,12 +10,14 @@ closure weight; trainer.train.Trainer.motion_losses), none of the image loss (wh
 also reaches the motion generator through the render). Then the mesh it predicts - neutral + D_total,
 projected with the frame's camera - is measured like pdgs-eval measures a rendered frame
 (eval.metrics.closure on the mediapipe-numbered mesh points): the closure rate of /p b m/, the
-median segment minimum, the rest gap, the open-vowel gap and the lip jitter,
+median segment minimum, the rest gap, the open-vowel gap and the lip jitter, and the upper face's
+motion (eval.metrics.upper_face: mm of the eye and brow points, median over frames),
   tracked   the dataset's tracked mesh on the training frames (the target: what the model can reach)
   train     the model on its own training speech (the same frames)
   new       the model on each --speech (its transcript beside it, a still pose), pooled over files
   new_adapted  the same with the features' speech mean matched to the training speech's
             (pdgs.features.adapt; an experiment: pdgs-play does not do it)
+  new NAME  with --per-file: each --speech on its own
 A variant is NAME=key=value,...: dotted TrainConfig keys (loss.lip_gap_weight=0, motion.fusion=none).
 "base" (the preset as it is) runs first (unless --no-base), after any --checkpoint (a trained run, measured the
 same way: the joint training's motion generator against the motion-only one). Times on a shared CPU are inflated.
@@ -33,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 ROWS = ("tracked", "train", "new", "new_adapted")
-KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap", "lip_jitter")
+KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap", "lip_jitter", "upper_face_motion")
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -76,10 +78,12 @@ def _floats(stats: dict) -> dict:
 
 
 def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, speech: list, work: Path,
-                checkpoint: Path | None = None) -> dict:
+                checkpoint: Path | None = None, per_file: bool = False) -> dict:
+    """speech: [(name, features, intervals, tokens)]."""
     import torch
 
     from pdgs.eval.metrics import closure
+    from pdgs.eval.metrics.upper_face import upper_face_motion
     from pdgs.timebase import FPS
     from pdgs.trainer.config import PRESETS, with_overrides
     from pdgs.trainer.train import Trainer
@@ -117,7 +121,7 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     rows = {}
     for row, dfm in (("tracked", np.asarray(ds.residuals)[lo:hi]), ("train", deform)):
         gap, width = mesh_track(ds, dfm, poses)
-        rows[row] = closure.closure_stats(gap, ivs, FPS, width)
+        rows[row] = {**closure.closure_stats(gap, ivs, FPS, width), "upper_face_motion": upper_face_motion(dfm)}
     from pdgs.features.adapt import match_speech_mean, speech_mean
 
     reference = speech_mean(np.asarray(ds.features)[lo:hi])
@@ -125,13 +129,16 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     rows = {k: _floats(v) for k, v in rows.items()}
     for row, ref in (("new", None), ("new_adapted", reference)):
         new = []
-        for features, intervals, tokens in speech:
+        for name, features, intervals, tokens in speech:
             t = len(features)
             a = torch.as_tensor(match_speech_mean(features, ref).reshape(t, -1))[None]
             with torch.no_grad():
                 dn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))[0][0].numpy()
             gap, width = mesh_track(ds, dn, np.repeat(pose[None], t, 0))
-            new.append(closure.closure_stats(gap, intervals, FPS, width))
+            stats = closure.closure_stats(gap, intervals, FPS, width)
+            new.append({**stats, "upper_face_motion": upper_face_motion(dn)})
+            if per_file and ref is None:
+                rows[f"new {name}"] = _floats(new[-1])
         rows[row] = _pooled(new) if new else None
     final = {k: round(statistics.mean(t[k] for t in last[-50:]), 4) for k in last[-1]} if last else {}
     return {"rows": rows, "train_seconds": round(seconds, 1), "final_terms": final}
@@ -150,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, help="motion steps (default: the quick preset's joint_steps)")
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
     ap.add_argument("--no-base", action="store_true", help="leave out the base variant")
+    ap.add_argument("--per-file", action="store_true", help="also a row per --speech (the new row pools them)")
     ap.add_argument("--checkpoint", type=Path, action="append", default=[],
                     help="also measure this trained run's motion generator (a checkpoint.pt; repeatable)")
     args = ap.parse_args(argv)
@@ -162,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     for s in args.speech:
         tr = s.with_suffix(".txt")
         features, intervals, tokens, _ = speech_inputs(s, tr if tr.is_file() else None)
-        speech.append((features, intervals, tokens))
+        speech.append((s.stem, features, intervals, tokens))
     variants = [(str(c), {}, c) for c in args.checkpoint]
     named = [("base", {})] * (not args.no_base) + [parse_variant(v) for v in args.variant]
     variants += [(n, ch, None) for n, ch in named]
@@ -170,10 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     for name, changes, ckpt in variants:
         for seed in args.seeds[:1] if ckpt else args.seeds:
             with tempfile.TemporaryDirectory() as work:
-                r = run_variant(args.dataset, changes, seed, args.steps, speech, Path(work), ckpt)
+                r = run_variant(args.dataset, changes, seed, args.steps, speech, Path(work), ckpt, args.per_file)
             results.setdefault(name, {"changes": changes, "seeds": {}})["seeds"][seed] = r
             rows = r["rows"]
-            cells = "  ".join(f"{row}: " + " ".join(_fmt((rows[row] or {}).get(k)) for k in KEYS) for row in ROWS)
+            cells = "  ".join(f"{row}: " + " ".join(_fmt((rows[row] or {}).get(k)) for k in KEYS)
+                              for row in (*ROWS, *(r for r in rows if r not in ROWS)))
             print(f"{name:>18} seed {seed}  {cells}  ({r['train_seconds']} s) {r['final_terms']}", flush=True)
             if args.out:
                 args.out.write_text(json.dumps(results, indent=1))

@@ -25,6 +25,7 @@ import numpy as np
 from pdgs.errors import PdgsError
 from pdgs.eval.metrics import closure
 from pdgs.eval.metrics.result import NotComputed
+from pdgs.eval.metrics.upper_face import upper_face_motion
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME, frame_times
 
@@ -42,8 +43,9 @@ THRESHOLDS = {
 
 @dataclass
 class LadderRow:
-    """One stage: `stats` (closure.STAT_KEYS) on `frames` frames described by `scope`, and `real`,
-    the real frames' statistics on the same frames (for new speech: over the ladder's clip)."""
+    """One stage: `stats` (closure.STAT_KEYS and "upper_face_motion") on `frames` frames described by
+    `scope`, and `real`, the real frames' statistics on the same frames (for new speech: over the
+    ladder's clip; the upper face's from the dataset's tracked residuals)."""
 
     name: str
     scope: str
@@ -65,10 +67,12 @@ def window_intervals(intervals, start_s: float, end_s: float) -> list[tuple[floa
     return out
 
 
-def stats_on(gap, width, intervals, first: int, fps: float = FPS) -> dict:
-    """closure_stats of a track [n] that starts at frame `first` of a clip with these intervals."""
+def stats_on(gap, width, intervals, first: int, fps: float = FPS, deform=None) -> dict:
+    """closure_stats of a track [n] that starts at frame `first` of a clip with these intervals, and
+    the upper-face motion of `deform` [n, V, 3] (the mesh motion shown; None: not computed)."""
     n = len(gap)
-    return closure.closure_stats(gap, window_intervals(intervals, first / fps, (first + n) / fps), fps, width)
+    stats = closure.closure_stats(gap, window_intervals(intervals, first / fps, (first + n) / fps), fps, width)
+    return {**stats, "upper_face_motion": upper_face_motion(deform)}
 
 
 class _Renderer:
@@ -173,7 +177,8 @@ def _speech_row(r: _Renderer, speech: Path, transcript: Path | None, real: dict)
     deform, gate = r.motion.run(features, tokens, blink, audio=info["audio"])  # as pdgs-play shows it
     gap, width = r.track(deform, poses)
     scope = f"{t / FPS:.1f} s, phones: {info.get('source')}"
-    row = LadderRow(f"speech {Path(speech).name}", scope, t, closure.closure_stats(gap, intervals, FPS, width), real)
+    stats = {**closure.closure_stats(gap, intervals, FPS, width), "upper_face_motion": upper_face_motion(deform)}
+    row = LadderRow(f"speech {Path(speech).name}", scope, t, stats, real)
     return row, {"times": frame_times(t, centre=True), "gate": gate, "intervals": intervals}
 
 
@@ -220,8 +225,10 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
             return g[a - clip[0]:b - clip[0]], wd[a - clip[0]:b - clip[0]]
         return real_track(ds, a, b)
 
-    def real_stats(w):
-        return stats_on(*real(w), ivs, w[0])
+    residuals = np.asarray(ds.residuals, np.float32)
+
+    def real_stats(w):  # the real frames, and the upper face of their tracked mesh
+        return stats_on(*real(w), ivs, w[0], deform=residuals[w[0]:w[1]])
 
     def scope(w, what):
         return f"{what}, frames {w[0]}-{w[1] - 1} ({(w[1] - w[0]) / FPS:.1f} s)"
@@ -231,36 +238,34 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     clip_real = real_stats(clip)
     if source_video is not None:
         gap, width, fps = source_video_track(source_video, (clip[1] - clip[0]) / FPS)
+        stats = {**closure.closure_stats(gap, window_intervals(ivs, 0.0, len(gap) / fps), fps, width),
+                 "upper_face_motion": NotComputed("no mesh tracked at the video's rate")}
         rows.append(LadderRow("real video", f"{Path(source_video).name} at {fps:g} fps, first {len(gap) / fps:.1f} s",
-                              len(gap), closure.closure_stats(gap, window_intervals(ivs, 0.0, len(gap) / fps), fps,
-                                                              width), clip_real))
+                              len(gap), stats, clip_real))
     rows.append(LadderRow("real frames", scope(clip, "dataset frames"), clip[1] - clip[0], clip_real, clip_real))
     lm = np.asarray(ds.landmarks)[clip[0]:clip[1]]
+    sl = slice(*clip)
     rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],
-                          stats_on(*closure.lip_measures(lm), ivs, clip[0]), clip_real))
+                          stats_on(*closure.lip_measures(lm), ivs, clip[0], deform=residuals[sl]), clip_real))
     poses = np.asarray(ds.head_pose, np.float32)
-    residuals = np.asarray(ds.residuals, np.float32)
     if residuals.shape[1] != r.bundle.num_vertices:
         rows.append(LadderRow("render, tracked deformation", "not rendered", 0, _not(
             f"the dataset has {residuals.shape[1]} vertices, the bundle {r.bundle.num_vertices}"), clip_real))
     else:
-        sl = slice(*clip)
         rows.append(LadderRow("render, tracked deformation", scope(clip, "dataset residuals, real poses"),
-                              clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl]), ivs, clip[0]),
-                              clip_real))
+                              clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl]), ivs, clip[0],
+                                                          deform=residuals[sl]), clip_real))
     feats, toks, blink = (np.asarray(ds.features), np.asarray(ds.phone_tokens), np.asarray(ds.blink))
     for name, w, frames in (("model, test split", test, test_frames), ("model, training speech", train, None)):
         if w is None:
             continue
         sl = slice(*w)
-        if frames is None:  # the face rests in the speech's pauses, as pdgs-play shows it
-            audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
-            deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
-            gw = r.track(deform, poses[sl])
-        else:
-            gw = closure.track_frames(frames)
+        audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
+        # the face rests in the speech's pauses, as pdgs-play shows it
+        deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
+        gw = r.track(deform, poses[sl]) if frames is None else closure.track_frames(frames)
         rows.append(LadderRow(name, scope(w, "dataset audio and phones, real poses"), w[1] - w[0],
-                              stats_on(*gw, ivs, w[0]), real_stats(w)))
+                              stats_on(*gw, ivs, w[0], deform=deform), real_stats(w)))
     gates = []
     for sp, tr in speech:
         print(f"pdgs-eval: ladder: speech {sp}", file=sys.stderr)
@@ -272,14 +277,15 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
 
 def _not(reason: str) -> dict:
     nc = NotComputed(reason)
-    return {k: (0 if k == "n_segments" else nc) for k in closure.STAT_KEYS}
+    return {**{k: (0 if k == "n_segments" else nc) for k in closure.STAT_KEYS}, "upper_face_motion": nc}
 
 
 def ladder_summary(rows: list[LadderRow]) -> dict:
     """Flat report keys: closure_rate / median_segment_min of the model on the test split beside the
     real frames' there; train_speech_closure_rate; over the new speech rows the mean of their
     closure rates, the pooled rate (closed segments / segments) and segment count, and the median of
-    their median segment minima, of their open-vowel gaps and of their lip jitter."""
+    their median segment minima, of their open-vowel gaps, of their lip jitter and of their upper-face
+    motion, and that motion over the speaker's own (new_speech_upper_face_vs_real)."""
     out: dict = {}
     by = {r.name: r for r in rows}
     if "model, test split" in by:
@@ -298,8 +304,13 @@ def ladder_summary(rows: list[LadderRow]) -> dict:
         out["new_speech_pooled_closure"] = (sum(s["closure_rate"] * s["n_segments"] for s in scored) / n
                                             if n else none)
         out["new_speech_segments"] = n
-        for key in ("median_segment_min", "open_vowel_gap", "lip_jitter"):
+        for key in ("median_segment_min", "open_vowel_gap", "lip_jitter", "upper_face_motion"):
             values = [s[key] for s in speech if key in s and not isinstance(s[key], NotComputed)]
             out[f"new_speech_{key}"] = (float(np.median(values)) if values
                                         else NotComputed(f"no {key.replace('_', ' ')} on the new speech"))
+        own = next((r.real.get("upper_face_motion") for r in rows if r.name.startswith("speech ")), None)
+        moved = out["new_speech_upper_face_motion"]
+        out["new_speech_upper_face_vs_real"] = (
+            moved / own if isinstance(own, float) and own > 0 and not isinstance(moved, NotComputed)
+            else NotComputed("no upper-face motion of the speaker's own or of the new speech"))
     return out

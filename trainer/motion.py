@@ -44,6 +44,7 @@ class MotionConfig:
     feature_dropout: float = 0.0  # dropout on the normalised audio features of both streams
     expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
     feature_augment: float = 0.0  # strength of the other-voice augmentation of the features (augment_features)
+    expression_augment: float = 0.0  # strength of voice_offsets on the expression stream's features alone
     viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
     phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
     closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
@@ -58,8 +59,8 @@ class MotionConfig:
             raise ValueError("closure_blend must be in [0, 1]")
         if not 0.0 <= self.phoneme_noise < 1.0:
             raise ValueError("phoneme_noise must be in [0, 1)")
-        if self.feature_augment < 0:
-            raise ValueError("feature_augment must be >= 0")
+        if self.feature_augment < 0 or self.expression_augment < 0:
+            raise ValueError("feature_augment and expression_augment must be >= 0")
         if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
             raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
         if self.lookahead is not None and self.lookahead < 1:
@@ -137,6 +138,27 @@ def augment_features(audio: torch.Tensor, strength: float, rows: int = 4,
     mel = mel + (gain[:, None] + tilt[:, None] * ramp[None])[:, None, None, :]
     energy = energy + gain[:, None, None, None]
     return torch.cat([mel, energy], -1).reshape(b, t, rows * channels)
+
+
+VOICE_OFFSET_TERMS = 8  # cosines over the mel axis: 77-95 % of a new voice's mean offset (docs/training.md)
+VOICE_OFFSET_RMS = 2.0  # their rms over the channels at strength 1, natural-log power (new voices: 1.7-3.2)
+
+
+def voice_offsets(audio: torch.Tensor, strength: float, rows: int = 4, channels: int = FEATURE_CHANNELS
+                  ) -> torch.Tensor:
+    """Another voice and microphone for each training window, as they move the features' mean: raw
+    features audio [B, T, rows * channels] plus, per window, a smooth random curve over the mel
+    channels (VOICE_OFFSET_TERMS cosines, N(0, s) amplitudes, VOICE_OFFSET_RMS x strength rms over the
+    channels) and a N(0, strength) gain on the log energy, the same on every row and frame."""
+    b, t, _ = audio.shape
+    n, dev, dt = channels - 1, audio.device, audio.dtype
+    k = torch.arange(VOICE_OFFSET_TERMS, device=dev, dtype=dt)
+    cos = torch.cos(torch.pi * k[:, None] * (torch.arange(n, device=dev, dtype=dt)[None] + 0.5) / n)  # [K, n]
+    sigma = VOICE_OFFSET_RMS * strength / ((VOICE_OFFSET_TERMS + 1) / 2) ** 0.5  # k = 0 counts twice
+    mel = (torch.randn(b, VOICE_OFFSET_TERMS, device=dev, dtype=dt) * sigma) @ cos  # [B, n]
+    energy = torch.randn(b, 1, device=dev, dtype=dt) * strength
+    row = torch.cat([mel, energy], -1)  # [B, channels]
+    return audio + row.repeat(1, rows)[:, None, :]
 
 
 def _mlp(c_in: int, c_hidden: int, c_out: int) -> nn.Sequential:
@@ -219,8 +241,9 @@ class MotionGenerator(nn.Module):
             assert closure_pose.shape == (lip_vertices.numel(), 3), closure_pose.shape
             self.register_buffer("closure_pose", closure_pose.float().clone())  # [L, 3]
             self.register_buffer("closure_tokens", closure_tokens.long().clone())  # [n]
-        if cfg.feature_augment > 0 and audio_dim % FEATURE_CHANNELS:
-            raise ValueError(f"feature_augment needs rows of {FEATURE_CHANNELS} channels, got {audio_dim} features")
+        if (cfg.feature_augment > 0 or cfg.expression_augment > 0) and audio_dim % FEATURE_CHANNELS:
+            raise ValueError(f"feature_augment and expression_augment need rows of {FEATURE_CHANNELS} channels, "
+                             f"got {audio_dim} features")
 
     @property
     def receptive_field(self) -> int:
@@ -254,8 +277,12 @@ class MotionGenerator(nn.Module):
         b, t, _ = audio.shape
         if self.training and self.cfg.feature_augment > 0:
             audio = augment_features(audio, self.cfg.feature_augment, audio.shape[-1] // FEATURE_CHANNELS)
+        heard = None  # what the expression stream hears, when not the same features
+        if self.training and self.cfg.expression_augment > 0:
+            heard = voice_offsets(audio, self.cfg.expression_augment, audio.shape[-1] // FEATURE_CHANNELS)
+            heard = self.feature_drop((heard - self.feature_mean) / self.feature_std)
         audio = self.feature_drop((audio - self.feature_mean) / self.feature_std)
-        exp_in = torch.cat([audio, blink[..., None].to(audio.dtype)], -1)
+        exp_in = torch.cat([audio if heard is None else heard, blink[..., None].to(audio.dtype)], -1)
         exp_weights = self.exp_head(self.exp_encoder(exp_in))
         d_exp = torch.einsum("btk,kvc->btvc", exp_weights, self.expression_basis) * self.expression_mask
         h = self.audio_encoder(audio)

@@ -145,10 +145,11 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
 
 LADDER_COLUMNS = (("closure_rate", "closure rate"), ("median_segment_min", "median segment min"),
                   ("rest_gap", "rest gap"), ("open_vowel_gap", "open-vowel gap"),
-                  ("rounding_ratio", "rounding ratio"), ("lip_jitter", "lip jitter"))
+                  ("rounding_ratio", "rounding ratio"), ("lip_jitter", "lip jitter"),
+                  ("upper_face_motion", "upper face (mm)"))
 
 
-OLDER = NotComputed("not measured (a report of before the lip jitter)")  # a ladder row without a column
+OLDER = NotComputed("not measured (the report is older than this column)")  # a ladder row without a column
 
 
 def _json_row(row: dict) -> dict:
@@ -161,7 +162,9 @@ def ladder_table(rows: list[dict]) -> list[str]:
     lines = ["", "## Closure ladder", "",
              "Lip gap = inner-lip gap / mouth width (mediapipe 13-14 over 61-291). Each cell: the stage's value "
              "[the real frames' on the same frames; for new speech, over the clip]. A /p b m/ segment is closed "
-             "when its minimum gap (one frame of margin each side) is below 0.06 (docs/metrics.md).", "",
+             "when its minimum gap (one frame of margin each side) is below 0.06. Upper face: the median over "
+             "frames of the mean motion of the eye and brow points of the mesh shown (mm) [the tracked mesh's] "
+             "(docs/metrics.md).", "",
              "| stage | frames | /p b m/ segments | " + " | ".join(t for _, t in LADDER_COLUMNS) + " | scope |",
              "|---|---|---|" + "---|" * len(LADDER_COLUMNS) + "---|"]
     reasons: list[str] = []

@@ -33,7 +33,7 @@ def test_stats_on_a_window_see_the_clip_track_shifted():
 
 def _row(name, rate, real_rate):
     stats = {"closure_rate": rate, "n_segments": 4, "median_segment_min": 0.05, "rest_gap": NotComputed("no pause"),
-             "open_vowel_gap": 0.15, "rounding_ratio": 0.9, "lip_jitter": 0.02}
+             "open_vowel_gap": 0.15, "rounding_ratio": 0.9, "lip_jitter": 0.02, "upper_face_motion": 1.5}
     return LadderRow(name, "frames 0-9", 10, stats, {**stats, "closure_rate": real_rate})
 
 
@@ -55,8 +55,10 @@ def test_a_report_of_before_the_lip_jitter_still_reads(tmp_path):
     old = _row("speech a.wav", 0.5, 0.75)
     del old.stats["lip_jitter"], old.real["lip_jitter"]
     write_report(tmp_path, {"psnr_full": 30.0}, ladder=[old])
-    assert "not measured (a report of before the lip jitter)" in (tmp_path / "report.md").read_text()
+    assert "not measured (the report is older than this column)" in (tmp_path / "report.md").read_text()
     assert isinstance(ladder_summary([old])["new_speech_lip_jitter"], NotComputed)
+    del old.stats["upper_face_motion"], old.real["upper_face_motion"]
+    assert isinstance(ladder_summary([old])["new_speech_upper_face_vs_real"], NotComputed)
 
 
 def test_summary_pools_new_speech_by_segments():
@@ -72,6 +74,10 @@ def test_summary_pools_new_speech_by_segments():
     assert s["new_speech_median_segment_min"] == pytest.approx(0.07)  # median of 0.05 and 0.09
     assert s["new_speech_open_vowel_gap"] == 0.15
     assert s["new_speech_lip_jitter"] == 0.02
+    b.stats["upper_face_motion"] = 4.5  # moved 3x the speaker's own 1.5 mm on b, as much on a
+    s = ladder_summary([a, b])
+    assert s["new_speech_upper_face_motion"] == pytest.approx(3.0)
+    assert s["new_speech_upper_face_vs_real"] == pytest.approx(2.0)
     assert isinstance(ladder_summary([empty])["new_speech_pooled_closure"], NotComputed)
 
 

@@ -133,6 +133,42 @@ def test_feature_augmentation_moves_the_voice_not_the_timing():
                         lip_vertices=torch.tensor([1, 3]), expression_basis=torch.randn(6, 40, 3))
 
 
+def test_voice_offsets_move_each_windows_mean_smoothly_over_the_mel_axis():
+    from pdgs.trainer.motion import VOICE_OFFSET_RMS, voice_offsets
+
+    torch.manual_seed(4)
+    b, t = 2000, 6
+    x = torch.randn(b, t, 4 * 81)
+    y = voice_offsets(x, 1.0)
+    d = (y - x).reshape(b, t, 4, 81)
+    assert torch.allclose(d, d[:, :1, :1].expand_as(d), atol=1e-5)  # one offset per window: every frame and row
+    mel = d[:, 0, 0, :80]
+    assert float(mel.pow(2).mean().sqrt()) == pytest.approx(VOICE_OFFSET_RMS, rel=0.05)
+    assert float(d[:, 0, 0, 80].std()) == pytest.approx(1.0, rel=0.1)  # the log-energy gain
+    assert float(mel.diff(dim=-1).abs().mean()) < 0.2 * float(mel.abs().mean())  # a smooth curve, not noise
+    assert torch.equal(voice_offsets(x, 0.0), x)
+
+
+def test_expression_augment_reaches_the_expression_stream_alone_and_only_in_training():
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    m = MotionGenerator(MotionConfig(hidden=32, expression_augment=1.0), audio_dim=2 * 81, vocab_size=41,
+                        num_vertices=40, lip_vertices=lips, expression_basis=torch.randn(6, 40, 3))
+    _nonzero_heads(m)
+    g = torch.Generator().manual_seed(1)
+    x = (torch.randn(3, 9, 2 * 81, generator=g), torch.randint(0, 41, (3, 9), generator=g), torch.rand(3, 9))
+    plain = m.eval().streams(*x)
+    heard = m.train().streams(*x)
+    assert torch.equal(heard["d_lip"], plain["d_lip"]) and torch.equal(heard["h"], plain["h"])
+    assert not torch.allclose(heard["d_exp"], plain["d_exp"])
+    assert torch.equal(m.eval().streams(*x)["d_exp"], plain["d_exp"])
+    with pytest.raises(ValueError, match="expression_augment"):
+        MotionGenerator(MotionConfig(hidden=32, expression_augment=1.0), audio_dim=20, vocab_size=41, num_vertices=40,
+                        lip_vertices=lips, expression_basis=torch.randn(6, 40, 3))
+    with pytest.raises(ValueError):
+        MotionConfig(expression_augment=-1.0)
+
+
 def test_viseme_table_moves_the_lips_of_its_phoneme_in_any_context():
     torch.manual_seed(0)
     lips = torch.tensor([1, 3, 5, 7, 9, 11])
