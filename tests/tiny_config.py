@@ -16,7 +16,7 @@ def tiny(canonical=6, joint=6, fusion="gated", **kw):
     return dataclasses.replace(
         cfg, seeding=SeedConfig(face_per_triangle=1, mouth_points=40, rigid_points=300, static_points=150),
         densify=DensifyConfig(start=3, stop=10, interval=3, budget=1500, opacity_reset_interval=0),
-        motion=MotionConfig(hidden=32, expression_hidden=16, fusion=fusion, closure_blend=1.0))
+        motion=MotionConfig(hidden=32, expression_hidden=16, fusion=fusion, closure_blend=1.0, expression_augment=1.0))
 
 
 def nudged_bundle(dataset, root, cfg):

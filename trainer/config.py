@@ -87,8 +87,9 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     densify: DensifyConfig = field(default_factory=lambda: DensifyConfig(
         start=300, stop=1800, interval=100, opacity_reset_interval=0, budget=30_000))
-    # The speaker's closed lips on /p b m/ frames (motion.closure_blend, docs/training.md).
-    motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0))
+    # The speaker's closed lips on /p b m/ frames (motion.closure_blend), the expression stream hearing
+    # other voices in training (motion.expression_augment; docs/training.md).
+    motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0, expression_augment=1.0))
     speed: SpeedConfig = field(default_factory=SpeedConfig)
 
     @property
@@ -127,7 +128,7 @@ def to_dict(cfg) -> dict:
 
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
-LEGACY = {"loss": {"mouth_weight": 0.0}}
+LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}}
 
 
 def from_dict(d: dict) -> TrainConfig:

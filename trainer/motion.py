@@ -45,6 +45,9 @@ class MotionConfig:
     expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
     feature_augment: float = 0.0  # strength of the other-voice augmentation of the features (augment_features)
     expression_augment: float = 0.0  # strength of voice_offsets on the expression stream's features alone
+    # > 0: the expression weights' radius (in the tracked weights' standard deviations) is capped at
+    # this quantile of the tracked training frames' radii (no face further from rest than the speaker's)
+    expression_radius: float = 0.0
     viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
     phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
     closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
@@ -57,6 +60,8 @@ class MotionConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.closure_blend <= 1.0:
             raise ValueError("closure_blend must be in [0, 1]")
+        if not 0.0 <= self.expression_radius <= 1.0:
+            raise ValueError("expression_radius must be a quantile in (0, 1], or 0 (off)")
         if not 0.0 <= self.phoneme_noise < 1.0:
             raise ValueError("phoneme_noise must be in [0, 1)")
         if self.feature_augment < 0 or self.expression_augment < 0:
@@ -195,10 +200,12 @@ class MotionGenerator(nn.Module):
     def __init__(self, cfg: MotionConfig, audio_dim: int, vocab_size: int, num_vertices: int,
                  lip_vertices: torch.Tensor, expression_basis: torch.Tensor,
                  feature_mean: torch.Tensor | None = None, feature_std: torch.Tensor | None = None,
-                 closure_pose: torch.Tensor | None = None, closure_tokens: torch.Tensor | None = None):
+                 closure_pose: torch.Tensor | None = None, closure_tokens: torch.Tensor | None = None,
+                 expression_range: torch.Tensor | None = None):
         """closure_pose [L, 3]: the speaker's closed lips (tracked motion of the lip/jaw vertices on
         closed /p b m/ frames, `closure_pose_of`), closure_tokens [n]: the /p b m/ token ids; both
-        needed when cfg.closure_blend > 0."""
+        needed when cfg.closure_blend > 0. expression_range [T, K]: the tracked basis weights of the
+        training frames, needed when cfg.expression_radius > 0."""
         super().__init__()
         self.cfg = cfg
         k = expression_basis.shape[0]
@@ -241,6 +248,14 @@ class MotionGenerator(nn.Module):
             assert closure_pose.shape == (lip_vertices.numel(), 3), closure_pose.shape
             self.register_buffer("closure_pose", closure_pose.float().clone())  # [L, 3]
             self.register_buffer("closure_tokens", closure_tokens.long().clone())  # [n]
+        if cfg.expression_radius > 0:
+            if expression_range is None:
+                raise ValueError("motion.expression_radius needs the training frames' tracked basis weights")
+            w = expression_range.double()
+            scale = w.std(0).clamp(min=1e-12)  # [K]
+            radius = torch.quantile((w / scale).norm(dim=1), cfg.expression_radius)
+            self.register_buffer("expression_scale", scale.float())  # [K]
+            self.register_buffer("expression_cap", radius.float())  # []
         if (cfg.feature_augment > 0 or cfg.expression_augment > 0) and audio_dim % FEATURE_CHANNELS:
             raise ValueError(f"feature_augment and expression_augment need rows of {FEATURE_CHANNELS} channels, "
                              f"got {audio_dim} features")
@@ -284,6 +299,9 @@ class MotionGenerator(nn.Module):
         audio = self.feature_drop((audio - self.feature_mean) / self.feature_std)
         exp_in = torch.cat([audio if heard is None else heard, blink[..., None].to(audio.dtype)], -1)
         exp_weights = self.exp_head(self.exp_encoder(exp_in))
+        if self.cfg.expression_radius > 0:  # no further from rest than the speaker went
+            r = (exp_weights / self.expression_scale).norm(dim=-1, keepdim=True)  # [B, T, 1]
+            exp_weights = exp_weights * (self.expression_cap / r.clamp(min=self.expression_cap))
         d_exp = torch.einsum("btk,kvc->btvc", exp_weights, self.expression_basis) * self.expression_mask
         h = self.audio_encoder(audio)
         if self.training and self.cfg.audio_dropout > 0:  # modality dropout: whole windows without audio

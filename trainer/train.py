@@ -125,6 +125,8 @@ class Trainer:
             "audio_dim": int(self.data.audio.shape[1]), "vocab_size": VOCAB_SIZE,
             "num_vertices": int(self.data.neutral.shape[0]), "lip_vertices": self.data.articulation_ids.cpu(),
             "expression_basis": self.data.basis.cpu(), "feature_mean": mean.cpu(), "feature_std": std.cpu()}
+        if cfg.motion.expression_radius > 0:  # the speaker's range of expression
+            self.motion_args["expression_range"] = torch.as_tensor(np.asarray(self.ds.weights)[self.data.train_ids])
         if cfg.motion.closure_blend > 0:  # the speaker's closed lips (trainer/visemes.py)
             bilabial = [phone_to_id(p) for p in BILABIALS]
             pose, self.closure_info = closure_pose_of(self.ds.neutral, self.ds.residuals, self.ds.phone_tokens,

@@ -169,6 +169,35 @@ def test_expression_augment_reaches_the_expression_stream_alone_and_only_in_trai
         MotionConfig(expression_augment=-1.0)
 
 
+def test_expression_radius_keeps_the_weights_within_the_speakers_range():
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5, 7, 9, 11])
+    tracked = torch.randn(200, 6) * torch.tensor([1.0, 2.0, 0.5, 1.0, 1.0, 3.0])  # [T, K] basis weights
+    m = MotionGenerator(MotionConfig(hidden=32, expression_radius=1.0), audio_dim=20, vocab_size=41, num_vertices=40,
+                        lip_vertices=lips, expression_basis=torch.randn(6, 40, 3), expression_range=tracked)
+    cap = float((tracked / tracked.std(0)).norm(dim=1).max())
+    assert float(m.expression_cap) == pytest.approx(cap, rel=1e-5)
+    _nonzero_heads(m)
+    m.eval()
+    with torch.no_grad():
+        m.exp_head.weight.mul_(1e3)  # far beyond anything tracked
+        w = m.streams(*_inputs())["exp_weights"]
+        r = (w / m.expression_scale).norm(dim=-1)
+        assert float(r.max()) == pytest.approx(cap, rel=1e-4)  # capped, the direction kept
+        m.exp_head.weight.mul_(1e-6)
+        free = MotionGenerator(MotionConfig(hidden=32), audio_dim=20, vocab_size=41, num_vertices=40,
+                               lip_vertices=lips, expression_basis=m.expression_basis).eval()
+        free.load_state_dict({k: v for k, v in m.state_dict().items() if not k.startswith("expression_")}, strict=False)
+        x = _inputs()
+        torch.testing.assert_close(m.streams(*x)["exp_weights"], free.streams(*x)["exp_weights"])  # inside: unchanged
+    assert "expression_cap" in m.state_dict() and "expression_cap" not in _model().state_dict()
+    with pytest.raises(ValueError, match="tracked basis weights"):
+        MotionGenerator(MotionConfig(hidden=32, expression_radius=0.99), audio_dim=20, vocab_size=41, num_vertices=40,
+                        lip_vertices=lips, expression_basis=torch.randn(6, 40, 3))
+    with pytest.raises(ValueError):
+        MotionConfig(expression_radius=1.5)
+
+
 def test_viseme_table_moves_the_lips_of_its_phoneme_in_any_context():
     torch.manual_seed(0)
     lips = torch.tensor([1, 3, 5, 7, 9, 11])
