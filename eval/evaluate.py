@@ -34,7 +34,7 @@ from pdgs.trainer.prepare.dataset import load_dataset
 @dataclass
 class Rendered:
     """A test split rendered: frames [T, R, R, 3] uint8 with motion and without (static), the mean
-    gate per frame [T], and the render resolution."""
+    gate per frame [T], the render resolution, and the deformation shown [T, V, 3]."""
 
     frames: np.ndarray
     static: np.ndarray
@@ -42,6 +42,7 @@ class Rendered:
     resolution: int
     render_seconds: float
     fusion: str = "gated"
+    deform: np.ndarray | None = None
 
 
 def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
@@ -64,7 +65,7 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     seconds = time.perf_counter() - start
     static = [to_rgb8(player.frame(None, p)) for p in poses]
     return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
-                    bundle.manifest["motion"]["fusion"])
+                    bundle.manifest["motion"]["fusion"], deform)
 
 
 def _mean(values) -> float | NotComputed:
@@ -179,7 +180,7 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
         m["model_bytes"] = sum(p.stat().st_size for p in Path(bundle).iterdir())
         if ladder_seconds is not None:
             rows, gates = closure_ladder(Path(bundle), ds, list(speech), ladder_seconds, list(rendered.frames),
-                                         source_video)
+                                         source_video, rendered.deform)
             m.update(ladder_summary(rows))
             if rendered.fusion == "gated":
                 for (sp, _), g in zip(speech, gates, strict=True):

@@ -205,11 +205,12 @@ def speech_pairs(speech: list[Path] | None, transcripts: list[Path] | None) -> l
 
 
 def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]] = (), seconds: float = 30.0,
-                   test_frames: list[np.ndarray] | None = None, source_video: Path | None = None
-                   ) -> tuple[list[LadderRow], list[dict]]:
+                   test_frames: list[np.ndarray] | None = None, source_video: Path | None = None,
+                   test_deform: np.ndarray | None = None) -> tuple[list[LadderRow], list[dict]]:
     """The ladder rows (see the module text) and, per new speech, its gate track. `seconds` bounds the
     clip rows (the first `seconds` of the dataset) and the training-speech row (the first `seconds`
-    of the training split). `test_frames`: the test split already rendered by the model (reused).
+    of the training split). `test_frames`: the test split already rendered by the model (reused), and
+    `test_deform` [T, V, 3] the deformation they show (else the motion model is run again for it).
     `source_video`: the video the dataset was prepared from, for the "real video" row."""
     n_cap = max(1, int(round(seconds * FPS)))
     ivs = ds.phone_intervals
@@ -256,13 +257,14 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
                               clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl]), ivs, clip[0],
                                                           deform=residuals[sl]), clip_real))
     feats, toks, blink = (np.asarray(ds.features), np.asarray(ds.phone_tokens), np.asarray(ds.blink))
-    for name, w, frames in (("model, test split", test, test_frames), ("model, training speech", train, None)):
+    for name, w, frames, deform in (("model, test split", test, test_frames, test_deform),
+                                    ("model, training speech", train, None, None)):
         if w is None:
             continue
         sl = slice(*w)
-        audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
-        # the face rests in the speech's pauses, as pdgs-play shows it
-        deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
+        if deform is None:  # the face rests in the speech's pauses, as pdgs-play shows it
+            audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
+            deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
         gw = r.track(deform, poses[sl]) if frames is None else closure.track_frames(frames)
         rows.append(LadderRow(name, scope(w, "dataset audio and phones, real poses"), w[1] - w[0],
                               stats_on(*gw, ivs, w[0], deform=deform), real_stats(w)))
