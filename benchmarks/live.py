@@ -91,9 +91,9 @@ def measure(bundle_path: Path, audio: np.ndarray, render: bool, commit_delay: fl
     loop = LiveLoop(LiveMotion(bundle, phones=phones, pose_mode="loop"))
     frames, schedule, rss_each_minute = [], [], []
 
-    def write(index, deform, pose, samples):
+    def write(index, deform, pose, samples, torso=None):
         if player is not None:
-            player.frame(deform, pose)
+            player.frame(deform, pose, torso)
         frames.append(index)
         if index % (60 * FPS) == 0:
             rss_each_minute.append(rss_mb())

@@ -41,18 +41,19 @@ def scaled(bundle, scale: int):
 
 
 def bench(bundle, speech, frames: int) -> dict:
-    from pdgs.player.motion import MotionModel, playback_tracks
+    from pdgs.player.motion import MotionModel, playback_torso, playback_tracks
     from pdgs.player.output import Mp4Output
     from pdgs.player.play import BundlePlayer
 
     out: dict[str, float] = {}
     t0 = time.perf_counter()
     poses, blink = playback_tracks(bundle, speech.num_frames)
+    torso = playback_torso(bundle, speech.num_frames)
     deform, _ = MotionModel.of(bundle).run(speech.features, speech.tokens, blink)
     out["motion, whole speech (ms total)"] = 1000 * (time.perf_counter() - t0)
     player = BundlePlayer(bundle, timing=True)
     n = min(frames, speech.num_frames)
-    player.frame(deform[0], poses[0])  # warm-up: pipelines, buffer growth
+    player.frame(deform[0], poses[0], torso[0])  # warm-up: pipelines, buffer growth
     player.gpu_ms.clear()
     wall = {"render": 0.0, "composite": 0.0, "encode": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,7 +61,7 @@ def bench(bundle, speech, frames: int) -> dict:
         start = time.perf_counter()
         for t in range(n):
             a = time.perf_counter()
-            result = player.render(deform[t], poses[t])
+            result = player.render(deform[t], poses[t], torso[t])
             b = time.perf_counter()
             frame = player.composite(result)
             c = time.perf_counter()

@@ -34,7 +34,9 @@ from pdgs.trainer.prepare.dataset import load_dataset
 @dataclass
 class Rendered:
     """A test split rendered: frames [T, R, R, 3] uint8 with motion and without (static), the mean
-    gate per frame [T], the render resolution, and the deformation shown [T, V, 3]."""
+    gate per frame [T], the render resolution, the deformation shown [T, V, 3], and the frames
+    rendered with the dataset's tracked deformation instead [T, R, R, 3] (None when the dataset's
+    mesh is not the bundle's)."""
 
     frames: np.ndarray
     static: np.ndarray
@@ -43,11 +45,12 @@ class Rendered:
     render_seconds: float
     fusion: str = "gated"
     deform: np.ndarray | None = None
+    tracked: np.ndarray | None = None
 
 
 def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     """Frames of `ids` (one contiguous segment) through the player (torch-free): the motion model on
-    the segment's features, phonemes and blinks, the segment's real head poses."""
+    the segment's features, phonemes and blinks, the segment's real head poses and torso motion."""
     from pdgs.player.bundle import load_bundle
     from pdgs.player.motion import MotionModel
     from pdgs.player.play import BundlePlayer
@@ -58,14 +61,18 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     deform, gate = MotionModel.of(bundle).run(  # the face rests in the speech's pauses, as pdgs-play shows it
         np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids], audio=audio)
     poses = np.asarray(ds.head_pose, np.float32)[ids]
-    player.frame(deform[0], poses[0])  # compiles the pipelines: not part of the frame rate
+    torso = bundle.torso_shift[ids]  # the real frames' torso, as their real head poses
+    player.frame(deform[0], poses[0], torso[0])  # compiles the pipelines: not part of the frame rate
 
     start = time.perf_counter()
-    frames = [to_rgb8(player.frame(d, p)) for d, p in zip(deform, poses, strict=True)]
+    frames = [to_rgb8(player.frame(d, p, s)) for d, p, s in zip(deform, poses, torso, strict=True)]
     seconds = time.perf_counter() - start
-    static = [to_rgb8(player.frame(None, p)) for p in poses]
+    static = [to_rgb8(player.frame(None, p, s)) for p, s in zip(poses, torso, strict=True)]
+    residuals = np.asarray(ds.residuals, np.float32)[ids]
+    tracked = (np.stack([to_rgb8(player.frame(d, p, s)) for d, p, s in zip(residuals, poses, torso, strict=True)])
+               if residuals.shape[1] == bundle.num_vertices else None)
     return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
-                    bundle.manifest["motion"]["fusion"], deform)
+                    bundle.manifest["motion"]["fusion"], deform, tracked)
 
 
 def _mean(values) -> float | NotComputed:
@@ -85,18 +92,16 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     lm = np.asarray(ds.landmarks)[ids, :468, :2] * scale + (scale - 1) / 2
     box = image.face_crop_box(lm, (res, res))
     m: dict = {"frames": len(ids), "resolution": res}
-    m["psnr_full"] = float(np.mean([image.psnr(a, b) for a, b in zip(rendered.frames, real, strict=True)]))
-    m["ssim_full"] = float(np.mean([image.ssim(a, b) for a, b in zip(rendered.frames, real, strict=True)]))
-    m["psnr_face"] = float(np.mean([image.psnr(image.crop(a, box), image.crop(b, box))
-                                    for a, b in zip(rendered.frames, real, strict=True)]))
-    m["ssim_face"] = float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box))
-                                    for a, b in zip(rendered.frames, real, strict=True)]))
     masks = []
     for t in ids:
         person, face = (resize_square(ds.mask(k, t), res) for k in ("person", "face"))
         masks.append(regions.region_masks(person, face, np.asarray(ds.lip_landmarks[t]) * scale + (scale - 1) / 2))
-    for name, value in regions.region_psnr(rendered.frames, real, masks).items():
-        m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")
+    m.update(_image_scores(rendered.frames, real, box, masks))
+    # The same frames with the tracked deformation: how much of the error the Gaussians make, and
+    # how much the motion model's prediction adds (docs/metrics.md).
+    tracked = (_image_scores(rendered.tracked, real, box, masks) if rendered.tracked is not None
+               else dict.fromkeys(TRACKED_SCORES, NotComputed("the dataset's mesh is not the bundle's")))
+    m.update({f"tracked_{k}": tracked[k] for k in TRACKED_SCORES})
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
     m["lmd_mediapipe"] = landmarks.lmd(ren_lips.points, real_lips.points)
@@ -140,6 +145,22 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
             with side_by_side_writer(out_dir / "side_by_side.mp4", fps, wav) as w:
                 for a, b in zip(real, rendered.frames, strict=True):
                     w.write(a, b)
+    return m
+
+
+TRACKED_SCORES = ("psnr_full", "psnr_face", "psnr_mouth", "ssim_full")
+
+
+def _image_scores(frames, real, box, masks) -> dict:
+    """PSNR and SSIM of frames against real ([T, R, R, 3] uint8): the full frame, the face crop
+    `box`, and the regions of `masks` (regions.region_masks per frame)."""
+    pairs = list(zip(frames, real, strict=True))
+    m = {"psnr_full": float(np.mean([image.psnr(a, b) for a, b in pairs])),
+         "ssim_full": float(np.mean([image.ssim(a, b) for a, b in pairs])),
+         "psnr_face": float(np.mean([image.psnr(image.crop(a, box), image.crop(b, box)) for a, b in pairs])),
+         "ssim_face": float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box)) for a, b in pairs]))}
+    for name, value in regions.region_psnr(frames, real, masks).items():
+        m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")
     return m
 
 

@@ -87,12 +87,16 @@ class _Renderer:
         self.player = BundlePlayer(self.bundle)
         self.motion = MotionModel.of(self.bundle)
 
-    def frames(self, deform, poses) -> list[np.ndarray]:
-        """RGB uint8 frames of deform [T, V, 3] (or None: no deformation) at poses [T, 4, 4]."""
-        return [to_rgb8(self.player.frame(None if deform is None else deform[i], p)) for i, p in enumerate(poses)]
+    def frames(self, deform, poses, torso=None) -> list[np.ndarray]:
+        """RGB uint8 frames of deform [T, V, 3] (or None: no deformation) at poses [T, 4, 4] with
+        the torso's motion [T, 3] (None: the torso at the reference)."""
+        def at(a, i):
+            return None if a is None else a[i]
 
-    def track(self, deform, poses) -> tuple[np.ndarray, np.ndarray]:
-        return closure.track_frames(self.frames(deform, poses))
+        return [to_rgb8(self.player.frame(at(deform, i), p, at(torso, i))) for i, p in enumerate(poses)]
+
+    def track(self, deform, poses, torso=None) -> tuple[np.ndarray, np.ndarray]:
+        return closure.track_frames(self.frames(deform, poses, torso))
 
 
 # What does not depend on the avatar is measured once per process: `pdgs-eval --compare` measures
@@ -249,13 +253,14 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],
                           stats_on(*closure.lip_measures(lm), ivs, clip[0], deform=residuals[sl]), clip_real))
     poses = np.asarray(ds.head_pose, np.float32)
+    torso = r.bundle.torso_shift  # the real frames' torso, as their real head poses
     if residuals.shape[1] != r.bundle.num_vertices:
         rows.append(LadderRow("render, tracked deformation", "not rendered", 0, _not(
             f"the dataset has {residuals.shape[1]} vertices, the bundle {r.bundle.num_vertices}"), clip_real))
     else:
         rows.append(LadderRow("render, tracked deformation", scope(clip, "dataset residuals, real poses"),
-                              clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl]), ivs, clip[0],
-                                                          deform=residuals[sl]), clip_real))
+                              clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl], torso[sl]), ivs,
+                                                          clip[0], deform=residuals[sl]), clip_real))
     feats, toks, blink = (np.asarray(ds.features), np.asarray(ds.phone_tokens), np.asarray(ds.blink))
     for name, w, frames, deform in (("model, test split", test, test_frames, test_deform),
                                     ("model, training speech", train, None, None)):
@@ -265,7 +270,7 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
         if deform is None:  # the face rests in the speech's pauses, as pdgs-play shows it
             audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
             deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
-        gw = r.track(deform, poses[sl]) if frames is None else closure.track_frames(frames)
+        gw = r.track(deform, poses[sl], torso[sl]) if frames is None else closure.track_frames(frames)
         rows.append(LadderRow(name, scope(w, "dataset audio and phones, real poses"), w[1] - w[0],
                               stats_on(*gw, ivs, w[0], deform=deform), real_stats(w)))
     gates = []

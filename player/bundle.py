@@ -32,6 +32,7 @@ class Bundle:
     canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
     head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
     blink: np.ndarray              # [T_track] float32 in [0, 1]
+    torso_shift: np.ndarray        # [T_track, 3] float32: the torso's camera-space motion since the reference frame
     train_frames: tuple[int, int]  # [first, end) of the training split within the tracks
     rest_face: np.ndarray          # [V, 3] float32: the deformation of the speaker's pause face (pdgs.pauses)
     rest_mask: np.ndarray          # [V] float32 in [0, 1]: how far each vertex rests in pauses
@@ -119,6 +120,16 @@ def _face_extras(path: Path, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return face, mask, blink, float(mean)
 
 
+def _torso_shift(path: Path, t: int) -> np.ndarray:
+    """tracks.npz's optional `torso_shift` [T_track, 3] (absent, a bundle of before: zeros, the
+    torso holds still)."""
+    with np.load(path, allow_pickle=False) as z:
+        shift = z["torso_shift"].astype(np.float32) if "torso_shift" in z else np.zeros((t, 3), np.float32)
+    if shift.shape != (t, 3) or not np.all(np.isfinite(shift)):
+        raise FormatError(f"{path}: torso_shift must be [{t}, 3] finite values, got shape {shift.shape}")
+    return shift
+
+
 def _camera(manifest: dict) -> Camera:
     c = manifest["camera"]
     try:
@@ -175,6 +186,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
         raise FormatError(f"{root / 'tracks.npz'}: inconsistent tracks (train_frames {first}..{end} of "
                           f"{len(head_pose)} poses, {len(blink)} blinks)")
     rest_face, rest_mask, blink_shape, blink_mean = _face_extras(root / "tracks.npz", v)
+    torso_shift = _torso_shift(root / "tracks.npz", len(head_pose))
     reference = np.asarray(manifest["reference_pose"], np.float64)
     if reference.shape != (4, 4) or not np.all(np.isfinite(reference)):
         raise FormatError(f"{root / MANIFEST}: reference_pose must be a finite 4x4 matrix")
@@ -185,6 +197,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
                   follow=follow,
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
+                  torso_shift=torso_shift,
                   train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,
                   blink_mean=blink_mean,
                   reference_pose=reference, background=background, camera=camera)

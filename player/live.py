@@ -29,6 +29,7 @@ class LiveFrame:
     deform: np.ndarray  # [V, 3] float32
     pose: np.ndarray  # [4, 4] float64
     token: int = 0  # the frame's own phoneme token (pdgs.phonemes id)
+    torso: np.ndarray | None = None  # [3] the torso's motion (bundle.torso_shift); None: at the reference
 
 
 class TokenSource(Protocol):
@@ -104,11 +105,12 @@ class LiveMotion:
         self.frames_out = 0
         self._ended = False
 
-    def _pose_blink(self, t: int) -> tuple[np.ndarray, float]:
+    def _track(self, t: int) -> tuple[np.ndarray, float, np.ndarray | None]:
+        """Frame t's head pose [4, 4], blink and torso motion [3] (None in the still mode)."""
         if self.pose_mode == "still":
-            return self.bundle.reference_pose.astype(np.float64), 0.0
+            return self.bundle.reference_pose.astype(np.float64), 0.0, None
         k = loop_index(t, *self.bundle.train_frames)
-        return self.bundle.head_pose[k].astype(np.float64), float(self.bundle.blink[k])
+        return self.bundle.head_pose[k].astype(np.float64), float(self.bundle.blink[k]), self.bundle.torso_shift[k]
 
     def hear(self, samples: np.ndarray) -> None:
         """Samples that arrived ahead of their time (a TTS sends faster than real time): the phone
@@ -161,9 +163,9 @@ class LiveMotion:
         toks = np.array(self._tokens[i0:i1], np.int64)
         if toks.size < feats.shape[0]:  # tokens beyond last + phoneme_lookahead: not seen by these frames
             toks = np.concatenate([toks, np.full(feats.shape[0] - toks.size, toks[-1], np.int64)])
-        blink = np.array([self._pose_blink(t)[1] for t in range(lo, hi)], np.float32)
+        blink = np.array([self._track(t)[1] for t in range(lo, hi)], np.float32)
         deform, _ = self.model.run(feats, toks, blink, block=max(1, hi - lo))
-        out = [LiveFrame(t, deform[t - lo], self._pose_blink(t)[0], int(toks[t - lo]))
+        out = [LiveFrame(t, deform[t - lo], self._track(t)[0], int(toks[t - lo]), self._track(t)[2])
                for t in range(self.frames_out, last)]
         self.frames_out = last
         # keep only what later frames can still see

@@ -157,7 +157,8 @@ class LiveClock:
 class LiveLoop:
     """The loop of live playback, independent of where frames go: run(source, write) feeds the
     source's samples through a LiveMotion (player.live) and calls write(frame_index, deform, pose,
-    samples_of_frame) for every frame, in order. Records the per-frame latency and rest state."""
+    samples_of_frame, torso) for every frame, in order (torso: the frame's torso motion [3] or None).
+    Records the per-frame latency and rest state."""
 
     def __init__(self, live, stall_s: float = STALL_S, realtime: bool = True):
         self.live = live
@@ -226,7 +227,7 @@ class LiveLoop:
             self.silent_frames.discard(f.index)
             own = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + 1)) - 1)
             need = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + la) + 760) - 1)
-            write(f.index, self.live.model.rest(f.deform, self._weight, self._hold), f.pose, samples)
+            write(f.index, self.live.model.rest(f.deform, self._weight, self._hold), f.pose, samples, f.torso)
             done = time.perf_counter()
             self.latency_s.append(done - need)
             self.behind_s.append(done - own)
@@ -341,9 +342,9 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
           f"{1000 * phones.commit_delay_s:.0f} ms behind; waiting for speech", file=log)
     source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
 
-    def write(index, deform, pose, samples):
+    def write(index, deform, pose, samples, torso=None):
         t0 = time.perf_counter()
-        sink.write(player.frame(deform, pose), samples)
+        sink.write(player.frame(deform, pose, torso), samples)
         perf.add("render+encode", time.perf_counter() - t0)
         perf.frames += 1
 

@@ -70,7 +70,7 @@ def live_window(bundle, loop, source, title: str, play_sound: bool, log=sys.stde
 
     def worker():
         try:
-            loop.run(source, lambda i, d, p, s: frames.put((i, d, p, s)))
+            loop.run(source, lambda i, d, p, s, torso=None: frames.put((i, d, p, s, torso)))
         except BaseException as exc:  # shown after the window closes
             state["error"] = exc
         finally:
@@ -89,7 +89,7 @@ def live_window(bundle, loop, source, title: str, play_sound: bool, log=sys.stde
             if speaker is not None:
                 speaker.play(item[3])  # every frame's sound, shown or not: the sound never skips
         if latest is not None:
-            window.show(to_rgb8(player.frame(latest[1], latest[2])))
+            window.show(to_rgb8(player.frame(latest[1], latest[2], latest[4])))
             state["shown"] += 1
         elif state["done"]:
             window.canvas.close()

@@ -116,6 +116,14 @@ def ping_pong(t: int, first: int, end: int) -> np.ndarray:
     return loop_index(np.arange(t), first, end)
 
 
+def playback_torso(bundle, t: int, pose_mode: str = "loop") -> np.ndarray:
+    """The torso's motion [t, 3] float32 on the frames playback_tracks gives: the tracks' torso_shift
+    in the "loop" mode, zeros (the reference) in the "still" mode."""
+    if pose_mode == "still":
+        return np.zeros((t, 3), np.float32)
+    return bundle.torso_shift[ping_pong(t, *bundle.train_frames)]
+
+
 def playback_tracks(bundle, t: int, pose_mode: str = "loop") -> tuple[np.ndarray, np.ndarray]:
     """Head poses [t, 4, 4] float64 and blink [t] float32 for t frames: "loop" plays the training
     tracks back and forth; "still" holds the reference pose with open eyes (blink 0)."""

@@ -34,9 +34,10 @@ class BundlePlayer:
         self.background = bundle.background  # [H, W, 3]
         self.gpu_ms: dict[str, list[float]] = defaultdict(list)
 
-    def render(self, deform: np.ndarray | None, pose: np.ndarray):
-        """Deform and render in one submit -> RenderResult (image over black, alpha)."""
-        self.deformer.set_frame(deform, pose)
+    def render(self, deform: np.ndarray | None, pose: np.ndarray, torso: np.ndarray | None = None):
+        """Deform and render in one submit -> RenderResult (image over black, alpha). torso [3]: the
+        torso's motion (bundle.torso_shift of the pose's track frame); None: at the reference."""
+        self.deformer.set_frame(deform, pose, torso)
         result = self.renderer.render(self.camera)
         for k, v in (result.timings_ms or {}).items():
             self.gpu_ms[k].append(v)
@@ -46,8 +47,8 @@ class BundlePlayer:
         """rgb + (1 - alpha) * plate -> [H, W, 3] float32 in [0, 1]."""
         return np.clip(result.image + (1.0 - result.alpha)[..., None] * self.background, 0.0, 1.0)
 
-    def frame(self, deform: np.ndarray | None, pose: np.ndarray) -> np.ndarray:
-        return self.composite(self.render(deform, pose))
+    def frame(self, deform: np.ndarray | None, pose: np.ndarray, torso: np.ndarray | None = None) -> np.ndarray:
+        return self.composite(self.render(deform, pose, torso))
 
 
 @dataclass
@@ -89,11 +90,12 @@ class Performance:
 
 
 def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
-    """-> deform [T, V, 3], poses [T, 4, 4], gate [T] for the speech's T frames."""
-    from pdgs.player.motion import MotionModel, playback_tracks
+    """-> deform [T, V, 3], poses [T, 4, 4], torso motion [T, 3], gate [T] for the speech's T frames."""
+    from pdgs.player.motion import MotionModel, playback_torso, playback_tracks
 
     t0 = time.perf_counter()
     poses, blink = playback_tracks(bundle, speech.num_frames, pose_mode)
+    torso = playback_torso(bundle, speech.num_frames, pose_mode)
     model = MotionModel.of(bundle)
     # rests in the speech's pauses; nothing said (idle): a listening face, every frame a long pause
     # (the mouth at the closed-lip neutral, the eyes blinking as the tracks say)
@@ -105,7 +107,7 @@ def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
         still = np.zeros(len(deform), np.float32)
         deform = model.rest(deform, still, still)
     perf.add("motion", time.perf_counter() - t0)
-    return deform, poses, gate
+    return deform, poses, torso, gate
 
 
 def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_mode: str = "loop",
@@ -141,7 +143,7 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
         perf.extra["asr"] = asr_info
         print(f"pdgs-play: words by {asr_info['backend']} {asr_info['model'] or ''} (confidence "
               f"{asr_info['confidence']:.2f}), phonemes: {perf.extra['phonemes_source']}", file=log)
-    deform, poses, _ = prepare_motion(bundle, speech, pose_mode, perf)
+    deform, poses, torso, _ = prepare_motion(bundle, speech, pose_mode, perf)
     t0 = time.perf_counter()
     player = BundlePlayer(bundle, timing=timing)
     perf.add("gpu setup", time.perf_counter() - t0)
@@ -149,7 +151,7 @@ def play(bundle_path, audio_path, output, transcript=None, textgrid=None, pose_m
 
     def render_frame(t: int) -> np.ndarray:
         t0 = time.perf_counter()
-        result = player.render(deform[t], poses[t])
+        result = player.render(deform[t], poses[t], torso[t])
         t1 = time.perf_counter()
         frame = player.composite(result)
         perf.add("render", t1 - t0)

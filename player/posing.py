@@ -69,12 +69,13 @@ def head_motion(pose: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
 
 def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind_vertices: np.ndarray,
                    bind_weights: np.ndarray, deform: np.ndarray | None, pose: np.ndarray,
-                   follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None,
+                   torso: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The deform stage in numpy (the GPU stage's reference): canonical means [N, 3] and quats
     [N, 4] as canonical_head_space returns them, group [N], bind_vertices [N, 3] int,
     bind_weights [N, 3], deform D [V, 3] or None, pose [4, 4], follow [N] in [0, 1] (static
-    Gaussians follow the head's motion since reference_pose [4, 4] by it; None: none do) ->
+    Gaussians follow the head's motion since reference_pose [4, 4] by it; None: none do), torso
+    [3] the torso's motion since then (static Gaussians follow it by 1 - follow; None: zeros) ->
     posed means [N, 3], quats [N, 4]."""
     pose = np.asarray(pose, np.float64)
     rot, trans = pose[:3, :3], pose[:3, 3]
@@ -91,6 +92,9 @@ def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind
         static = x + f * (x @ rel[:3, :3].T + rel[:3, 3] - x)
         blend = (1.0 - f) * np.array([1.0, 0.0, 0.0, 0.0]) + f * quat_from_rotmat(rel[:3, :3])
         q_static = quat_multiply(blend / np.linalg.norm(blend, axis=1, keepdims=True), q_static)
+    if torso is not None:
+        keep = 1.0 - (np.zeros(len(x)) if follow is None else np.asarray(follow, np.float64))
+        static = static + keep[:, None] * np.asarray(torso, np.float64)
     posed = np.where(moving, x @ rot.T + trans, static)
     q = np.where(moving, quat_multiply(quat_from_rotmat(rot), quats), q_static)
     return posed.astype(np.float32), q.astype(np.float32)

@@ -102,7 +102,7 @@ class Session:
         self.queue.put(msg["text"])
         return True
 
-    def _write(self, index, deform, pose, samples) -> None:
+    def _write(self, index, deform, pose, samples, torso=None) -> None:
         from pdgs.pixels import to_rgb8
 
         start = self.loop.clock.start
@@ -112,7 +112,7 @@ class Session:
             # own sound, so the lag stays bounded instead of growing
             self.skipped += 1
         else:
-            self._last = to_rgb8(self.server.player.frame(deform, pose))
+            self._last = to_rgb8(self.server.player.frame(deform, pose, torso))
         self._emit(index, self._last, samples)
 
     def _allowed_behind_s(self) -> float:

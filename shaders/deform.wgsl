@@ -1,6 +1,7 @@
 // Stage deform: pose the canonical Gaussians for one frame, before `project` in the same encoder
 // (docs/bundle-format.md, "Posing"). Static Gaussians keep their camera-space values, moved by
-// their follow weight f part of the way the head moved since the reference pose (M, q(M)); rigid
+// their follow weight f part of the way the head moved since the reference pose (M, q(M)) and by
+// 1 - f the way the torso moved (s, a translation); rigid
 // and face Gaussians are head-space values moved by the frame's head pose, face ones first
 // displaced by their three bound mesh vertices' motion. Scales, opacities and SH never change.
 
@@ -46,15 +47,16 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let q = canonical_quats[g];
     if (group == GROUP_STATIC) {
         let f = b.weights.w;
+        let with_torso = x + (1.0 - f) * pose.torso.xyz;  // what does not follow the head follows the torso
         if (f > 0.0) {  // follow the head: x + f (M x + m - x), nlerp(1, q(M), f) * q
             let moved = vec3<f32>(dot(pose.rel_row0.xyz, x) + pose.rel_row0.w,
                                   dot(pose.rel_row1.xyz, x) + pose.rel_row1.w,
                                   dot(pose.rel_row2.xyz, x) + pose.rel_row2.w);
             let blend = (1.0 - f) * vec4<f32>(1.0, 0.0, 0.0, 0.0) + f * pose.rel_quat;
-            means[g] = vec4<f32>(x + f * (moved - x), 0.0);
+            means[g] = vec4<f32>(with_torso + f * (moved - x), 0.0);
             quats[g] = quat_mul(normalize(blend), q);
         } else {
-            means[g] = vec4<f32>(x, 0.0);
+            means[g] = vec4<f32>(with_torso, 0.0);
             quats[g] = q;
         }
         return;

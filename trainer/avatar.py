@@ -4,15 +4,17 @@ or nothing, posed into camera coordinates for rendering.
 Groups (`group` [N] int64, ids in pdgs.groups):
   STATIC (0): torso and anything below the head; parameters in camera coordinates at the
               reference pose, each following the head's motion by its learned `follow` weight
-              (0: stays, the plate's parts; 1: moves as the head does; the neck and collar between).
+              (1: moves as the head does, the neck; 0: moves as the torso does; between them the
+              collar) and the torso's motion by 1 - follow.
   RIGID  (1): hair, ears, back of the head; head coordinates, follow the rigid head pose.
   FACE   (2): on the proxy mesh; head coordinates, follow the pose and the per-vertex
               deformation through fixed skinning: offset = sum_k w_k D[v_k] (3 vertices each).
 Posing (frame t, head->camera pose [R | t], deformation D [V, 3] in head coordinates):
   mean_cam = R (mean + offset) + t, quat_cam = q(R) * quat   for RIGID and FACE,
-  mean_cam = (1 - f) mean + f (M mean + m), quat_cam = nlerp(1, q(M), f) * quat   for STATIC,
-  with [M | m] = pose * reference_pose^-1 (the head's motion since the reference frame) and
-  f = clamp(follow, 0, 1).
+  mean_cam = (1 - f) (mean + s) + f (M mean + m), quat_cam = nlerp(1, q(M), f) * quat   for STATIC,
+  with [M | m] = pose * reference_pose^-1 (the head's motion since the reference frame),
+  f = clamp(follow, 0, 1) and s [3] the torso's translation since the reference frame (0 when not
+  given; trainer/torso.py).
 View-dependent colour (SH) is evaluated with camera-frame directions (the camera is fixed).
 """
 
@@ -98,8 +100,10 @@ class Avatar(nn.Module):
     def sh(self) -> torch.Tensor:
         return torch.cat([self.sh_dc, self.sh_rest], 1)
 
-    def posed(self, pose: torch.Tensor, deform: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """pose [4, 4] head->camera, deform [V, 3] or None -> render() arguments in camera space."""
+    def posed(self, pose: torch.Tensor, deform: torch.Tensor | None = None,
+              torso: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """pose [4, 4] head->camera, deform [V, 3] or None, torso [3] the torso's camera-space motion
+        since the reference frame (trainer/torso.py) or None -> render() arguments in camera space."""
         means = self.means
         if deform is not None:
             offset = (deform[self.bind_vertices] * self.bind_weights[..., None]).sum(1)  # [N, 3]
@@ -110,6 +114,8 @@ class Avatar(nn.Module):
         rel = head_motion(pose.to(means.dtype), self.reference_pose.to(means.dtype))
         f = (self.follow.clamp(0.0, 1.0) * (self.group == STATIC))[:, None]
         static = means + f * (means @ rel[:3, :3].T + rel[:3, 3] - means)
+        if torso is not None:  # what does not follow the head follows the torso
+            static = static + (1.0 - f) * torso.to(means.dtype)
         means = torch.where(moving, means @ rot.T + trans, static)
         q_pose = rotmat_to_quat(rot).expand_as(self.quats)
         q_rel = nlerp_identity(rotmat_to_quat(rel[:3, :3]), f)

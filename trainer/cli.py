@@ -1,5 +1,5 @@
-"""`pdgs-train DATASET --out RUN [--preset quick|paper] [--fusion gated|concat|none]`: train an
-avatar on a dataset from pdgs-prepare (docs/training.md)."""
+"""`pdgs-train DATASET --out RUN [--preset quick|quick-fast|standard|paper] [--fusion gated|concat|none]`:
+train an avatar on a dataset from pdgs-prepare (docs/training.md)."""
 
 from __future__ import annotations
 

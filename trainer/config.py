@@ -41,6 +41,9 @@ class LossConfig:
     # only from the tracked geometry terms above, which keeps its closures on new speech.
     image_to_motion: float = 1.0
     mouth_weight: float = 1.0  # extra L1 weight on the box around the frame's lip landmarks (sharp lips; 0: off)
+    # The share of Stage 2 steps whose image loss renders the tracked deformation instead of the
+    # predicted one (docs/training.md "Keeping closures"): 0 is the paper's joint training.
+    tracked_render_share: float = 0.0
     mouth_margin: float = MOUTH_MARGIN  # that box's margin on each side, a fraction of the mouth width (pdgs.mouth_box)
 
 
@@ -91,6 +94,9 @@ class TrainConfig:
     # other voices in training (motion.expression_augment; docs/training.md).
     motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0, expression_augment=1.0))
     speed: SpeedConfig = field(default_factory=SpeedConfig)
+    # The static Gaussians follow the torso's own motion, measured on the frames (trainer/torso.py),
+    # each by 1 - its follow weight; the bundle's tracks.npz carries it to the player.
+    torso_track: bool = True
 
     @property
     def total_steps(self) -> int:
@@ -111,6 +117,14 @@ PRESETS = {
     # Stage 2 on the face region (docs/training.md "Speed": faster, and a little lower test PSNR).
     "quick-fast": TrainConfig(preset="quick-fast", speed=SpeedConfig(shape_buckets=True, coarse_steps=1000,
                                                                      face_region=True)),
+    # A GPU (docs/training.md "Presets"): 512x512 (a dataset prepared with --size 512), SH degree 3,
+    # 5x the quick schedule and about 3x its Gaussians; no torch.compile (CUDA runs eager).
+    "standard": TrainConfig(
+        preset="standard", resolution=512, canonical_steps=10_000, joint_steps=10_000, compile=False,
+        preview_every=1000, checkpoint_every=1000,
+        seeding=SeedConfig(face_per_triangle=12, mouth_points=2000, rigid_points=12_000, static_points=6000,
+                           sh_degree=3),
+        densify=DensifyConfig(start=500, stop=8000, interval=100, opacity_reset_interval=3000, budget=100_000)),
     # The paper: 512x512, 30k canonical + 100k joint iterations, on a GPU.
     "paper": TrainConfig(
         preset="paper", resolution=512, canonical_steps=30_000, joint_steps=100_000, compile=False,
@@ -129,6 +143,7 @@ def to_dict(cfg) -> dict:
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
 LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}}
+LEGACY_TOP = {"torso_track": False}  # the same for top-level settings
 
 
 def from_dict(d: dict) -> TrainConfig:
@@ -140,7 +155,7 @@ def from_dict(d: dict) -> TrainConfig:
     unknown = set(d) - known
     if unknown:
         raise ValueError(f"unknown training config keys: {', '.join(sorted(unknown))}")
-    kwargs = {}
+    kwargs = {k: v for k, v in LEGACY_TOP.items() if k not in d}
     for k, v in d.items():
         if k in sub:
             fields = {f.name for f in dataclasses.fields(sub[k])}

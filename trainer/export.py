@@ -29,6 +29,7 @@ from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
+from pdgs.trainer.torso import torso_track
 
 OPSET = 17
 
@@ -78,17 +79,19 @@ def static_follow(avatar: Avatar) -> np.ndarray:
     return f.numpy().astype(np.float32)
 
 
-def write_tracks(path: Path, ds) -> dict:
+def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
-    speaker's pause face from the training split, the mask of what rests) and the blink shape
-    (trainer/blink_shape.py) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
+    speaker's pause face from the training split, the mask of what rests), the blink shape
+    (trainer/blink_shape.py) and the torso's motion torso [T, 3] (trainer/torso.py; None: not
+    written, the player holds the torso still) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
     train = ds.train_ids
     face, info = pause_face_of(ds.residuals, ds.audio(), train)
     blink, blink_info = blink_shape_of(ds.residuals, ds.blink, train, ds.neutral)
+    extra = {} if torso is None else {"torso_shift": np.asarray(torso, np.float32)}
     np.savez(path, head_pose=np.asarray(ds.head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
              rest_mask=rest_mask_of(ds.neutral), blink_shape=blink,
-             blink_mean=np.float32(blink_info["blink_mean"]))
+             blink_mean=np.float32(blink_info["blink_mean"]), **extra)
     return {"pause_frames": info["frames"], "lid_closing_mm": blink_info["lid_closing_mm"]}
 
 
@@ -113,7 +116,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
                  bind_weights=avatar.bind_weights.numpy().astype(np.float32),
                  follow=static_follow(avatar))
-        write_tracks(tmp / "tracks.npz", ds)
+        write_tracks(tmp / "tracks.npz", ds, torso_track(ds, ref_frame) if cfg.torso_track else None)
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
         manifest = build_manifest(

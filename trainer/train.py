@@ -40,6 +40,7 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
+from pdgs.trainer.torso import torso_track
 from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
@@ -120,6 +121,10 @@ class Trainer:
             self.seed_info = ckpt["seed_info"]
             self.step = ckpt["step"]
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
+        # [T, 3] the torso's motion since the seeding frame, camera space (zeros: off)
+        torso = (torso_track(self.ds, int(self.seed_info["seed_frame"])) if cfg.torso_track
+                 else np.zeros((self.ds.n_frames, 3), np.float32))
+        self.torso = torch.as_tensor(torso, device=self.device)
         mean, std = self.data.feature_stats()
         self.motion_args = {
             "audio_dim": int(self.data.audio.shape[1]), "vocab_size": VOCAB_SIZE,
@@ -226,7 +231,7 @@ class Trainer:
         """-> (composited image [R, R, 3], render output) of frame t with mesh motion `deform`, at
         the size of `data` (default self.data), only the sub-tiles of `region` if given."""
         d = data or self.data
-        posed = self.avatar.posed(d.poses[t], deform)
+        posed = self.avatar.posed(d.poses[t], deform, self.torso[t])
         bg = torch.zeros(3, device=self.device)
         out = render(**posed, camera=d.camera, background=bg, region=region,
                      shape_buckets=self.cfg.speed.shape_buckets)
@@ -284,6 +289,13 @@ class Trainer:
             deform_b, extra, terms = self.motion_losses(batch)
             deform = scale_gradient(deform_b[0], lc.image_to_motion)
             logs.update(terms)
+            # A share of Stage 2's image steps renders the tracked deformation, as Stage 1 does: the
+            # Gaussians stay true to the tracked geometry (closed lips render closed), while the motion
+            # generator learns on those steps from its geometric terms alone.
+            if lc.tracked_render_share > 0:
+                tracked = bool(self.rng.random() < lc.tracked_render_share)
+                deform = d.residuals[t] if tracked else deform
+                logs["tracked_render"] = int(tracked)
         else:
             deform = d.residuals[t]
         sp = cfg.speed

@@ -14,12 +14,16 @@ WORKGROUP = 64
 
 
 def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int,
-                     reference_pose: np.ndarray | None = None) -> np.ndarray:
+                     reference_pose: np.ndarray | None = None, torso: np.ndarray | None = None) -> np.ndarray:
     """The HeadPose uniform of a head -> camera pose [4, 4] (and the head's motion since
-    reference_pose, identity when None), shape [] of HEAD_POSE_DTYPE."""
+    reference_pose, identity when None; the torso's motion torso [3], zeros when None), shape []
+    of HEAD_POSE_DTYPE."""
     pose = np.asarray(pose, np.float64)
     if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
         raise ValueError(f"a pose must be a finite 4x4 matrix, got shape {pose.shape}")
+    torso = np.zeros(3) if torso is None else np.asarray(torso, np.float64)
+    if torso.shape != (3,) or not np.all(np.isfinite(torso)):
+        raise ValueError(f"a torso motion must be 3 finite values, got shape {torso.shape}")
     rel = np.eye(4) if reference_pose is None else head_motion(pose, reference_pose)
     rec = np.zeros((), HEAD_POSE_DTYPE)
     for i in range(3):
@@ -27,6 +31,7 @@ def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int,
         rec[f"rel_row{i}"] = rel[i, :4]
     rec["quat"] = quat_from_rotmat(pose[:3, :3])
     rec["rel_quat"] = quat_from_rotmat(rel[:3, :3])
+    rec["torso"][:3] = torso
     rec["counts"] = (num_gaussians, num_vertices, 0, 0)
     return rec
 
@@ -97,8 +102,9 @@ class GpuDeformer:
         self.set_frame(None, np.eye(4))
         renderer.add_pre_pass("deform", self._record)
 
-    def set_frame(self, deform: np.ndarray | None, pose: np.ndarray) -> None:
-        """Queue the frame's vertex motion D [V, 3] (None: no motion) and head pose [4, 4]."""
+    def set_frame(self, deform: np.ndarray | None, pose: np.ndarray, torso: np.ndarray | None = None) -> None:
+        """Queue the frame's vertex motion D [V, 3] (None: no motion), head pose [4, 4] and torso
+        motion [3] (None: the torso at the reference)."""
         q = self.device.queue
         if deform is not None:
             if np.shape(deform) != (self.num_vertices, 3):
@@ -109,7 +115,7 @@ class GpuDeformer:
         if self.num_vertices:
             q.write_buffer(self._offsets, 0, self._offsets_host)
         q.write_buffer(self._pose, 0, head_pose_record(pose, self.num_gaussians, self.num_vertices,
-                                                       self.reference_pose).tobytes())
+                                                       self.reference_pose, torso).tobytes())
 
     def _record(self, cpass) -> None:
         b = self.renderer.scene_buffers

@@ -69,6 +69,7 @@ HEAD_POSE_DTYPE = np.dtype([
     ("rel_row1", _f4),
     ("rel_row2", _f4),
     ("rel_quat", _f4),    # q(M)
+    ("torso", _f4),       # the torso's motion since the reference, s: x, y, z | 0
     ("counts", _u4),      # N, V, 0, 0
 ])
 

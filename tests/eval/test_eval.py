@@ -39,6 +39,33 @@ def test_report_files(two_runs, obama, tmp_path):
     assert "PSNR full frame" in (out / "report.md").read_text()
 
 
+def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, obama, tmp_path, monkeypatch):
+    """tracked_psnr_*: the test frames with the dataset's tracked residuals. A motion model that
+    returns exactly those residuals scores the same as them; the tiny run's own model does not."""
+    from pdgs.player.motion import MotionModel
+    from pdgs.trainer.prepare.dataset import load_dataset
+
+    ds = load_dataset(obama)
+    ids = np.asarray(ds.test_ids)
+    out = tmp_path / "own"
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--no-ladder"]) == 0
+    own, _ = read_metrics(out / "metrics.json")
+    for key in ("tracked_psnr_full", "tracked_psnr_face", "tracked_psnr_mouth", "tracked_ssim_full"):
+        assert isinstance(own[key], float), key
+    assert own["tracked_psnr_mouth"] != own["psnr_mouth"]
+
+    def tracked_run(self, features, *args, **kwargs):
+        assert len(features) == len(ids)
+        return np.asarray(ds.residuals, np.float32)[ids], np.full(len(ids), 0.5, np.float32)
+
+    monkeypatch.setattr(MotionModel, "run", tracked_run)
+    out = tmp_path / "tracked"
+    assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--no-ladder"]) == 0
+    same, _ = read_metrics(out / "metrics.json")
+    for key in ("psnr_full", "psnr_face", "psnr_mouth", "ssim_full"):
+        assert same[f"tracked_{key}"] == pytest.approx(same[key], abs=1e-9), key
+
+
 def test_compare_table(two_runs, obama, tmp_path):
     out = tmp_path / "ablation"
     assert main([str(obama), "--compare", str(two_runs / "gated"), str(two_runs / "none"), "--out", str(out),

@@ -199,7 +199,7 @@ def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bund
     got = []
     rests = b.rest_mask == 1  # the mouth and lower face rest; the eyes go on (pdgs.pauses)
     loop.run(_PacedSource([audio[:16000], audio[16000:]], pause_s=1.5),
-             lambda i, d, p, s: got.append((i, d[rests], s)))
+             lambda i, d, p, s, torso: got.append((i, d[rests], s)))
     idx = [g[0] for g in got]
     assert idx == list(range(len(got))) and len(got) >= t + 25  # the pause is on the timeline
     rest, hold = np.array(loop.rest), np.array(loop.hold)

@@ -120,6 +120,29 @@ def test_follow_weights_are_optional_and_checked(bundle_copy):
         load_bundle(bundle_copy)
 
 
+def test_the_torso_motion_is_optional_checked_and_played_with_the_head_poses(bundle_copy):
+    """tracks.npz's `torso_shift` [T, 3] (trainer/torso.py): the exporter writes it (the tiny run
+    tracks the torso); a bundle of before has none (zeros, the torso still); a wrong shape is
+    refused; playback gives it on the frames of the head poses, zeros in the still mode."""
+    from pdgs.player.motion import playback_torso
+
+    b = load_bundle(bundle_copy)
+    with np.load(bundle_copy / "tracks.npz") as z:
+        assert "torso_shift" in z
+    assert b.torso_shift.shape == (len(b.head_pose), 3)
+    shift = np.random.default_rng(1).normal(0, 0.01, (len(b.head_pose), 3)).astype(np.float32)
+    _rewrite_npz(bundle_copy, "tracks.npz", torso_shift=shift)
+    b = load_bundle(bundle_copy)
+    first = b.train_frames[0]
+    np.testing.assert_array_equal(playback_torso(b, 5, "loop"), shift[first:first + 5])
+    np.testing.assert_array_equal(playback_torso(b, 5, "still"), np.zeros((5, 3), np.float32))
+    _rewrite_npz(bundle_copy, "tracks.npz", torso_shift=None)
+    assert np.all(load_bundle(bundle_copy).torso_shift == 0)
+    _rewrite_npz(bundle_copy, "tracks.npz", torso_shift=shift[:-1])
+    with pytest.raises(FormatError, match="torso_shift must be"):
+        load_bundle(bundle_copy)
+
+
 def test_rest_face_mask_and_blink_shape_are_optional_and_checked(bundle_copy):
     """tracks.npz's `rest_face` [V, 3], `rest_mask` [V] (pdgs.pauses), `blink_shape` [V, 3] and
     `blink_mean` []: read as written; a bundle of before has none (every vertex rests at the closed

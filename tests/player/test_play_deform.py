@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter
 
 
 def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose, timing=False,
-               follow=None, ref_pose=None):
+               follow=None, ref_pose=None, torso=None):
     """-> posed means [N, 3], quats [N, 4] read back from the renderer's buffers, and the timings."""
     from pdgs.player.gpu.context import get_device
     from pdgs.player.gpu.deform import GpuDeformer
@@ -26,7 +26,7 @@ def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform
     r = GpuRenderer(dev, timing=timing)
     r.set_scene(cloud)
     d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v, follow, ref_pose)
-    d.set_frame(deform, pose)
+    d.set_frame(deform, pose, torso)
     result = r.render(Camera(32, 32, 30.0, 30.0, 16.0, 16.0))
     n = len(cloud)
     b = r.scene_buffers
@@ -44,10 +44,11 @@ def _random_pose(rng) -> np.ndarray:
     return pose
 
 
-@pytest.mark.parametrize("follows", [False, True])
-def test_deform_matches_the_numpy_reference(follows):
+@pytest.mark.parametrize("follows, torso", [(False, False), (True, False), (True, True), (False, True)])
+def test_deform_matches_the_numpy_reference(follows, torso):
     """With follow weights the static Gaussians move part of the way the head moved (shaders/
-    deform.wgsl's follow branch); without, they stay bit for bit."""
+    deform.wgsl's follow branch); without, they stay bit for bit; with the torso's motion s they move
+    by (1 - follow) s besides."""
     rng = np.random.default_rng(3)
     n, v = 1000, 50
     means = rng.normal(0, 0.1, (n, 3)) + [0, 0, 1.0]
@@ -61,12 +62,20 @@ def test_deform_matches_the_numpy_reference(follows):
     deform = rng.normal(0, 0.01, (v, 3)).astype(np.float32)
     pose = _random_pose(rng)
     follow = (rng.uniform(0, 1, n) * (rng.uniform(size=n) < 0.7)).astype(np.float32) if follows else None
+    shift = np.array([0.03, -0.02, 0.01]) if torso else None
     got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose,
-                                 follow=follow, ref_pose=ref_pose)
-    want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose)
+                                 follow=follow, ref_pose=ref_pose, torso=shift)
+    want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose,
+                                    shift)
     np.testing.assert_allclose(got_m, want_m, atol=2e-6)
     np.testing.assert_allclose(got_q, want_q, atol=2e-6)
     static = group == 0
+    if torso:  # the torso's motion moves what does not follow the head: (1 - f) s
+        keep = 1.0 - (np.zeros(n) if follow is None else follow)
+        without, _ = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose)
+        np.testing.assert_allclose(got_m[static] - without[static], keep[static, None] * shift, atol=2e-6)
+        np.testing.assert_allclose(got_m[~static], without[~static], atol=2e-6)  # GPU vs numpy rounding
+        return
     if not follows:
         np.testing.assert_array_equal(got_m[static], cloud.means[static])
     else:  # a follow of 1 moves as the head does, 0 stays
@@ -111,8 +120,12 @@ def test_pose_uniform_holds_the_rotation_quaternion():
 
     pose = _random_pose(np.random.default_rng(1))
     ref = _random_pose(np.random.default_rng(2))
-    rec = head_pose_record(pose, 7, 3, ref)
-    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 144
+    rec = head_pose_record(pose, 7, 3, ref, np.array([0.01, -0.02, 0.03]))
+    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 160
+    np.testing.assert_allclose(rec["torso"], [0.01, -0.02, 0.03, 0.0])
+    assert np.all(head_pose_record(pose, 7, 3, ref)["torso"] == 0)
+    with pytest.raises(ValueError, match="torso motion"):
+        head_pose_record(pose, 7, 3, ref, np.zeros(2))
     rel = pose @ np.linalg.inv(ref)
     np.testing.assert_allclose(rec["rel_row2"], rel[2].astype(np.float32), atol=1e-6)
     np.testing.assert_allclose(np.abs(rec["rel_quat"] @ quat_from_rotmat(rel[:3, :3])), 1.0, atol=1e-6)

@@ -63,6 +63,23 @@ def test_static_gaussians_follow_the_head_by_their_weight_and_learn_it():
     assert av.follow.grad is not None and av.follow.grad[1:].abs().min() > 0
 
 
+def test_what_does_not_follow_the_head_follows_the_torso():
+    """A torso motion s moves a static Gaussian by (1 - follow) s on top of its head-following part;
+    face and rigid Gaussians never; no torso given is the same as s = 0."""
+    means = torch.tensor([[0.1, -0.2, 1.0]] * 3 + [[0.0, 0.0, 0.1]])
+    ref = torch.eye(4)
+    ref[:3, 3] = torch.tensor([0.0, 0.0, 0.9])
+    pose = ref.clone()
+    pose[:3, 3] += torch.tensor([0.01, 0.02, 0.0])
+    av = Avatar(means, torch.zeros(4, 3), torch.tensor([[1.0, 0, 0, 0]] * 4), torch.zeros(4),
+                torch.zeros(4, 1, 3), torch.tensor([STATIC] * 3 + [RIGID]), torch.zeros(4, 3, dtype=torch.long),
+                torch.zeros(4, 3), follow=torch.tensor([0.0, 1.0, 0.25, 0.0]), reference_pose=ref)
+    s = torch.tensor([0.004, -0.01, 0.002])
+    base, moved = av.posed(pose)["means"], av.posed(pose, torso=s)["means"]
+    torch.testing.assert_close(moved - base, torch.stack([s, 0 * s, 0.75 * s, 0 * s]))
+    torch.testing.assert_close(av.posed(pose, torso=torch.zeros(3))["means"], base)
+
+
 def test_an_optimiser_state_of_before_the_follow_weights_resumes():
     from pdgs.trainer.train import _with_new_groups
 

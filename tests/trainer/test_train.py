@@ -146,6 +146,20 @@ def test_quick_fast_speed_settings_train_and_resume_exactly(obama, tmp_path, mon
         torch.testing.assert_close(getattr(resumed.avatar, k), getattr(full.avatar, k), rtol=0, atol=0)
 
 
+def _geometry_only_motion_gradient(dataset, tmp_path) -> torch.Tensor:
+    """The motion generator's gradient from the geometry terms alone, on the frames a fresh tiny
+    Trainer's first train_step draws (its output heads nudged off zero as the callers do)."""
+    cfg = tiny(canonical=0, joint=3)
+    tr = Trainer(dataset, tmp_path / "geometry_only", cfg, progress=False)
+    with torch.no_grad():
+        tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
+    ids = tr.data.train_ids  # the frames train_step draws
+    batch = np.concatenate([[int(tr.rng.choice(ids))], tr.rng.choice(ids, cfg.loss.motion_batch - 1)])
+    _, total, _ = tr.motion_losses(batch)
+    total.backward()
+    return torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
+
+
 def test_image_to_motion_zero_leaves_the_motion_to_the_geometry_terms(obama, tmp_path):
     """loss.image_to_motion = 0: the motion generator's gradient is the geometry terms' alone (the
     same as with an image loss of weight 0), while the Gaussians still learn from the image."""
@@ -165,16 +179,59 @@ def test_image_to_motion_zero_leaves_the_motion_to_the_geometry_terms(obama, tmp
     geometry, sh_geometry = grads(0.0)
     assert sh_joint > 0 and sh_geometry > 0
     assert not torch.allclose(joint, geometry)  # the image loss does reach it at 1
-    cfg = tiny(canonical=0, joint=3)
-    tr = Trainer(obama, tmp_path / "geometry_only", cfg, progress=False)
-    with torch.no_grad():
-        tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
-    ids = tr.data.train_ids  # the frames train_step draws
-    batch = np.concatenate([[int(tr.rng.choice(ids))], tr.rng.choice(ids, cfg.loss.motion_batch - 1)])
-    _, total, _ = tr.motion_losses(batch)
-    total.backward()
-    alone = torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
+    alone = _geometry_only_motion_gradient(obama, tmp_path)
     torch.testing.assert_close(geometry, alone)
+
+
+def test_tracked_render_share_renders_the_tracked_deformation_and_leaves_the_motion_to_the_geometry(
+        obama, tmp_path):
+    """loss.tracked_render_share = 1: every Stage 2 image step renders the tracked residual (the
+    logged PSNR is that render's), and the motion generator's gradient is the geometry terms' alone;
+    at 0 the predicted deformation is rendered and the image loss reaches the motion generator."""
+    import dataclasses
+
+    from pdgs.trainer.train import psnr
+
+    def step(share):
+        cfg = tiny(canonical=0, joint=3)
+        cfg = dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, tracked_render_share=share))
+        tr = Trainer(obama, tmp_path / f"s{share}", cfg, progress=False)
+        with torch.no_grad():  # heads away from zero, so that the image loss reaches the motion at step 1
+            tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
+        replay = np.random.default_rng()
+        replay.bit_generator.state = tr.rng.bit_generator.state
+        t = int(replay.choice(tr.data.train_ids))  # the frame train_step draws first
+        with torch.no_grad():
+            img, _ = tr.render_frame(t, tr.data.residuals[t])
+            tracked_psnr = psnr(img, tr.data.frame(t))
+        logs = tr.train_step()
+        motion = torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
+        return logs, tracked_psnr, motion
+
+    logs, tracked_psnr, tracked = step(1.0)
+    assert logs["tracked_render"] == 1 and logs["psnr"] == pytest.approx(tracked_psnr, abs=1e-4)
+    joint_logs, _, joint = step(0.0)
+    assert "tracked_render" not in joint_logs and not torch.allclose(joint, tracked)
+    alone = _geometry_only_motion_gradient(obama, tmp_path)
+    torch.testing.assert_close(tracked, alone)
+
+
+def test_the_standard_preset_trains_and_exports_an_sh3_bundle(obama, tmp_path):
+    """The GPU preset, its own seeding and SH degree 3, for two steps on the 128 px fixture (the
+    resolution is capped at the dataset's size): the bundle's PLY holds degree-3 colours that the
+    player reads, and the densification budget is the preset's."""
+    from pdgs.player.bundle import load_bundle
+    from pdgs.trainer.config import PRESETS, with_overrides
+    from pdgs.trainer.export import export_bundle
+
+    preset = PRESETS["standard"]
+    assert (preset.resolution, preset.seeding.sh_degree, preset.densify.budget) == (512, 3, 100_000)
+    cfg = with_overrides(preset, canonical_steps=1, joint_steps=1, preview_every=1000, checkpoint_every=1000)
+    tr = Trainer(obama, tmp_path / "run", cfg, progress=False)
+    assert tr.data.res == 128 and tr.avatar.sh_rest.shape[1] == 15
+    tr.run()
+    bundle = load_bundle(export_bundle(tmp_path / "run", tmp_path / "bundle"))
+    assert bundle.cloud.sh_degree == 3 and len(bundle.cloud) == len(tr.avatar)
 
 
 def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, capsys):
@@ -191,7 +248,7 @@ def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, cap
 
 
 def test_an_older_config_resumes_without_the_settings_added_since():
-    from pdgs.trainer.config import LEGACY, PRESETS, from_dict, to_dict
+    from pdgs.trainer.config import LEGACY, LEGACY_TOP, PRESETS, from_dict, to_dict
 
     d = to_dict(PRESETS["quick"])
     assert from_dict(d) == PRESETS["quick"]  # a config of today round-trips
@@ -199,3 +256,7 @@ def test_an_older_config_resumes_without_the_settings_added_since():
         for key, value in keys.items():
             del d[section][key]
             assert getattr(getattr(from_dict(d), section), key) == value
+    for key, value in LEGACY_TOP.items():  # top-level settings: a run of before tracked no torso
+        assert getattr(PRESETS["quick"], key) != value
+        del d[key]
+        assert getattr(from_dict(d), key) == value
