@@ -40,7 +40,7 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
-from pdgs.trainer.torso import torso_track
+from pdgs.trainer.torso import torso_fit
 from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
@@ -122,8 +122,11 @@ class Trainer:
             self.step = ckpt["step"]
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
         # [T, 3] the torso's motion since the seeding frame, camera space (zeros: off)
-        torso = (torso_track(self.ds, int(self.seed_info["seed_frame"])) if cfg.torso_track
-                 else np.zeros((self.ds.n_frames, 3), np.float32))
+        torso = np.zeros((self.ds.n_frames, 3), np.float32)
+        if cfg.torso_track:
+            fit = torso_fit(self.ds, int(self.seed_info["seed_frame"]))
+            torso = fit.track
+            print(f"pdgs-train: {fit.describe()}", file=sys.stderr)
         self.torso = torch.as_tensor(torso, device=self.device)
         mean, std = self.data.feature_stats()
         self.motion_args = {

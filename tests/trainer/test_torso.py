@@ -1,5 +1,6 @@
 """The torso's own motion (trainer/torso.py) on synthetic frames with a known motion: the shift in
-pixels, its metres at the seeding frame's depth, zeros where no torso shows, weak peaks filled."""
+pixels, its metres at the seeding frame's depth, zeros where no torso shows, the body tracked
+through a distractor whose jumps win the global correlation peak, weak peaks and spikes."""
 
 from __future__ import annotations
 
@@ -56,20 +57,21 @@ class _Clip:
 
 
 def test_a_known_torso_motion_is_measured_in_metres_at_the_seeding_depth():
-    shifts = np.array([[0, 0], [2, 1], [4, -1], [5, -3], [3, -2], [1.5, 0.5], [-2, 2], [-3, 1]])
+    shifts = np.array([[0, 0], [1, 0.5], [2, -0.5], [3, -1.5], [2.5, -1], [1.5, 0.5], [0.5, 1], [-0.5, 1]])
     clip = _Clip(shifts)
     ref = 2
     got = torso.torso_track(clip, ref)
     assert got.shape == (8, 3) and got.dtype == np.float32
     px = np.stack([got[:, 0] * 120.0 / 0.8, got[:, 1] * 110.0 / 0.8], 1)
     # the median over 5 frames smooths these few frames: compare with the smoothed truth
-    want = torso.clean_shifts(shifts - shifts[ref], np.ones(8))
+    want = torso.smooth_shifts(shifts - shifts[ref])
     want = want - want[ref]
     np.testing.assert_allclose(px, want, atol=0.5)  # sub-pixel: phase correlation of a 48-row band
     assert np.all(got[:, 2] == 0) and np.all(got[ref] == 0)
-    raw, _ = torso.image_shifts([torso.torso_image(clip.frame(t), clip.mask("person", t), 48) for t in range(8)],
-                                torso.torso_image(clip.frame(0), clip.mask("person", 0), 48))
-    np.testing.assert_allclose(raw, shifts, atol=0.5)  # each frame's own shift, content right / down
+    bands = [torso.torso_image(clip.frame(t), clip.mask("person", t), 48) for t in range(8)]
+    raw, responses = torso.image_shifts(bands, 0, radius=2.0)
+    np.testing.assert_allclose(raw, shifts, atol=0.3)  # each frame's own shift, content right / down
+    assert np.all(responses > torso.MIN_RESPONSE)
 
 
 def test_no_torso_below_the_chin_is_no_motion():
@@ -78,10 +80,54 @@ def test_no_torso_below_the_chin_is_no_motion():
     np.testing.assert_array_equal(torso.torso_track(clip, 0), np.zeros((3, 3), np.float32))
 
 
-def test_weak_peaks_take_their_neighbours_and_the_median_removes_a_spike():
-    shifts = np.array([[0, 0], [1, 0], [9, 9], [3, 0], [4, 0], [40, -40], [6, 0]], np.float64)
-    responses = np.array([1, 1, 1, 1, 1, 0.01, 1])
-    out = torso.clean_shifts(shifts, responses, smooth=1)
-    assert out[5] == pytest.approx([5.0, 0.0])  # interpolated (4 and 6), then the median of 4, 5, 6
-    assert out[2] == pytest.approx([3.0, 0.0])  # the spike at 2: the median of 1, 9, 3
-    np.testing.assert_array_equal(torso.clean_shifts(shifts, np.zeros(7)), np.zeros_like(shifts))
+def test_a_band_whose_motion_is_no_translation_leaves_the_torso_fixed():
+    """The shoulders move apart (the left half of the band up, the right half down): no single
+    shift explains the band, so the check keeps the torso fixed; a translating torso passes it."""
+    n = 8
+    clip = _Clip(np.zeros((n, 2)))
+    half = np.zeros((S, S), bool)
+    half[:, : S // 2] = True
+    apart = np.linspace(0, 2.5, n)
+
+    def frame(t):  # the left half moved up by apart[t], the right half down
+        up = _Clip(np.array([[0, -apart[t]]] * n))
+        down = _Clip(np.array([[0, apart[t]]] * n))
+        return np.where(half[..., None], up.frame(t), down.frame(t))
+
+    clip.frame = frame
+    fit = torso.torso_fit(clip, 0)
+    assert not fit.used and fit.moved_error > 0.9 * fit.fixed_error > 0
+    np.testing.assert_array_equal(fit.track, np.zeros((n, 3), np.float32))
+    moving = torso.torso_fit(_Clip(np.stack([np.linspace(0, 3, n), np.zeros(n)], 1)), 0)
+    assert moving.used and moving.moved_error < 0.5 * moving.fixed_error
+    assert "follows" in moving.describe() and "stays fixed" in fit.describe()
+
+
+def test_the_peak_is_searched_near_the_neighbours_shift_with_sub_pixel_precision():
+    h, w = 32, 48
+    v, u = np.mgrid[0:h, 0:w]
+
+    def bump(cu, cv, height):  # a peak at (cu, cv), shifts modulo the surface's size
+        du = (u - cu + w / 2) % w - w / 2
+        dv = (v - cv + h / 2) % h - h / 2
+        return height * np.exp(-(du ** 2 + dv ** 2) / 3.0)
+
+    surface = bump(2.3, -1.2, 0.4) + bump(-15, 10, 0.9)
+    du, dv, peak = torso.local_peak(surface, (1.0, -1.0), radius=3.0)
+    assert du == pytest.approx(2.3, abs=0.15) and dv == pytest.approx(-1.2, abs=0.15)
+    assert 0.3 < peak < 0.45
+    du, dv, peak = torso.local_peak(surface, (-14.0, 9.0), radius=3.0)
+    assert du == pytest.approx(-15, abs=0.15) and dv == pytest.approx(10, abs=0.15) and peak > 0.85
+
+
+def test_a_weak_peak_keeps_the_neighbours_shift_and_the_median_removes_a_spike():
+    rng = np.random.default_rng(2)
+    img = cv2.GaussianBlur(rng.uniform(0, 1, (40, 64)).astype(np.float32), (0, 0), 1.5)
+    noise = rng.uniform(0, 1, (40, 64)).astype(np.float32)  # nothing of the reference in it
+    m = np.float32([[1, 0, 1.0], [0, 1, 0.0]])
+    moved = cv2.warpAffine(img, m, (64, 40), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    shifts, responses = torso.image_shifts([img, moved, noise], 0, radius=2.0)
+    assert responses[2] < torso.MIN_RESPONSE <= responses[1]
+    np.testing.assert_allclose(shifts[2], shifts[1])
+    spiky = np.array([[0, 0], [1, 0], [9, 9], [3, 0], [4, 0]], np.float64)
+    assert torso.smooth_shifts(spiky, smooth=1)[2] == pytest.approx([3.0, 0.0])  # median of 1, 9, 3
