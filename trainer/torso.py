@@ -2,7 +2,7 @@
 frame since the seeding frame, measured on the dataset's frames, as the camera-space translation that
 the static Gaussians follow (each by 1 - its follow weight; docs/training.md "Posing").
 
-The head pose does not carry it: on the shared Obama clip the collar moves by up to 15 px (of 256)
+The head pose does not carry it: on the shared Obama clip the collar moves by up to 17 px (of 256)
 against the seeding frame while the head turns and sways, and static Gaussians averaged over all
 those positions blur the collar and let the shirt show at the neck.
 
