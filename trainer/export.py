@@ -95,6 +95,14 @@ def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:
     return {"pause_frames": info["frames"], "lid_closing_mm": blink_info["lid_closing_mm"]}
 
 
+def _torso_of(state: dict, cfg, ds, ref_frame: int) -> np.ndarray | None:
+    """The torso's motion [T, 3] the run trained with: its checkpoint's (measured again for a
+    checkpoint written before runs kept it); None for a run without it."""
+    if "torso" in state:
+        return np.asarray(state["torso"], np.float32) if cfg.torso_track else None
+    return torso_track(ds, ref_frame) if cfg.torso_track else None
+
+
 def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     """Write the bundle folder; returns its path."""
     state, avatar, motion = load_run(ckpt_path)
@@ -116,7 +124,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
                  bind_weights=avatar.bind_weights.numpy().astype(np.float32),
                  follow=static_follow(avatar))
-        write_tracks(tmp / "tracks.npz", ds, torso_track(ds, ref_frame) if cfg.torso_track else None)
+        write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame))
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
         manifest = build_manifest(

@@ -121,9 +121,12 @@ class Trainer:
             self.seed_info = ckpt["seed_info"]
             self.step = ckpt["step"]
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
-        # [T, 3] the torso's motion since the seeding frame, camera space (zeros: off)
+        # [T, 3] the torso's motion since the seeding frame, camera space (zeros: off); measured once
+        # per run and kept in the checkpoint, so that a resumed run and its export use the same track
         torso = np.zeros((self.ds.n_frames, 3), np.float32)
-        if cfg.torso_track:
+        if ckpt is not None and "torso" in ckpt:
+            torso = ckpt["torso"]
+        elif cfg.torso_track:
             fit = torso_fit(self.ds, int(self.seed_info["seed_frame"]))
             torso = fit.track
             print(f"pdgs-train: {fit.describe()}", file=sys.stderr)
@@ -216,7 +219,7 @@ class Trainer:
                              "intrinsics": self.ds.manifest["intrinsics"], "feature": self.ds.manifest["feature"],
                              "split": self.ds.split},
             "resolution": self.data.res, "extent": self.extent, "perceptual": self.perceptual,
-            "seed_info": self.seed_info,
+            "seed_info": self.seed_info, "torso": self.torso.cpu(),
             "avatar": {"means": a.means.detach(), "log_scales": a.log_scales.detach(), "quats": a.quats.detach(),
                        "opacity_raw": a.opacity_raw.detach(), "sh": a.sh.detach(), "group": a.group,
                        "bind_vertices": a.bind_vertices, "bind_weights": a.bind_weights,

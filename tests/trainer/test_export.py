@@ -52,6 +52,30 @@ def test_bundle_files_and_checksums(run_and_bundle):
     assert tracks["head_pose"].shape[1:] == (4, 4) and tracks["blink"].shape == tracks["head_pose"].shape[:1]
 
 
+def test_the_bundle_plays_the_torso_track_the_run_trained_with(run_and_bundle, tmp_path, monkeypatch):
+    """The torso's motion is measured once, by the trainer, and kept in the checkpoint: the export
+    writes that track (not one measured again), and a checkpoint of before gets it measured."""
+    from pdgs.trainer import export
+    from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
+
+    run, bundle = run_and_bundle
+    state = load_checkpoint(run / FILENAME)
+    trained = np.asarray(state["torso"], np.float32)
+    np.testing.assert_array_equal(np.load(bundle / "tracks.npz")["torso_shift"], trained)
+    marked = tmp_path / "marked"  # a track no measurement gives: the export must copy it
+    marked.mkdir()
+    state["torso"] = torch.full_like(torch.as_tensor(trained), 0.01)
+    save_checkpoint(marked / FILENAME, state)
+    monkeypatch.setattr(export, "torso_track", lambda ds, ref: pytest.fail("measured again"))
+    out = export_bundle(marked, tmp_path / "b1")
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_shift"], np.full_like(trained, 0.01))
+    del state["torso"]  # a checkpoint written before runs kept their track
+    save_checkpoint(marked / FILENAME, state)
+    monkeypatch.setattr(export, "torso_track", lambda ds, ref: np.full((len(trained), 3), 0.02, np.float32))
+    out = export_bundle(marked, tmp_path / "b2")
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_shift"], np.full_like(trained, 0.02))
+
+
 def test_manifest_reads_the_model_and_the_folder_is_ordinary(run_and_bundle):
     import os
     import stat
