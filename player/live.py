@@ -163,9 +163,10 @@ class LiveMotion:
         toks = np.array(self._tokens[i0:i1], np.int64)
         if toks.size < feats.shape[0]:  # tokens beyond last + phoneme_lookahead: not seen by these frames
             toks = np.concatenate([toks, np.full(feats.shape[0] - toks.size, toks[-1], np.int64)])
-        blink = np.array([self._track(t)[1] for t in range(lo, hi)], np.float32)
+        tracks = [self._track(t) for t in range(lo, hi)]  # (pose, blink, torso) of each frame
+        blink = np.array([b for _, b, _ in tracks], np.float32)
         deform, _ = self.model.run(feats, toks, blink, block=max(1, hi - lo))
-        out = [LiveFrame(t, deform[t - lo], self._track(t)[0], int(toks[t - lo]), self._track(t)[2])
+        out = [LiveFrame(t, deform[t - lo], tracks[t - lo][0], int(toks[t - lo]), tracks[t - lo][2])
                for t in range(self.frames_out, last)]
         self.frames_out = last
         # keep only what later frames can still see

@@ -116,20 +116,27 @@ def ping_pong(t: int, first: int, end: int) -> np.ndarray:
     return loop_index(np.arange(t), first, end)
 
 
+def _playback_index(bundle, t: int, pose_mode: str) -> np.ndarray | None:
+    """The track frames [t] that t frames of playback show: "loop" plays the training tracks back
+    and forth; "still" (None) holds the reference."""
+    if pose_mode == "still":
+        return None
+    if pose_mode != "loop":
+        raise ValueError(f"pose mode must be 'loop' or 'still', got {pose_mode!r}")
+    return ping_pong(t, *bundle.train_frames)
+
+
 def playback_torso(bundle, t: int, pose_mode: str = "loop") -> np.ndarray:
     """The torso's motion [t, 3] float32 on the frames playback_tracks gives: the tracks' torso_shift
     in the "loop" mode, zeros (the reference) in the "still" mode."""
-    if pose_mode == "still":
-        return np.zeros((t, 3), np.float32)
-    return bundle.torso_shift[ping_pong(t, *bundle.train_frames)]
+    idx = _playback_index(bundle, t, pose_mode)
+    return np.zeros((t, 3), np.float32) if idx is None else bundle.torso_shift[idx]
 
 
 def playback_tracks(bundle, t: int, pose_mode: str = "loop") -> tuple[np.ndarray, np.ndarray]:
     """Head poses [t, 4, 4] float64 and blink [t] float32 for t frames: "loop" plays the training
     tracks back and forth; "still" holds the reference pose with open eyes (blink 0)."""
-    if pose_mode == "still":
+    idx = _playback_index(bundle, t, pose_mode)
+    if idx is None:
         return np.repeat(bundle.reference_pose[None], t, 0), np.zeros(t, np.float32)
-    if pose_mode != "loop":
-        raise ValueError(f"pose mode must be 'loop' or 'still', got {pose_mode!r}")
-    idx = ping_pong(t, *bundle.train_frames)
     return bundle.head_pose[idx].astype(np.float64), bundle.blink[idx].astype(np.float32)

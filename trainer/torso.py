@@ -64,12 +64,13 @@ def _spectrum(img: np.ndarray, window: np.ndarray) -> np.ndarray:
     return np.fft.rfft2((img - img.mean()) * window)
 
 
-def correlation(reference: np.ndarray, img: np.ndarray, window: np.ndarray) -> np.ndarray:
-    """The phase correlation surface [H, W] of img against reference (both [H, W]): its value at
-    (dv, du) (indices modulo H, W) is high where img is reference moved by (du, dv)."""
-    cross = _spectrum(img, window) * np.conj(_spectrum(reference, window))
+def correlation(reference_spectrum: np.ndarray, img: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """The phase correlation surface [H, W] of img [H, W] against the reference whose
+    _spectrum(reference, window) is given: its value at (dv, du) (indices modulo H, W) is high where
+    img is the reference moved by (du, dv)."""
+    cross = _spectrum(img, window) * np.conj(reference_spectrum)
     cross /= np.maximum(np.abs(cross), 1e-12)
-    return np.fft.irfft2(cross, s=reference.shape)
+    return np.fft.irfft2(cross, s=img.shape)
 
 
 def _parabola(lo: float, mid: float, hi: float) -> float:
@@ -104,12 +105,13 @@ def image_shifts(images, reference_index: int, radius: float) -> tuple[np.ndarra
     n = len(images)
     reference = images[reference_index]
     window = cv2.createHanningWindow((reference.shape[1], reference.shape[0]), cv2.CV_64F)
+    spectrum = _spectrum(reference, window)  # once: every frame is correlated against it
     shifts = np.zeros((n, 2), np.float64)
     responses = np.ones(n, np.float64)
-    for order in (range(reference_index, n), range(reference_index, -1, -1)):
-        near = (0.0, 0.0)
+    for order in (range(reference_index, n), range(reference_index - 1, -1, -1)):
+        near = (0.0, 0.0)  # the reference's own shift
         for t in order:
-            du, dv, peak = local_peak(correlation(reference, images[t], window), near, radius)
+            du, dv, peak = local_peak(correlation(spectrum, images[t], window), near, radius)
             responses[t] = peak
             if peak >= MIN_RESPONSE:
                 near = (du, dv)
