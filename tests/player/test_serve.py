@@ -20,6 +20,7 @@ from pdgs.player.gpu.context import adapter_available
 from media import SPEECH
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+LEAD_S = 2.5  # silence before the speech in the fake microphone's file
 pytestmark = [
     pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter (install mesa-vulkan-drivers)"),
     pytest.mark.skipif(CHROMIUM is None or DRIVER is None,
@@ -67,12 +68,21 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, text, se
     """With `text` (the page's text box, here ?text=) the offer carries it and the phones are aligned."""
     if transport == "webrtc":
         pytest.importorskip("aiortc", reason="WebRTC needs aiortc")
-    audio = load_audio(SPEECH / "peter.flac")[: int(16000 * 2.5)]
+    # the fake microphone plays from getUserMedia on, before the connection is made; a user speaks once
+    # connected, so the file opens with LEAD_S of silence (without it, one fresh-clone run with the text
+    # aligned no word: what the microphone said while WebRTC connected under load never reached the server).
+    # It lasts past the session: after its end chromium's fake device sends a steady tone (RMS 0.018,
+    # measured), which the phone recogniser took for speech after ~2 s
+    speech_s, rest_s = 2.5, 2.5
+    audio = np.concatenate([np.zeros(int(16000 * LEAD_S), np.float32),
+                            load_audio(SPEECH / "peter.flac")[: int(16000 * speech_s)],
+                            np.zeros(int(16000 * (rest_s + 3.0)), np.float32)])
     wav = tmp_path / "mic.wav"
     write_wav16(wav, audio)
     driver = _browser(wav)
     try:
-        query = f"auto=mic&seconds=5&transport={transport}" + (f"&text={quote(text)}" if text else "")
+        seconds = LEAD_S + speech_s + rest_s
+        query = f"auto=mic&seconds={seconds}&transport={transport}" + (f"&text={quote(text)}" if text else "")
         driver.get(f"http://127.0.0.1:{server}/?{query}")
         deadline = time.time() + 90
         state = {}
@@ -86,19 +96,23 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, text, se
                 break
             time.sleep(0.25)
         assert state.get("stats"), state
+        # the speech came after the connection (WebRTC here idle: 454 ms, with the text 926 ms)
+        connected = state["connected_ms"]
+        assert connected < 1000 * LEAD_S, f"connected {connected:.0f} ms after the capture began"
         assert state["ready"]["width"] == 64 and not state["error"]
         assert state["transport"] == transport
         assert busy == {"type": "busy", "message": "another client is being served"} and busy_offer == 409
         frames, mouth = state["frames"], np.array(state["mouth"])
+        sent = int(25 * seconds)  # frames of the audio the page sent (the server's count can be a few more)
         if transport == "ws":
-            assert frames >= 100 and state["stats"]["frames"] == frames  # 5 s at 25 fps, every frame shown
+            assert frames >= sent - 25 and state["stats"]["frames"] == frames  # every frame shown
         else:  # the browser's decoder shows what arrived in time
-            # shown of the 125 here: 109-114, with the text 91 (its phones come later); one CI run 66
-            assert frames >= (50 if text else 70) and state["stats"]["frames"] >= 100
-        # the mouth moves while speaking: the 2.5 s of speech, and for WebRTC the browser's Opus audio can
+            # shown of the 125 of a 5 s session: 109-114, with the text 91 (its phones come later); one CI run 66
+            assert frames >= sent * (0.4 if text else 0.56) and state["stats"]["frames"] >= sent - 25
+        # the mouth moves while speaking: the lead and the speech, and for WebRTC the browser's Opus audio can
         # arrive late (one fresh-clone run with the text: the mouth moved in 4 of the first 50 frames shown,
-        # then rested; alone, the same test passed 3 of 3), so there the first 4 s
-        speech = mouth[: 2 * 25] if transport == "ws" else mouth[: 4 * 25]
+        # then rested; alone, the same test passed 3 of 3), so there 1.5 s more
+        speech = mouth[: int(25 * (LEAD_S + speech_s + (0 if transport == "ws" else 1.5)))]
         assert speech.max() > 0.05 and np.count_nonzero(speech) > 10
         # and rests once the speech has stopped: unchanged JPEGs, or a video codec's last refinements
         assert np.all(mouth[-10:] == 0) if transport == "ws" else mouth[-10:].max() < 0.25 * speech.max()
