@@ -66,6 +66,11 @@ DESCRIPTIONS = {
     "new_speech_lip_jitter": ("Lip jitter, new speech", "",
                               "median over the --speech rows of their lip jitter (the real speaker's: the "
                               "ladder's real-frames row)"),
+    "new_speech_upper_face_motion": ("Upper face motion, new speech (mm)", "",
+                                     "median over the --speech rows of the eye and brow points' median motion "
+                                     "(the mesh the model drives)"),
+    "new_speech_upper_face_vs_real": ("Upper face motion, new speech / own speech", "",
+                                      "that motion over the speaker's own, tracked (1: as much as he moves)"),
     "train_speech_closure_rate": ("Closure rate /p b m/, training speech", "higher",
                                   "the model on the clip's own training-split speech (closure ladder)"),
     "gate_mean": ("LFM gate mean, test split", "", "mean over frames of the mean gate activation"),

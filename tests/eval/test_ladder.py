@@ -12,7 +12,7 @@ import pytest
 from pdgs.errors import PdgsError
 from pdgs.eval.grid import CELL, COLUMNS, HEADER_H, LABEL_W, compose, pick_across, pick_frames
 from pdgs.eval.ladder import LadderRow, ladder_summary, speech_pairs, stats_on, window_intervals
-from pdgs.eval.metrics.report import read_ladder, write_report
+from pdgs.eval.metrics.report import DESCRIPTIONS, read_ladder, write_report
 from pdgs.eval.metrics.result import NotComputed
 
 
@@ -49,6 +49,7 @@ def test_ladder_in_report_round_trips(tmp_path):
     assert "[1] not computed: no pause" in md
     s = ladder_summary(rows)
     assert s["closure_rate"] == 0.25 and s["closure_rate_real"] == 0.5 and s["new_speech_closure_rate"] == 0.5
+    assert not set(s) - set(DESCRIPTIONS)  # every summary key has its name and definition in the report
 
 
 def test_a_report_of_before_the_lip_jitter_still_reads(tmp_path):
