@@ -15,12 +15,19 @@ Posing (frame t, head->camera pose [R | t], deformation D [V, 3] in head coordin
   with [M | m] = pose * reference_pose^-1 (the head's motion since the reference frame),
   f = clamp(follow, 0, 1) and s [3] the torso's translation since the reference frame (0 when not
   given; trainer/torso.py).
+Follow weights: one per Gaussian (`follow` [N], learned each on its own: runs of before), or a
+smooth field over the reference camera's image plane (`follow_grid` [Gv, Gu] on the box
+`follow_box` = (u0, v0, u1, v1) of u = x / z, v = y / z), each static Gaussian taking the field's
+bilinear value where its mean projects: neighbours agree, so a collar cannot tear into Gaussians
+that follow the head scattered among ones that do not. Then `follow` only keeps the values as last
+sampled (the checkpoint's, and what the export writes).
 View-dependent colour (SH) is evaluated with camera-frame directions (the camera is fixed).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from pdgs.groups import FACE, STATIC
@@ -74,7 +81,7 @@ class Avatar(nn.Module):
     PARAMS = ("means", "log_scales", "quats", "opacity_raw", "sh_dc", "sh_rest", "follow")
 
     def __init__(self, means, log_scales, quats, opacity_raw, sh, group, bind_vertices, bind_weights,
-                 follow=None, reference_pose=None):
+                 follow=None, reference_pose=None, follow_grid=None, follow_box=None):
         super().__init__()
         n = means.shape[0]
         assert sh.ndim == 3 and sh.shape[0] == n and group.shape == (n,)
@@ -92,6 +99,45 @@ class Avatar(nn.Module):
         self.follow = nn.Parameter(torch.zeros(n) if follow is None else follow.float().clone())
         ref = torch.eye(4) if reference_pose is None else torch.as_tensor(reference_pose).float()
         self.register_buffer("reference_pose", ref.clone())  # [4, 4] head -> camera at the seed frame
+        self.register_parameter("follow_grid", None)  # [Gv, Gu] the follow field, or None: a weight per Gaussian
+        self.register_buffer("follow_box", torch.zeros(4))  # [4] (u0, v0, u1, v1) the field's box
+        if follow_grid is not None:
+            self.follow_grid = nn.Parameter(torch.as_tensor(follow_grid).float().clone())
+            self.follow_box = torch.as_tensor(follow_box).float().clone().to(self.follow_grid.device)
+
+    def use_follow_field(self, box: tuple[float, float, float, float], cell: float) -> None:
+        """Follow weights from a field over `box` (u0, v0, u1, v1 of x / z, y / z), nodes `cell`
+        apart (in u units), starting from 0 (nothing follows, as the per-Gaussian weights start)."""
+        u0, v0, u1, v1 = box
+        gu, gv = (max(2, int(round((hi - lo) / cell)) + 1) for lo, hi in ((u0, u1), (v0, v1)))
+        self.follow_grid = nn.Parameter(torch.zeros(gv, gu, device=self.means.device))
+        self.follow_box = torch.tensor(box, dtype=torch.float32, device=self.means.device)
+
+    def follow_weights(self) -> torch.Tensor:
+        """[N] how far each Gaussian follows the head: clamp(follow, 0, 1) for static ones, 0 else;
+        with a follow field, its bilinear value at the mean's (x / z, y / z) (the position detached:
+        the field learns, the means do not move to where the field suits them)."""
+        f = self.follow
+        if self.follow_grid is not None:
+            m = self.means.detach()
+            uv = m[:, :2] / m[:, 2:3].clamp_min(1e-6)
+            u0, v0, u1, v1 = self.follow_box
+            at = torch.stack([(uv[:, 0] - u0) / (u1 - u0), (uv[:, 1] - v0) / (v1 - v0)], -1) * 2 - 1  # [N, 2]
+            f = F.grid_sample(self.follow_grid[None, None], at[None, :, None, :], mode="bilinear",
+                              padding_mode="border", align_corners=True)[0, 0, :, 0]
+        return f.clamp(0.0, 1.0) * (self.group == STATIC)
+
+    def arguments(self) -> dict[str, torch.Tensor]:
+        """The constructor's arguments that rebuild this avatar (a checkpoint's "avatar"); with a
+        follow field, `follow` holds its values as sampled now."""
+        out = {"means": self.means.detach(), "log_scales": self.log_scales.detach(), "quats": self.quats.detach(),
+               "opacity_raw": self.opacity_raw.detach(), "sh": self.sh.detach(), "group": self.group,
+               "bind_vertices": self.bind_vertices, "bind_weights": self.bind_weights,
+               "follow": self.follow.detach(), "reference_pose": self.reference_pose}
+        if self.follow_grid is not None:
+            out.update(follow=self.follow_weights().detach(), follow_grid=self.follow_grid.detach(),
+                       follow_box=self.follow_box)
+        return out
 
     def __len__(self) -> int:
         return self.means.shape[0]
@@ -112,7 +158,7 @@ class Avatar(nn.Module):
         moving = (self.group != STATIC)[:, None]
         # the static group follows the head's motion since the reference, each by its weight
         rel = head_motion(pose.to(means.dtype), self.reference_pose.to(means.dtype))
-        f = (self.follow.clamp(0.0, 1.0) * (self.group == STATIC))[:, None]
+        f = self.follow_weights()[:, None]
         static = means + f * (means @ rel[:3, :3].T + rel[:3, 3] - means)
         if torso is not None:  # what does not follow the head follows the torso
             static = static + (1.0 - f) * torso.to(means.dtype)

@@ -58,6 +58,10 @@ class OptimConfig:
     # the static Gaussians' follow weights (how far the torso moves with the head): off unless
     # `pdgs-train --torso-follow` (FOLLOW_LR); docs/training.md has what it gains and costs
     lr_follow: float = 0.0
+    # ... learned as a smooth field over the image plane (trainer/avatar.py) with nodes this far apart,
+    # a fraction of the frame's width (8 px at 256); 0: a weight per Gaussian, each on its own (the
+    # collar then tears at large torso motion: Gaussians that follow the head scattered among ones that do not)
+    follow_cell: float = 0.03
     joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
 
 
@@ -142,7 +146,7 @@ def to_dict(cfg) -> dict:
 
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
-LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}}
+LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}, "optim": {"follow_cell": 0.0}}
 LEGACY_TOP = {"torso_track": False}  # the same for top-level settings
 
 

@@ -16,7 +16,6 @@ from pdgs.bundle_format import build_manifest, write_manifest
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.features import feature_info
 from pdgs.gaussians import GaussianCloud
-from pdgs.groups import STATIC
 from pdgs.phonemes import PHONES, VOCAB_VERSION
 from pdgs.ply import write_ply
 from pdgs.png import write_png
@@ -74,9 +73,10 @@ def canonical_cloud(avatar: Avatar, reference_pose: torch.Tensor) -> GaussianClo
 
 
 def static_follow(avatar: Avatar) -> np.ndarray:
-    """[N] float32: how far each static Gaussian follows the head (clamped to [0, 1]; 0 elsewhere)."""
-    f = avatar.follow.detach().clamp(0.0, 1.0) * (avatar.group == STATIC)
-    return f.numpy().astype(np.float32)
+    """[N] float32: how far each static Gaussian follows the head (clamped to [0, 1]; 0 elsewhere;
+    with a follow field, its values where the Gaussians are)."""
+    with torch.no_grad():
+        return avatar.follow_weights().cpu().numpy().astype(np.float32)
 
 
 def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:

@@ -45,7 +45,7 @@ from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
-            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow"}
+            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow", "follow_grid": "lr_follow"}
 
 
 def _with_new_groups(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
@@ -115,6 +115,8 @@ class Trainer:
         if ckpt is None:
             avatar, self.seed_info = seed_avatar(self.ds, cfg.seeding, self.rng)
             self.avatar = avatar.to(self.device)
+            if cfg.optim.lr_follow > 0 and cfg.optim.follow_cell > 0:
+                self.avatar.use_follow_field(*self._follow_field_box(cfg.optim.follow_cell))
             self.step = 0
         else:
             self.avatar = Avatar(**{k: v.to(self.device) for k, v in ckpt["avatar"].items()})
@@ -147,8 +149,9 @@ class Trainer:
         with torch.random.fork_rng():  # the same initial weights whatever Stage 1 consumed
             torch.manual_seed(cfg.seed + 1)
             self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)
+        names = Avatar.PARAMS + (("follow_grid",) if self.avatar.follow_grid is not None else ())
         self.gopt = torch.optim.Adam(
-            [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in Avatar.PARAMS], eps=1e-15)
+            [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in names], eps=1e-15)
         self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion)
         self.densifier = Densifier(cfg.densify, self.extent, len(self.avatar), self.device)
         self.history: list[dict] = []
@@ -178,6 +181,13 @@ class Trainer:
             t = int(self.data.train_ids[0])
             pts = self.avatar.posed(self.data.poses[t])["means"]
             return float((pts - pts.mean(0)).norm(dim=-1).quantile(0.95))
+
+    def _follow_field_box(self, cell: float) -> tuple[tuple[float, float, float, float], float]:
+        """The follow field over the whole frame, in x / z and y / z of the reference camera, and
+        its node spacing: `cell` of the frame's width."""
+        ds = self.ds
+        box = (-ds.cx / ds.fx, -ds.cy / ds.fy, (ds.size - 1 - ds.cx) / ds.fx, (ds.size - 1 - ds.cy) / ds.fy)
+        return box, cell * ds.size / ds.fx
 
     def _copy_history(self, source: Path) -> None:
         """Start this run's log from the source run's (cut back to this step by _read_history)."""
@@ -220,10 +230,7 @@ class Trainer:
                              "split": self.ds.split},
             "resolution": self.data.res, "extent": self.extent, "perceptual": self.perceptual,
             "seed_info": self.seed_info, "torso": self.torso.cpu(),
-            "avatar": {"means": a.means.detach(), "log_scales": a.log_scales.detach(), "quats": a.quats.detach(),
-                       "opacity_raw": a.opacity_raw.detach(), "sh": a.sh.detach(), "group": a.group,
-                       "bind_vertices": a.bind_vertices, "bind_weights": a.bind_weights,
-                       "follow": a.follow.detach(), "reference_pose": a.reference_pose},
+            "avatar": a.arguments(),
             "motion": self.motion.state_dict(), "motion_args": self.motion_args,
             "motion_config": to_dict(self.cfg.motion),
             "gopt": self.gopt.state_dict(), "mopt": self.mopt.state_dict(),

@@ -94,3 +94,27 @@ def test_an_optimiser_state_of_before_the_follow_weights_resumes():
     assert [g["name"] for g in new.param_groups] == names
     torch.testing.assert_close(new.state[new_params[0]]["exp_avg_sq"], old.state[old_params[0]]["exp_avg_sq"])
     assert new_params[6] not in new.state
+
+
+def test_a_follow_field_gives_neighbours_one_weight_and_learns():
+    """With a follow field (optim.follow_cell) a static Gaussian takes the field's bilinear value
+    where its mean projects (x / z, y / z): the same for two at one place but different depths, the
+    node's value on a node, the mean of two nodes half-way; others 0. The field, not the per-Gaussian
+    weights, gets the gradient; the checkpoint's arguments rebuild the same weights."""
+    means = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 2.0], [0.05, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    ref = torch.eye(4)
+    av = Avatar(means, torch.zeros(4, 3), torch.tensor([[1.0, 0, 0, 0]] * 4), torch.zeros(4),
+                torch.zeros(4, 1, 3), torch.tensor([STATIC] * 3 + [FACE]), torch.zeros(4, 3, dtype=torch.long),
+                torch.zeros(4, 3), reference_pose=ref)
+    av.use_follow_field((-0.1, -0.1, 0.1, 0.1), 0.1)
+    assert av.follow_grid.shape == (3, 3) and float(av.follow_weights().abs().max()) == 0.0  # starts at 0
+    with torch.no_grad():
+        av.follow_grid[1, 1] = 0.8
+    torch.testing.assert_close(av.follow_weights(), torch.tensor([0.8, 0.8, 0.4, 0.0]))
+    pose = ref.clone()
+    pose[:3, 3] = torch.tensor([0.01, 0.0, 0.0])  # the head moved 1 cm to the side
+    av.posed(pose)["means"][:, 0].sum().backward()
+    assert av.follow.grad is None and float(av.follow_grid.grad[1, 1]) > 0
+    again = Avatar(**av.arguments())
+    torch.testing.assert_close(again.follow_weights(), av.follow_weights())
+    torch.testing.assert_close(again.arguments()["follow"], torch.tensor([0.8, 0.8, 0.4, 0.0]))

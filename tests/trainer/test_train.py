@@ -63,6 +63,32 @@ def test_resume_equals_uninterrupted(obama, tmp_path):
     assert [r["step"] for r in rows] == list(range(1, 13))
 
 
+def test_the_follow_field_trains_resumes_and_exports(obama, tmp_path):
+    """--torso-follow learns the follow field (optim.follow_cell): the checkpoint keeps it, a
+    resumed run continues it exactly, and the bundle's follow weights are its values; follow_cell 0
+    is the weight per Gaussian of before."""
+    from pdgs.trainer.export import export_bundle
+
+    cfg = tiny(canonical=6, joint=2, **{"optim.lr_follow": 1e-2})
+    full = Trainer(obama, tmp_path / "full", cfg, progress=False)
+    full.run()
+    assert full.avatar.follow_grid is not None and float(full.avatar.follow_grid.abs().max()) > 0
+    part = Trainer(obama, tmp_path / "part", cfg, progress=False)
+    part.run(max_steps=5)
+    del part
+    resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
+    resumed.run()
+    torch.testing.assert_close(resumed.avatar.follow_grid, full.avatar.follow_grid, rtol=0, atol=0)
+    with torch.no_grad():
+        weights = full.avatar.follow_weights().numpy()
+    binding = np.load(export_bundle(tmp_path / "full", tmp_path / "bundle") / "binding.npz")
+    np.testing.assert_allclose(binding["follow"], weights, atol=1e-7)
+    per_gaussian = Trainer(obama, tmp_path / "old", tiny(canonical=1, joint=0, **{"optim.lr_follow": 1e-2,
+                                                                                  "optim.follow_cell": 0.0}),
+                           progress=False)
+    assert per_gaussian.avatar.follow_grid is None
+
+
 def test_end_to_end_cli_writes_checkpoint_previews_and_logs(obama, tmp_path, capsys):
     out = tmp_path / "cli"
     assert main([str(obama), "--out", str(out), "--canonical-steps", "3", "--joint-steps", "3",
