@@ -14,7 +14,12 @@ Measure, per frame t (numpy and OpenCV, no torch):
            edge wins the correlation)
   shift    the phase correlation surface (numpy FFT, Hann window) of frame t against the seeding
            frame, and its peak **near the neighbouring frame's shift** (within MAX_STEP x S px),
-           tracked outward from the seeding frame (shift 0) both ways; sub-pixel by a parabola
+           tracked outward from the seeding frame (shift 0) both ways: of the CANDIDATES highest
+           local maxima there, the one whose shift brings the band closest to the seeding frame's
+           (mean absolute difference over the pixels both cover). The highest alone is not enough:
+           on the Obama clip a striped tie puts a second peak 9 px from the true shift that won in
+           frames 4-20 (-8 px where the body was 17 px up: the avatar's collar then trained 9 px
+           off and a skin-coloured patch covered it in the first second pdgs-play shows); sub-pixel by a parabola
            through the peak and its neighbours: (du, dv) px, frame t's content moved right and
            down by that. The global peak is not trusted: on the shared Andrew clip it jumps
            between +17 and -17 px for 55 frames (his hands in the band), which the body cannot do
@@ -42,6 +47,7 @@ CHIN = 152  # mediapipe face mesh: the chin's lowest point
 MIN_BAND = 0.08  # of the frame size: a thinner band has no torso to measure
 MIN_RESPONSE = 0.05  # phase correlation peaks weaker than this are not trusted
 MAX_STEP = 0.02  # of the frame size: the most the torso moves between two frames (5 px at 256)
+CANDIDATES = 4  # local correlation maxima near the neighbour's shift that are compared on the images
 SMOOTH = 2  # running median half width, frames
 MIN_GAIN = 0.1  # the shifts must explain this share of the band's difference to the seeding frame
 THRESHOLD = 128  # mask pixels >= this are in
@@ -79,29 +85,62 @@ def _parabola(lo: float, mid: float, hi: float) -> float:
     return 0.0 if den >= 0 else float(np.clip(0.5 * (lo - hi) / den, -0.5, 0.5))
 
 
-def local_peak(surface: np.ndarray, near: tuple[float, float], radius: float) -> tuple[float, float, float]:
-    """The highest point of the correlation surface [H, W] within `radius` px of the shift `near`
-    (du, dv) -> (du, dv, its value); sub-pixel by a parabola along each axis."""
+def local_peaks(surface: np.ndarray, near: tuple[float, float], radius: float,
+                count: int = 1) -> list[tuple[float, float, float]]:
+    """The `count` highest local maxima of the correlation surface [H, W] within `radius` px of the
+    shift `near` (du, dv), highest first -> [(du, dv, value)]; sub-pixel by a parabola along each
+    axis. Always at least one: the window's highest point."""
     h, w = surface.shape
     r = int(np.ceil(radius))
     cu, cv = int(round(near[0])), int(round(near[1]))
-    du = np.arange(cu - r, cu + r + 1)
-    dv = np.arange(cv - r, cv + r + 1)
+    du = np.arange(cu - r - 1, cu + r + 2)  # one more on each side: the maxima test sees their neighbours
+    dv = np.arange(cv - r - 1, cv + r + 2)
+    values = surface[np.ix_(dv % h, du % w)]
     inside = (du[None, :] - near[0]) ** 2 + (dv[:, None] - near[1]) ** 2 <= radius ** 2
-    patch = np.where(inside, surface[np.ix_(dv % h, du % w)], -np.inf)
-    iv, iu = np.unravel_index(int(np.argmax(patch)), patch.shape)
-    u, v = int(du[iu]), int(dv[iv])
-    peak = float(surface[v % h, u % w])
-    fu = _parabola(surface[v % h, (u - 1) % w], peak, surface[v % h, (u + 1) % w])
-    fv = _parabola(surface[(v - 1) % h, u % w], peak, surface[(v + 1) % h, u % w])
-    return u + fu, v + fv, peak
+    inner = values[1:-1, 1:-1]
+    is_max = np.ones_like(inner, bool)
+    for sv in (-1, 0, 1):
+        for su in (-1, 0, 1):
+            if sv or su:
+                is_max &= inner >= values[1 + sv:values.shape[0] - 1 + sv, 1 + su:values.shape[1] - 1 + su]
+    keep = inside[1:-1, 1:-1]
+    best = np.where(keep, inner, -np.inf)
+    top = np.unravel_index(int(np.argmax(best)), best.shape)  # the window's highest point (maybe on its rim)
+    picks = [top] + [ij for ij in zip(*np.nonzero(keep & is_max), strict=True) if ij != top]
+    picks = sorted(picks, key=lambda ij: -inner[ij])[:max(1, count)]
+    out = []
+    for iv, iu in picks:
+        u, v = int(du[iu + 1]), int(dv[iv + 1])
+        peak = float(surface[v % h, u % w])
+        fu = _parabola(surface[v % h, (u - 1) % w], peak, surface[v % h, (u + 1) % w])
+        fv = _parabola(surface[(v - 1) % h, u % w], peak, surface[(v + 1) % h, u % w])
+        out.append((u + fu, v + fv, peak))
+    return out
+
+
+def local_peak(surface: np.ndarray, near: tuple[float, float], radius: float) -> tuple[float, float, float]:
+    """The highest point of the correlation surface [H, W] within `radius` px of the shift `near`
+    (du, dv) -> (du, dv, its value); sub-pixel by a parabola along each axis."""
+    return local_peaks(surface, near, radius)[0]
+
+
+def overlap_error(img: np.ndarray, reference: np.ndarray, shift) -> float:
+    """The mean absolute difference of img [H, W] moved back by shift (du, dv) px to the reference,
+    over the pixels both cover (a larger shift uncovers more rows of a thin band; they do not count)."""
+    h, w = reference.shape
+    m = np.float32([[1, 0, -shift[0]], [0, 1, -shift[1]]])
+    moved = cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR)
+    valid = cv2.warpAffine(np.ones_like(img), m, (w, h), flags=cv2.INTER_LINEAR) > 0.999
+    return float(np.abs(moved - reference)[valid].mean()) if valid.any() else float("inf")
 
 
 def image_shifts(images, reference_index: int, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Band images (a sequence of [H, W] float32) against images[reference_index] -> (shifts [T, 2]
     px (du, dv): the image's content moved right / down by that, peak responses [T]), each frame's
     peak searched within `radius` px of its neighbour's toward the reference (tracked outward from
-    the reference, where the shift is 0); a weak peak (< MIN_RESPONSE) keeps the neighbour's shift."""
+    the reference, where the shift is 0): of the CANDIDATES highest local maxima there, the one
+    whose shift moves the image back closest to the reference (overlap_error); a weak peak
+    (< MIN_RESPONSE) keeps the neighbour's shift."""
     n = len(images)
     reference = images[reference_index]
     window = cv2.createHanningWindow((reference.shape[1], reference.shape[0]), cv2.CV_64F)
@@ -111,7 +150,8 @@ def image_shifts(images, reference_index: int, radius: float) -> tuple[np.ndarra
     for order in (range(reference_index, n), range(reference_index - 1, -1, -1)):
         near = (0.0, 0.0)  # the reference's own shift
         for t in order:
-            du, dv, peak = local_peak(correlation(spectrum, images[t], window), near, radius)
+            peaks = local_peaks(correlation(spectrum, images[t], window), near, radius, CANDIDATES)
+            du, dv, peak = min(peaks, key=lambda p: overlap_error(images[t], reference, p[:2]))
             responses[t] = peak
             if peak >= MIN_RESPONSE:
                 near = (du, dv)

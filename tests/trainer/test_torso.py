@@ -131,3 +131,31 @@ def test_a_weak_peak_keeps_the_neighbours_shift_and_the_median_removes_a_spike()
     np.testing.assert_allclose(shifts[2], shifts[1])
     spiky = np.array([[0, 0], [1, 0], [9, 9], [3, 0], [4, 0]], np.float64)
     assert torso.smooth_shifts(spiky, smooth=1)[2] == pytest.approx([3.0, 0.0])  # median of 1, 9, 3
+
+
+def test_of_several_peaks_near_the_neighbours_shift_the_one_that_matches_the_images_wins(monkeypatch):
+    """local_peaks lists the local maxima within the radius, highest first; overlap_error scores a
+    shift over the pixels both images cover, so on a thin band the true shift of a body that moved
+    up beats a smaller one (counting the uncovered rows as 0 would favour the smaller shift)."""
+    h, w = 32, 48
+    v, u = np.mgrid[0:h, 0:w]
+
+    def bump(cu, cv, height):
+        du = (u - cu + w / 2) % w - w / 2
+        dv = (v - cv + h / 2) % h - h / 2
+        return height * np.exp(-(du ** 2 + dv ** 2) / 3.0)
+
+    peaks = torso.local_peaks(bump(0, -8, 0.7) + bump(1, -16, 0.6), (0.0, -12.0), radius=5.0, count=4)
+    assert [(round(a), round(b)) for a, b, _ in peaks[:2]] == [(0, -8), (1, -16)]
+    assert peaks[0][2] > peaks[1][2]
+    rng = np.random.default_rng(3)
+    ref = cv2.GaussianBlur(rng.uniform(0, 1, (40, 96)).astype(np.float32), (0, 0), 2.0)
+    up = cv2.warpAffine(ref, np.float32([[1, 0, 0], [0, 1, -16]]), (96, 40), flags=cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REFLECT)  # the body 16 px up in a 40-row band
+    assert torso.overlap_error(up, ref, (0, -16)) < 1e-3 < torso.overlap_error(up, ref, (0, -8))
+    # image_shifts picks it even where the decoy's peak is higher (a striped tie's, on the Obama clip)
+    frames = [ref, up]
+    surface = bump(0, -8, 0.7) + bump(0, -16, 0.6)
+    monkeypatch.setattr(torso, "correlation", lambda spectrum, img, window: surface if img is up else bump(0, 0, 1))
+    shifts, responses = torso.image_shifts(frames, 0, radius=20.0)
+    assert shifts[1] == pytest.approx([0, -16], abs=0.2) and responses[1] == pytest.approx(0.6, abs=0.05)
