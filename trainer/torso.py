@@ -31,7 +31,7 @@ Measure, per frame t (numpy and OpenCV, no torch):
            MIN_GAIN, the band's motion is not a translation the static Gaussians could follow, and
            the track is all zeros: on the shared Andrew clip (a plain shirt below a thin band; the
            neck, turning with the head, and the shoulders' outline are what correlates) the shifts
-           raise it from 0.047 to 0.067; on the Obama clip they lower it from 0.070 to 0.054
+           raise it from 0.047 to 0.064; on the Obama clip they lower it from 0.070 to 0.051
   metres   (du z / fx, dv z / fy, 0) at the seeding frame's head depth z (where the static Gaussians
            were seeded), camera coordinates
 """
