@@ -124,14 +124,18 @@ def local_peak(surface: np.ndarray, near: tuple[float, float], radius: float) ->
     return local_peaks(surface, near, radius)[0]
 
 
+def _moved_back(img: np.ndarray, shift) -> np.ndarray:
+    """img [H, W] moved back by shift (du, dv) px (bilinear; uncovered pixels 0)."""
+    h, w = img.shape
+    m = np.float32([[1, 0, -shift[0]], [0, 1, -shift[1]]])
+    return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR)
+
+
 def overlap_error(img: np.ndarray, reference: np.ndarray, shift) -> float:
     """The mean absolute difference of img [H, W] moved back by shift (du, dv) px to the reference,
     over the pixels both cover (a larger shift uncovers more rows of a thin band; they do not count)."""
-    h, w = reference.shape
-    m = np.float32([[1, 0, -shift[0]], [0, 1, -shift[1]]])
-    moved = cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR)
-    valid = cv2.warpAffine(np.ones_like(img), m, (w, h), flags=cv2.INTER_LINEAR) > 0.999
-    return float(np.abs(moved - reference)[valid].mean()) if valid.any() else float("inf")
+    valid = _moved_back(np.ones_like(img), shift) > 0.999
+    return float(np.abs(_moved_back(img, shift) - reference)[valid].mean()) if valid.any() else float("inf")
 
 
 def image_shifts(images, reference_index: int, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -172,11 +176,8 @@ def shifted_back_error(bands, reference_index: int, shifts: np.ndarray) -> float
     """The mean absolute difference of every band [H, W] moved back by its shift (shifts [T, 2] px)
     to the reference band (uncovered pixels count as 0)."""
     reference = bands[reference_index]
-    h, w = reference.shape
-    errors = []
-    for img, (du, dv) in zip(bands, np.asarray(shifts, np.float64), strict=True):
-        m = np.float32([[1, 0, -du], [0, 1, -dv]])
-        errors.append(np.abs(cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR) - reference).mean())
+    errors = [np.abs(_moved_back(img, shift) - reference).mean()
+              for img, shift in zip(bands, np.asarray(shifts, np.float64), strict=True)]
     return float(np.mean(errors))
 
 

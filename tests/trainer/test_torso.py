@@ -103,15 +103,15 @@ def test_a_band_whose_motion_is_no_translation_leaves_the_torso_fixed():
     assert "follows" in moving.describe() and "stays fixed" in fit.describe()
 
 
-def test_the_peak_is_searched_near_the_neighbours_shift_with_sub_pixel_precision():
-    h, w = 32, 48
+def bump(cu, cv, height, h=32, w=48):
+    """A correlation surface [h, w] with one peak at the shift (cu, cv), shifts modulo its size."""
     v, u = np.mgrid[0:h, 0:w]
+    du = (u - cu + w / 2) % w - w / 2
+    dv = (v - cv + h / 2) % h - h / 2
+    return height * np.exp(-(du ** 2 + dv ** 2) / 3.0)
 
-    def bump(cu, cv, height):  # a peak at (cu, cv), shifts modulo the surface's size
-        du = (u - cu + w / 2) % w - w / 2
-        dv = (v - cv + h / 2) % h - h / 2
-        return height * np.exp(-(du ** 2 + dv ** 2) / 3.0)
 
+def test_the_peak_is_searched_near_the_neighbours_shift_with_sub_pixel_precision():
     surface = bump(2.3, -1.2, 0.4) + bump(-15, 10, 0.9)
     du, dv, peak = torso.local_peak(surface, (1.0, -1.0), radius=3.0)
     assert du == pytest.approx(2.3, abs=0.15) and dv == pytest.approx(-1.2, abs=0.15)
@@ -137,14 +137,6 @@ def test_of_several_peaks_near_the_neighbours_shift_the_one_that_matches_the_ima
     """local_peaks lists the local maxima within the radius, highest first; overlap_error scores a
     shift over the pixels both images cover, so on a thin band the true shift of a body that moved
     up beats a smaller one (counting the uncovered rows as 0 would favour the smaller shift)."""
-    h, w = 32, 48
-    v, u = np.mgrid[0:h, 0:w]
-
-    def bump(cu, cv, height):
-        du = (u - cu + w / 2) % w - w / 2
-        dv = (v - cv + h / 2) % h - h / 2
-        return height * np.exp(-(du ** 2 + dv ** 2) / 3.0)
-
     peaks = torso.local_peaks(bump(0, -8, 0.7) + bump(1, -16, 0.6), (0.0, -12.0), radius=5.0, count=4)
     assert [(round(a), round(b)) for a, b, _ in peaks[:2]] == [(0, -8), (1, -16)]
     assert peaks[0][2] > peaks[1][2]
