@@ -148,12 +148,14 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     return m
 
 
-TRACKED_SCORES = ("psnr_full", "psnr_face", "psnr_mouth", "ssim_full")
+TRACKED_SCORES = ("psnr_full", "psnr_face", "psnr_mouth", "ssim_full",
+                  *(f"error_share_{name}" for name in regions.REGIONS))
 
 
 def _image_scores(frames, real, box, masks) -> dict:
     """PSNR and SSIM of frames against real ([T, R, R, 3] uint8): the full frame, the face crop
-    `box`, and the regions of `masks` (regions.region_masks per frame)."""
+    `box`, and the regions of `masks` (regions.region_masks per frame): their PSNR and their share
+    of the frames' squared error."""
     pairs = list(zip(frames, real, strict=True))
     m = {"psnr_full": float(np.mean([image.psnr(a, b) for a, b in pairs])),
          "ssim_full": float(np.mean([image.ssim(a, b) for a, b in pairs])),
@@ -161,6 +163,8 @@ def _image_scores(frames, real, box, masks) -> dict:
          "ssim_face": float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box)) for a, b in pairs]))}
     for name, value in regions.region_psnr(frames, real, masks).items():
         m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")
+    for name, value in regions.error_share(frames, real, masks).items():
+        m[f"error_share_{name}"] = value if value is not None else NotComputed("the frames equal the real ones")
     return m
 
 

@@ -7,6 +7,10 @@ frame's, so that every avatar is scored on the same pixels):
          (pdgs.mouth_box, the box of the trainer's loss.mouth_weight)
   torso  the person mask outside the face hull dilated by FACE_DILATE x R (neck, shoulders, clothes)
   edge   the band of EDGE_BAND_PX pixels on either side of the person mask's edge (silhouette, plate)
+
+Besides each region's PSNR (how bad the error is there), its share of the squared error summed over
+all pixels of all frames (how much of the frame's error lies there: where a gain in full-frame PSNR
+must come from). The regions overlap (the band crosses the torso), so the shares need not sum to 1.
 """
 
 from __future__ import annotations
@@ -60,3 +64,15 @@ def region_psnr(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, f
         vals = [psnr(a, b, m[name]) for a, b, m in zip(frames, real, masks, strict=True) if m[name].any()]
         out[name] = float(np.mean(vals)) if vals else None
     return out
+
+
+def error_share(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, float | None]:
+    """Per region: its pixels' squared error summed over all frames over the frames' whole squared
+    error (uint8 or float frames [H, W, 3], in [0, 1]; None when no frame differs)."""
+    total, inside = 0.0, dict.fromkeys(REGIONS, 0.0)
+    for a, b, m in zip(frames, real, masks, strict=True):
+        se = np.square(np.asarray(a, np.float64) - np.asarray(b, np.float64)).mean(axis=2)  # [H, W]
+        total += float(se.sum())
+        for name in REGIONS:
+            inside[name] += float(se[m[name]].sum())
+    return {name: (v / total if total > 0 else None) for name, v in inside.items()}

@@ -40,3 +40,17 @@ def test_region_psnr_sees_only_its_pixels():
     assert p["torso"] == math.inf and p["edge"] == math.inf
     empty = [{k: np.zeros((64, 64), bool) for k in regions.REGIONS}]
     assert regions.region_psnr([ren], [real], empty) == {k: None for k in regions.REGIONS}
+
+
+def test_error_share_is_the_regions_part_of_the_squared_error():
+    person, face = _person_and_face()
+    lips = np.array([[26.0, 34.0], [38.0, 34.0], [32.0, 32.0], [32.0, 37.0]])
+    masks = [regions.region_masks(person, face, lips)] * 2
+    real = np.full((64, 64, 3), 100, np.uint8)
+    ren = real.copy()
+    ren[masks[0]["mouth"]] = 110  # 198 px off by 10 in the mouth box
+    ren[2, 2] = 100 + 30  # one plate pixel off by 30: 9 x the squared error of a mouth pixel
+    share = regions.error_share([ren, real], [real, real], masks)
+    assert share["mouth"] == pytest.approx(198 / (198 + 9))
+    assert share["torso"] == 0.0 and share["edge"] == 0.0
+    assert regions.error_share([real], [real], masks[:1]) == dict.fromkeys(regions.REGIONS)
