@@ -36,12 +36,18 @@ def _check_pair(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+def squared_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[H, W] float64: the squared difference of two images [H, W, C] (uint8, or float in [0, 1]) in
+    [0, 1] units, the mean over channels."""
+    a, b = _check_pair(a, b)
+    return np.square(a - b).mean(axis=2)
+
+
 def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
     """PSNR in dB of two images [H, W, 3] (uint8, or float in [0, 1]): 10 log10(1 / MSE) with the MSE
     over all channels of the pixels in `mask` ([H, W] bool, or float weights in [0, 1]; None: all).
     Identical images give inf."""
-    a, b = _check_pair(a, b)
-    se = np.square(a - b).mean(axis=2)  # [H, W]
+    se = squared_error(a, b)
     if mask is None:
         mse = float(se.mean())
     else:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pdgs.eval.metrics.image import psnr
+from pdgs.eval.metrics.image import psnr, squared_error
 from pdgs.mouth_box import MOUTH_MARGIN, mouth_box
 
 REGIONS = ("mouth", "torso", "edge")
@@ -71,7 +71,7 @@ def error_share(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, f
     error (uint8 or float frames [H, W, 3], in [0, 1]; None when no frame differs)."""
     total, inside = 0.0, dict.fromkeys(REGIONS, 0.0)
     for a, b, m in zip(frames, real, masks, strict=True):
-        se = np.square(np.asarray(a, np.float64) - np.asarray(b, np.float64)).mean(axis=2)  # [H, W]
+        se = squared_error(a, b)  # [H, W]
         total += float(se.sum())
         for name in REGIONS:
             inside[name] += float(se[m[name]].sum())

@@ -31,11 +31,6 @@ DESCRIPTIONS = {
     "error_share_mouth": ("Share of the squared error, mouth box", "", "of all pixels' squared error, all test frames"),
     "error_share_torso": ("Share of the squared error, torso", "", "same, the torso (regions overlap)"),
     "error_share_edge": ("Share of the squared error, silhouette band", "", "same, the 6 px band"),
-    "tracked_error_share_mouth": ("Share of the squared error, mouth box, tracked motion", "",
-                                  "the same share of the frames with the tracked deformation"),
-    "tracked_error_share_torso": ("Share of the squared error, torso, tracked motion", "", "same, the torso"),
-    "tracked_error_share_edge": ("Share of the squared error, silhouette band, tracked motion", "",
-                                 "same, the 6 px band"),
     "ssim_full": ("SSIM full frame", "higher", "Gaussian 11x11, sigma 1.5, mean over channels"),
     "ssim_face": ("SSIM face crop", "higher", "same, on the face crop"),
     "lpips": ("LPIPS (AlexNet)", "lower", "inputs in [-1, 1], user-supplied weights"),
@@ -85,6 +80,11 @@ DESCRIPTIONS = {
     "gate_std": ("LFM gate variation, test split", "higher", "std over frames of the mean gate activation"),
     "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
 }
+
+# The error shares of the frames with the tracked deformation: the same regions, named after them.
+DESCRIPTIONS.update({f"tracked_{key}": (f"{name}, tracked motion", "",
+                                         "the same share of the frames with the tracked deformation")
+                     for key, (name, _, _) in list(DESCRIPTIONS.items()) if key.startswith("error_share_")})
 
 
 def label(key: str) -> str:
