@@ -13,7 +13,7 @@ from pdgs.bundle_format import MANIFEST, is_bundle, read_manifest, verify_files 
 from pdgs.camera import Camera
 from pdgs.errors import FormatError
 from pdgs.gaussians import GaussianCloud
-from pdgs.groups import FACE, GROUPS
+from pdgs.groups import FACE, GROUPS, STATIC
 from pdgs.player.posing import canonical_head_space
 
 
@@ -28,6 +28,7 @@ class Bundle:
     bind_vertices: np.ndarray      # [N, 3] int32
     bind_weights: np.ndarray       # [N, 3] float32
     follow: np.ndarray             # [N] float32 in [0, 1]: how far a static Gaussian follows the head
+    torso_pose: np.ndarray         # [N, 3, 3] float32: the torso pose field's P (metres per radian), 0 but static
     canonical_means: np.ndarray    # [N, 3] float32: head space for groups 1-2, camera space for 0
     canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
     head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
@@ -99,6 +100,19 @@ def _follow(path: Path, n: int) -> np.ndarray:
     if f.shape != (n,) or not np.all((f >= 0) & (f <= 1)):
         raise FormatError(f"{path}: follow must be [{n}] values in [0, 1], got shape {f.shape}")
     return f
+
+
+def _torso_pose(path: Path, group: np.ndarray) -> np.ndarray:
+    """binding.npz's optional `torso_pose` [N, 3, 3] (a bundle of before has none: zeros, the collar
+    keeps its shape)."""
+    n = len(group)
+    with np.load(path, allow_pickle=False) as z:
+        p = z["torso_pose"].astype(np.float32) if "torso_pose" in z else np.zeros((n, 3, 3), np.float32)
+    if p.shape != (n, 3, 3) or not np.all(np.isfinite(p)):
+        raise FormatError(f"{path}: torso_pose must be [{n}, 3, 3] finite values, got shape {p.shape}")
+    if np.any(p[group != STATIC]):
+        raise FormatError(f"{path}: torso_pose must be zero but for static Gaussians (group 0)")
+    return p
 
 
 def _face_extras(path: Path, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -178,6 +192,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     if np.any(face) and (verts[face].min() < 0 or verts[face].max() >= v):
         raise FormatError(f"{root / 'binding.npz'}: bind_vertices outside [0, {v})")
     follow = _follow(root / "binding.npz", n)
+    torso_pose = _torso_pose(root / "binding.npz", group)
     tracks = _npz(root / "tracks.npz", {"head_pose": (None, 4, 4), "blink": (None,), "train_frames": (2,)})
     head_pose = tracks["head_pose"].astype(np.float32)
     blink = tracks["blink"].astype(np.float32)
@@ -195,7 +210,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     canon_means, canon_quats = canonical_head_space(cloud.means, cloud.quats, group, reference)
     return Bundle(root=root, manifest=manifest, cloud=cloud, group=group,
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
-                  follow=follow,
+                  follow=follow, torso_pose=torso_pose,
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
                   torso_shift=torso_shift,
                   train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,

@@ -21,6 +21,11 @@ smooth field over the reference camera's image plane (`follow_grid` [Gv, Gu] on 
 bilinear value where its mean projects: neighbours agree, so a collar cannot tear into Gaussians
 that follow the head scattered among ones that do not. Then `follow` only keeps the values as last
 sampled (the checkpoint's, and what the export writes).
+Torso pose field (issue 11: the collar and shoulders change shape as the neck turns, which neither
+following weight can give): static Gaussians also move by P r, r = 2 vec(q(M)) [3] the head's rotation
+since the reference (its rotation vector to second order; 0 at the reference) and P [3, 3] camera
+metres per radian, a smooth field over the same image plane (`pose_grid` [Gv, Gu, 9] on `pose_box`),
+bilinear where the mean projects, as the follow field is. The export writes each Gaussian's P.
 View-dependent colour (SH) is evaluated with camera-frame directions (the camera is fixed).
 """
 
@@ -75,13 +80,26 @@ def nlerp_identity(q: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
     return blend / blend.norm(dim=-1, keepdim=True)
 
 
+def rotation_feature(rel_rot: torch.Tensor) -> torch.Tensor:
+    """[3, 3] the head's rotation since the reference -> r [3] = 2 * the vector part of its unit
+    quaternion (w >= 0): the rotation vector to second order, what the torso pose field multiplies."""
+    return 2.0 * rotmat_to_quat(rel_rot)[1:]
+
+
+def _grid_size(box, cell: float) -> tuple[int, int]:
+    """(Gu, Gv): nodes `cell` apart over box (u0, v0, u1, v1), at least 2 each way."""
+    u0, v0, u1, v1 = (float(b) for b in box)
+    return tuple(max(2, int(round((hi - lo) / cell)) + 1) for lo, hi in ((u0, u1), (v0, v1)))
+
+
 class Avatar(nn.Module):
     """N Gaussians (raw parameters as in the 3DGS PLY) with their group and mesh binding."""
 
     PARAMS = ("means", "log_scales", "quats", "opacity_raw", "sh_dc", "sh_rest", "follow")
 
     def __init__(self, means, log_scales, quats, opacity_raw, sh, group, bind_vertices, bind_weights,
-                 follow=None, reference_pose=None, follow_grid=None, follow_box=None):
+                 follow=None, reference_pose=None, follow_grid=None, follow_box=None, pose_grid=None,
+                 pose_box=None):
         super().__init__()
         n = means.shape[0]
         assert sh.ndim == 3 and sh.shape[0] == n and group.shape == (n,)
@@ -104,14 +122,44 @@ class Avatar(nn.Module):
         if follow_grid is not None:
             self.follow_grid = nn.Parameter(torch.as_tensor(follow_grid).float().clone())
             self.follow_box = torch.as_tensor(follow_box).float().clone().to(self.follow_grid.device)
+        self.register_parameter("pose_grid", None)  # [Gv, Gu, 9] the torso pose field (row-major P), or None
+        self.register_buffer("pose_box", torch.zeros(4))  # [4] (u0, v0, u1, v1) its box
+        if pose_grid is not None:
+            self.pose_grid = nn.Parameter(torch.as_tensor(pose_grid).float().clone())
+            self.pose_box = torch.as_tensor(pose_box).float().clone().to(self.pose_grid.device)
 
     def use_follow_field(self, box: tuple[float, float, float, float], cell: float) -> None:
         """Follow weights from a field over `box` (u0, v0, u1, v1 of x / z, y / z), nodes `cell`
         apart (in u units), starting from 0 (nothing follows, as the per-Gaussian weights start)."""
-        u0, v0, u1, v1 = box
-        gu, gv = (max(2, int(round((hi - lo) / cell)) + 1) for lo, hi in ((u0, u1), (v0, v1)))
+        gu, gv = _grid_size(box, cell)
         self.follow_grid = nn.Parameter(torch.zeros(gv, gu, device=self.means.device))
         self.follow_box = torch.tensor(box, dtype=torch.float32, device=self.means.device)
+
+    def use_pose_field(self, box: tuple[float, float, float, float], cell: float) -> None:
+        """The torso pose field over `box` (u0, v0, u1, v1 of x / z, y / z), nodes `cell` apart,
+        starting from 0 (the torso as without it)."""
+        gu, gv = _grid_size(box, cell)
+        self.pose_grid = nn.Parameter(torch.zeros(gv, gu, 9, device=self.means.device))
+        self.pose_box = torch.tensor(box, dtype=torch.float32, device=self.means.device)
+
+    def _sample_field(self, grid: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
+        """grid [Gv, Gu, C] over box -> [N, C] its bilinear values where the means project (the
+        positions detached: the field learns, the means do not move to where the field suits them)."""
+        m = self.means.detach()
+        uv = m[:, :2] / m[:, 2:3].clamp_min(1e-6)
+        u0, v0, u1, v1 = box
+        at = torch.stack([(uv[:, 0] - u0) / (u1 - u0), (uv[:, 1] - v0) / (v1 - v0)], -1) * 2 - 1  # [N, 2]
+        out = F.grid_sample(grid.permute(2, 0, 1)[None], at[None, :, None, :], mode="bilinear",
+                            padding_mode="border", align_corners=True)  # [1, C, N, 1]
+        return out[0, :, :, 0].T
+
+    def pose_offsets(self) -> torch.Tensor:
+        """[N, 3, 3] each Gaussian's P (camera metres per radian of the head's rotation): the pose
+        field's value for static Gaussians, 0 else and without a field."""
+        if self.pose_grid is None:
+            return torch.zeros(len(self), 3, 3, device=self.means.device)
+        p = self._sample_field(self.pose_grid, self.pose_box).reshape(-1, 3, 3)
+        return p * (self.group == STATIC)[:, None, None]
 
     def follow_weights(self) -> torch.Tensor:
         """[N] how far each Gaussian follows the head: clamp(follow, 0, 1) for static ones, 0 else;
@@ -119,12 +167,7 @@ class Avatar(nn.Module):
         the field learns, the means do not move to where the field suits them)."""
         f = self.follow
         if self.follow_grid is not None:
-            m = self.means.detach()
-            uv = m[:, :2] / m[:, 2:3].clamp_min(1e-6)
-            u0, v0, u1, v1 = self.follow_box
-            at = torch.stack([(uv[:, 0] - u0) / (u1 - u0), (uv[:, 1] - v0) / (v1 - v0)], -1) * 2 - 1  # [N, 2]
-            f = F.grid_sample(self.follow_grid[None, None], at[None, :, None, :], mode="bilinear",
-                              padding_mode="border", align_corners=True)[0, 0, :, 0]
+            f = self._sample_field(self.follow_grid[..., None], self.follow_box)[:, 0]
         return f.clamp(0.0, 1.0) * (self.group == STATIC)
 
     def arguments(self) -> dict[str, torch.Tensor]:
@@ -137,6 +180,8 @@ class Avatar(nn.Module):
         if self.follow_grid is not None:
             out.update(follow=self.follow_weights().detach(), follow_grid=self.follow_grid.detach(),
                        follow_box=self.follow_box)
+        if self.pose_grid is not None:
+            out.update(pose_grid=self.pose_grid.detach(), pose_box=self.pose_box)
         return out
 
     def __len__(self) -> int:
@@ -162,6 +207,9 @@ class Avatar(nn.Module):
         static = means + f * (means @ rel[:3, :3].T + rel[:3, 3] - means)
         if torso is not None:  # what does not follow the head follows the torso
             static = static + (1.0 - f) * torso.to(means.dtype)
+        if self.pose_grid is not None:  # and the torso pose field: P r
+            r = rotation_feature(rel[:3, :3])
+            static = static + self.pose_offsets() @ r
         means = torch.where(moving, means @ rot.T + trans, static)
         q_pose = rotmat_to_quat(rot).expand_as(self.quats)
         q_rel = nlerp_identity(rotmat_to_quat(rel[:3, :3]), f)

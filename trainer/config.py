@@ -35,6 +35,10 @@ class LossConfig:
     closure_pause_weight: float = 1.0  # extra weight of pause (SIL / SP) frames in the motion losses
     lip_gap_weight: float = 2.0  # inner-lip gap term: upper-minus-lower lip offsets vs tracked, cm
     phoneme_branch_weight: float = 0.5  # the phoneme branch alone (gated LFM) vs the tracked lips, cm
+    # The mean LFM gate in the motion losses (gated fusion): the phoneme stream's share then has to
+    # lower the geometric terms by more than it costs, so the gate opens where the phonemes tell what
+    # the audio context does not (docs/training.md "The gate"); 0: off
+    gate_weight: float = 0.0
     motion_batch: int = 16  # frames per step for the landmark and mesh losses (no rendering)
     # The image loss's gradient into the motion generator, relative (the Gaussians always learn from
     # the rendered predicted motion). 1: the paper's joint training; 0: the motion generator learns
@@ -62,6 +66,10 @@ class OptimConfig:
     # a fraction of the frame's width (8 px at 256); 0: a weight per Gaussian, each on its own (the
     # collar then tears at large torso motion: Gaussians that follow the head scattered among ones that do not)
     follow_cell: float = 0.03
+    # the torso pose field (trainer/avatar.py: the collar and shoulders move by P r with the head's
+    # rotation r): off unless > 0; its nodes this far apart, a fraction of the frame's width
+    lr_torso_pose: float = 0.0
+    torso_pose_cell: float = 0.06
     joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
 
 

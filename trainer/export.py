@@ -79,6 +79,13 @@ def static_follow(avatar: Avatar) -> np.ndarray:
         return avatar.follow_weights().cpu().numpy().astype(np.float32)
 
 
+def static_torso_pose(avatar: Avatar) -> np.ndarray:
+    """[N, 3, 3] float32: each static Gaussian's torso pose field P (metres per radian of the head's
+    rotation; zeros elsewhere and for a run without the field)."""
+    with torch.no_grad():
+        return avatar.pose_offsets().cpu().numpy().astype(np.float32)
+
+
 def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
     speaker's pause face from the training split, the mask of what rests), the blink shape
@@ -123,7 +130,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
         np.savez(tmp / "binding.npz", group=avatar.group.numpy().astype(np.uint8),
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
                  bind_weights=avatar.bind_weights.numpy().astype(np.float32),
-                 follow=static_follow(avatar))
+                 follow=static_follow(avatar), torso_pose=static_torso_pose(avatar))
         write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame))
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")

@@ -45,7 +45,8 @@ from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
-            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow", "follow_grid": "lr_follow"}
+            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow", "follow_grid": "lr_follow",
+            "pose_grid": "lr_torso_pose"}
 
 
 def _with_new_groups(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
@@ -122,6 +123,9 @@ class Trainer:
             self.avatar = Avatar(**{k: v.to(self.device) for k, v in ckpt["avatar"].items()})
             self.seed_info = ckpt["seed_info"]
             self.step = ckpt["step"]
+        if cfg.optim.lr_torso_pose > 0 and self.avatar.pose_grid is None:  # (also onto a Stage 1 of before)
+            box, _ = self._follow_field_box(cfg.optim.follow_cell)
+            self.avatar.use_pose_field(box, self._follow_field_box(cfg.optim.torso_pose_cell)[1])
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
         # [T, 3] the torso's motion since the seeding frame, camera space (zeros: off); measured once
         # per run and kept in the checkpoint, so that a resumed run and its export use the same track
@@ -149,7 +153,7 @@ class Trainer:
         with torch.random.fork_rng():  # the same initial weights whatever Stage 1 consumed
             torch.manual_seed(cfg.seed + 1)
             self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)
-        names = Avatar.PARAMS + (("follow_grid",) if self.avatar.follow_grid is not None else ())
+        names = Avatar.PARAMS + tuple(k for k in ("follow_grid", "pose_grid") if getattr(self.avatar, k) is not None)
         self.gopt = torch.optim.Adam(
             [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in names], eps=1e-15)
         self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion)
@@ -271,7 +275,8 @@ class Trainer:
         lc, d, w = self.cfg.loss, self.data, self.cfg.window
         lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
         audio, ph, blink = d.windows(batch, w, lo, hi)
-        deform_b = self.motion(audio, ph, blink)[0][:, w]
+        deform_all, gate_all = self.motion(audio, ph, blink)
+        deform_b = deform_all[:, w]
         idx = torch.as_tensor(batch, device=self.device)
         wts, tracked = self.closure_weights[idx], d.residuals[idx]
         lips = d.neutral[d.lip_ids] + deform_b[:, d.lip_ids]
@@ -288,6 +293,10 @@ class Trainer:
                 ph_term = weighted_mean((d_ph[:, w] - tracked[:, art]).norm(dim=-1).mean(1), wts) * 100.0
                 total = total + lc.phoneme_branch_weight * ph_term
                 terms["phoneme_branch"] = ph_term.item()
+        if lc.gate_weight > 0 and self.cfg.motion.fusion == "gated":
+            gate = gate_all[:, w].mean()  # the phoneme stream's share: it must pay for itself
+            total = total + lc.gate_weight * gate
+            terms["gate"] = gate.item()
         return deform_b, total, terms
 
     def train_step(self) -> dict:

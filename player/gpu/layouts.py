@@ -77,6 +77,9 @@ HEAD_POSE_DTYPE = np.dtype([
 GAUSSIAN_BINDING_DTYPE = np.dtype([
     ("vertices", _u4),    # v0, v1, v2 | group
     ("weights", _f4),     # w0, w1, w2 | follow (static: how far it follows the head)
+    ("pose_row0", _f4),   # the torso pose field's P (static): row 0 | 0
+    ("pose_row1", _f4),
+    ("pose_row2", _f4),
 ])
 
 # WGSL struct name -> dtype, for the layout test.

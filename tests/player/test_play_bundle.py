@@ -120,6 +120,26 @@ def test_follow_weights_are_optional_and_checked(bundle_copy):
         load_bundle(bundle_copy)
 
 
+def test_the_torso_pose_field_is_optional_and_checked(bundle_copy):
+    """binding.npz's `torso_pose` [N, 3, 3] (the collar taking the head's turn): the exporter writes
+    it (zeros for a run without the field); a bundle of before has none (zeros); a wrong shape, a
+    non-finite value or a value on a Gaussian that is not static is refused."""
+    b = load_bundle(bundle_copy)
+    n = len(b.group)
+    assert b.torso_pose.shape == (n, 3, 3) and not np.any(b.torso_pose[b.group != 0])
+    _rewrite_npz(bundle_copy, "binding.npz", torso_pose=None)
+    assert np.all(load_bundle(bundle_copy).torso_pose == 0)
+    field = np.zeros((n, 3, 3), np.float32)
+    field[b.group == 0, 0, 1] = 0.05
+    _rewrite_npz(bundle_copy, "binding.npz", torso_pose=field)
+    np.testing.assert_array_equal(load_bundle(bundle_copy).torso_pose, field)
+    for bad in (field[:, :2], np.where(b.group[:, None, None] == 0, np.nan, 0).astype(np.float32),
+                np.ones((n, 3, 3), np.float32)):
+        _rewrite_npz(bundle_copy, "binding.npz", torso_pose=bad)
+        with pytest.raises(FormatError, match="torso_pose must be"):
+            load_bundle(bundle_copy)
+
+
 def test_the_torso_motion_is_optional_checked_and_played_with_the_head_poses(bundle_copy):
     """tracks.npz's `torso_shift` [T, 3] (trainer/torso.py): the exporter writes it (the tiny run
     tracks the torso); a bundle of before has none (zeros, the torso still); a wrong shape is

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter
 
 
 def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose, timing=False,
-               follow=None, ref_pose=None, torso=None):
+               follow=None, ref_pose=None, torso=None, torso_pose=None):
     """-> posed means [N, 3], quats [N, 4] read back from the renderer's buffers, and the timings."""
     from pdgs.player.gpu.context import get_device
     from pdgs.player.gpu.deform import GpuDeformer
@@ -25,7 +25,7 @@ def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform
     dev = get_device()
     r = GpuRenderer(dev, timing=timing)
     r.set_scene(cloud)
-    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v, follow, ref_pose)
+    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v, follow, ref_pose, torso_pose)
     d.set_frame(deform, pose, torso)
     result = r.render(Camera(32, 32, 30.0, 30.0, 16.0, 16.0))
     n = len(cloud)
@@ -44,11 +44,13 @@ def _random_pose(rng) -> np.ndarray:
     return pose
 
 
-@pytest.mark.parametrize("follows, torso", [(False, False), (True, False), (True, True), (False, True)])
-def test_deform_matches_the_numpy_reference(follows, torso):
+@pytest.mark.parametrize("follows, torso, shaped", [(False, False, False), (True, False, False), (True, True, False),
+                                                    (False, True, False), (True, True, True), (False, False, True)])
+def test_deform_matches_the_numpy_reference(follows, torso, shaped):
     """With follow weights the static Gaussians move part of the way the head moved (shaders/
     deform.wgsl's follow branch); without, they stay bit for bit; with the torso's motion s they move
-    by (1 - follow) s besides."""
+    by (1 - follow) s besides, and with a torso pose field P by P r (r the head's rotation since the
+    reference)."""
     rng = np.random.default_rng(3)
     n, v = 1000, 50
     means = rng.normal(0, 0.1, (n, 3)) + [0, 0, 1.0]
@@ -63,13 +65,22 @@ def test_deform_matches_the_numpy_reference(follows, torso):
     pose = _random_pose(rng)
     follow = (rng.uniform(0, 1, n) * (rng.uniform(size=n) < 0.7)).astype(np.float32) if follows else None
     shift = np.array([0.03, -0.02, 0.01]) if torso else None
+    field = (rng.normal(0, 0.02, (n, 3, 3)) * (group == 0)[:, None, None]).astype(np.float32) if shaped else None
     got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose,
-                                 follow=follow, ref_pose=ref_pose, torso=shift)
+                                 follow=follow, ref_pose=ref_pose, torso=shift, torso_pose=field)
     want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose,
-                                    shift)
+                                    shift, field)
     np.testing.assert_allclose(got_m, want_m, atol=2e-6)
     np.testing.assert_allclose(got_q, want_q, atol=2e-6)
     static = group == 0
+    if shaped:  # the field moves static Gaussians by P r, r = 2 vec(q(M)), and nothing else
+        without, _ = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose,
+                                    shift)
+        r = 2.0 * quat_from_rotmat((pose @ np.linalg.inv(ref_pose))[:3, :3])[1:]
+        assert np.linalg.norm(r) > 0.1
+        np.testing.assert_allclose(got_m[static] - without[static], field[static] @ r, atol=2e-6)
+        np.testing.assert_allclose(got_m[~static], without[~static], atol=2e-6)
+        return
     if torso:  # the torso's motion moves what does not follow the head: (1 - f) s
         keep = 1.0 - (np.zeros(n) if follow is None else follow)
         without, _ = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose)
@@ -101,9 +112,17 @@ def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
     follow = (rng_f.uniform(0, 1, len(b.group)) * (b.group == 0)).astype(np.float32)
     with torch.no_grad():
         avatar.follow.copy_(torch.as_tensor(follow))
+    # and a torso pose field, as `optim.lr_torso_pose` would learn one, written as the export does
+    from pdgs.trainer.export import static_torso_pose
+
+    avatar.use_pose_field((-1.0, -1.0, 1.0, 1.0), 0.25)
+    with torch.no_grad():
+        avatar.pose_grid.copy_(torch.as_tensor(rng_f.normal(0, 0.05, tuple(avatar.pose_grid.shape))))
+    field = static_torso_pose(avatar)
+    assert np.abs(field[b.group == 0]).max() > 0.01 and not np.any(field[b.group != 0])
     got_m, got_q, timings = _gpu_posed(b.cloud, b.canonical_means, b.canonical_quats, b.group, b.bind_vertices,
                                        b.bind_weights, b.num_vertices, deform, pose, timing=True,
-                                       follow=follow, ref_pose=b.reference_pose)
+                                       follow=follow, ref_pose=b.reference_pose, torso_pose=field)
     with torch.no_grad():
         want = avatar.posed(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(deform))
     np.testing.assert_allclose(got_m, want["means"].numpy(), atol=1e-5)

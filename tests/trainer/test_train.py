@@ -89,6 +89,50 @@ def test_the_follow_field_trains_resumes_and_exports(obama, tmp_path):
     assert per_gaussian.avatar.follow_grid is None
 
 
+def test_the_torso_pose_field_trains_resumes_and_exports(obama, tmp_path):
+    """optim.lr_torso_pose learns the torso pose field with the Gaussians: the checkpoint keeps it,
+    a resumed run continues it exactly, the bundle's torso_pose is its values, and Stage 2 from a
+    Stage 1 checkpoint without one adds it."""
+    from pdgs.trainer.export import export_bundle
+
+    cfg = tiny(canonical=6, joint=2, **{"optim.lr_torso_pose": 1e-2})
+    full = Trainer(obama, tmp_path / "full", cfg, progress=False)
+    full.run()
+    assert full.avatar.pose_grid is not None and float(full.avatar.pose_grid.abs().max()) > 0
+    part = Trainer(obama, tmp_path / "part", cfg, progress=False)
+    part.run(max_steps=5)
+    del part
+    resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
+    resumed.run()
+    torch.testing.assert_close(resumed.avatar.pose_grid, full.avatar.pose_grid, rtol=0, atol=0)
+    with torch.no_grad():
+        field = full.avatar.pose_offsets().numpy()
+    binding = np.load(export_bundle(tmp_path / "full", tmp_path / "bundle") / "binding.npz")
+    np.testing.assert_allclose(binding["torso_pose"], field, atol=1e-7)
+    Trainer(obama, tmp_path / "s1", tiny(canonical=2, joint=0), progress=False).run()
+    stage2 = Trainer(obama, tmp_path / "s2", cfg, init_from=tmp_path / "s1" / "checkpoint.pt", progress=False)
+    assert stage2.avatar.pose_grid is not None and float(stage2.avatar.pose_grid.abs().max()) == 0
+
+
+def test_the_gate_term_lowers_the_gate(obama, tmp_path):
+    """loss.gate_weight adds its weight times the mean LFM gate to the motion losses (logged as
+    `gate`), so its gradient closes the gate; 0 leaves the losses as they were."""
+    def losses(weight):
+        tr = Trainer(obama, tmp_path / f"gate{weight}", tiny(canonical=0, joint=1, **{"loss.gate_weight": weight}),
+                     progress=False)
+        batch = tr.data.train_ids[:4]
+        _, total, terms = tr.motion_losses(batch)
+        return tr, total, terms
+
+    off, total_off, terms_off = losses(0.0)
+    on, total_on, terms_on = losses(0.5)
+    assert "gate" not in terms_off and 0 < terms_on["gate"] < 1
+    torch.testing.assert_close(total_on - total_off, torch.tensor(0.5 * terms_on["gate"]), atol=1e-5, rtol=0)
+    (total_on - total_off).backward()  # the gate term's own gradient: the gate's bias goes down under SGD
+    bias = on.motion.fusion.gate[-1].bias
+    assert float(bias.grad.sum()) > 0
+
+
 def test_end_to_end_cli_writes_checkpoint_previews_and_logs(obama, tmp_path, capsys):
     out = tmp_path / "cli"
     assert main([str(obama), "--out", str(out), "--canonical-steps", "3", "--joint-steps", "3",
