@@ -61,7 +61,7 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     deform, gate = MotionModel.of(bundle).run(  # the face rests in the speech's pauses, as pdgs-play shows it
         np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids], audio=audio)
     poses = np.asarray(ds.head_pose, np.float32)[ids]
-    torso = bundle.torso_shift[ids]  # the real frames' torso, as their real head poses
+    torso = bundle.torso_motion[ids]  # the real frames' torso, as their real head poses
     player.frame(deform[0], poses[0], torso[0])  # compiles the pipelines: not part of the frame rate
 
     start = time.perf_counter()

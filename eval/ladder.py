@@ -89,7 +89,7 @@ class _Renderer:
 
     def frames(self, deform, poses, torso=None) -> list[np.ndarray]:
         """RGB uint8 frames of deform [T, V, 3] (or None: no deformation) at poses [T, 4, 4] with
-        the torso's motion [T, 3] (None: the torso at the reference)."""
+        the torso's motion [T, 3, 4] (None: the torso at the reference)."""
         def at(a, i):
             return None if a is None else a[i]
 
@@ -253,7 +253,7 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],
                           stats_on(*closure.lip_measures(lm), ivs, clip[0], deform=residuals[sl]), clip_real))
     poses = np.asarray(ds.head_pose, np.float32)
-    torso = r.bundle.torso_shift  # the real frames' torso, as their real head poses
+    torso = r.bundle.torso_motion  # the real frames' torso, as their real head poses
     if residuals.shape[1] != r.bundle.num_vertices:
         rows.append(LadderRow("render, tracked deformation", "not rendered", 0, _not(
             f"the dataset has {residuals.shape[1]} vertices, the bundle {r.bundle.num_vertices}"), clip_real))

@@ -15,6 +15,7 @@ from pdgs.errors import FormatError
 from pdgs.gaussians import GaussianCloud
 from pdgs.groups import FACE, GROUPS, STATIC
 from pdgs.player.posing import canonical_head_space
+from pdgs.torso_motion import as_motion, identity_track
 
 
 @dataclass
@@ -33,7 +34,7 @@ class Bundle:
     canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
     head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
     blink: np.ndarray              # [T_track] float32 in [0, 1]
-    torso_shift: np.ndarray        # [T_track, 3] float32: the torso's camera-space motion since the reference frame
+    torso_motion: np.ndarray       # [T_track, 3, 4] float32: the torso's camera-space motion [A | s] since the reference frame
     train_frames: tuple[int, int]  # [first, end) of the training split within the tracks
     rest_face: np.ndarray          # [V, 3] float32: the deformation of the speaker's pause face (pdgs.pauses)
     rest_mask: np.ndarray          # [V] float32 in [0, 1]: how far each vertex rests in pauses
@@ -134,14 +135,22 @@ def _face_extras(path: Path, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return face, mask, blink, float(mean)
 
 
-def _torso_shift(path: Path, t: int) -> np.ndarray:
-    """tracks.npz's optional `torso_shift` [T_track, 3] (absent, a bundle of before: zeros, the
-    torso holds still)."""
+def _torso_motion(path: Path, t: int) -> np.ndarray:
+    """tracks.npz's optional `torso_motion` [T_track, 3, 4] (a bundle of before: its `torso_shift`
+    [T_track, 3], a translation; neither: the identity, the torso holds still)."""
     with np.load(path, allow_pickle=False) as z:
-        shift = z["torso_shift"].astype(np.float32) if "torso_shift" in z else np.zeros((t, 3), np.float32)
-    if shift.shape != (t, 3) or not np.all(np.isfinite(shift)):
-        raise FormatError(f"{path}: torso_shift must be [{t}, 3] finite values, got shape {shift.shape}")
-    return shift
+        if "torso_motion" in z:
+            key, motion = "torso_motion", z["torso_motion"].astype(np.float32)
+            want = (t, 3, 4)
+        elif "torso_shift" in z:
+            key, motion = "torso_shift", z["torso_shift"].astype(np.float32)
+            want = (t, 3)
+        else:
+            return identity_track(t)
+    if motion.shape != want or not np.all(np.isfinite(motion)):
+        raise FormatError(f"{path}: {key} must be [{', '.join(map(str, want))}] finite values, "
+                          f"got shape {motion.shape}")
+    return as_motion(motion).astype(np.float32)
 
 
 def _camera(manifest: dict) -> Camera:
@@ -201,7 +210,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
         raise FormatError(f"{root / 'tracks.npz'}: inconsistent tracks (train_frames {first}..{end} of "
                           f"{len(head_pose)} poses, {len(blink)} blinks)")
     rest_face, rest_mask, blink_shape, blink_mean = _face_extras(root / "tracks.npz", v)
-    torso_shift = _torso_shift(root / "tracks.npz", len(head_pose))
+    torso_motion = _torso_motion(root / "tracks.npz", len(head_pose))
     reference = np.asarray(manifest["reference_pose"], np.float64)
     if reference.shape != (4, 4) or not np.all(np.isfinite(reference)):
         raise FormatError(f"{root / MANIFEST}: reference_pose must be a finite 4x4 matrix")
@@ -212,7 +221,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
                   follow=follow, torso_pose=torso_pose,
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
-                  torso_shift=torso_shift,
+                  torso_motion=torso_motion,
                   train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,
                   blink_mean=blink_mean,
                   reference_pose=reference, background=background, camera=camera)

@@ -29,7 +29,7 @@ class LiveFrame:
     deform: np.ndarray  # [V, 3] float32
     pose: np.ndarray  # [4, 4] float64
     token: int = 0  # the frame's own phoneme token (pdgs.phonemes id)
-    torso: np.ndarray | None = None  # [3] the torso's motion (bundle.torso_shift); None: at the reference
+    torso: np.ndarray | None = None  # [3, 4] the torso's motion (bundle.torso_motion); None: at the reference
 
 
 class TokenSource(Protocol):
@@ -106,11 +106,11 @@ class LiveMotion:
         self._ended = False
 
     def _track(self, t: int) -> tuple[np.ndarray, float, np.ndarray | None]:
-        """Frame t's head pose [4, 4], blink and torso motion [3] (None in the still mode)."""
+        """Frame t's head pose [4, 4], blink and torso motion [3, 4] (None in the still mode)."""
         if self.pose_mode == "still":
             return self.bundle.reference_pose.astype(np.float64), 0.0, None
         k = loop_index(t, *self.bundle.train_frames)
-        return self.bundle.head_pose[k].astype(np.float64), float(self.bundle.blink[k]), self.bundle.torso_shift[k]
+        return self.bundle.head_pose[k].astype(np.float64), float(self.bundle.blink[k]), self.bundle.torso_motion[k]
 
     def hear(self, samples: np.ndarray) -> None:
         """Samples that arrived ahead of their time (a TTS sends faster than real time): the phone

@@ -9,6 +9,7 @@ import numpy as np
 
 from pdgs.errors import FormatError
 from pdgs.pauses import rest_blend, rest_weights
+from pdgs.torso_motion import identity_track
 
 BLOCK_FRAMES = 250  # 10 s of frames per onnxruntime call
 
@@ -127,10 +128,10 @@ def _playback_index(bundle, t: int, pose_mode: str) -> np.ndarray | None:
 
 
 def playback_torso(bundle, t: int, pose_mode: str = "loop") -> np.ndarray:
-    """The torso's motion [t, 3] float32 on the frames playback_tracks gives: the tracks' torso_shift
+    """The torso's motion [t, 3, 4] float32 on the frames playback_tracks gives: the tracks' torso_motion
     in the "loop" mode, zeros (the reference) in the "still" mode."""
     idx = _playback_index(bundle, t, pose_mode)
-    return np.zeros((t, 3), np.float32) if idx is None else bundle.torso_shift[idx]
+    return identity_track(t) if idx is None else bundle.torso_motion[idx]
 
 
 def playback_tracks(bundle, t: int, pose_mode: str = "loop") -> tuple[np.ndarray, np.ndarray]:

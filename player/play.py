@@ -35,8 +35,8 @@ class BundlePlayer:
         self.gpu_ms: dict[str, list[float]] = defaultdict(list)
 
     def render(self, deform: np.ndarray | None, pose: np.ndarray, torso: np.ndarray | None = None):
-        """Deform and render in one submit -> RenderResult (image over black, alpha). torso [3]: the
-        torso's motion (bundle.torso_shift of the pose's track frame); None: at the reference."""
+        """Deform and render in one submit -> RenderResult (image over black, alpha). torso [3, 4]: the
+        torso's motion (bundle.torso_motion of the pose's track frame); None: at the reference."""
         self.deformer.set_frame(deform, pose, torso)
         result = self.renderer.render(self.camera)
         for k, v in (result.timings_ms or {}).items():
@@ -90,7 +90,7 @@ class Performance:
 
 
 def prepare_motion(bundle: Bundle, speech, pose_mode: str, perf: Performance):
-    """-> deform [T, V, 3], poses [T, 4, 4], torso motion [T, 3], gate [T] for the speech's T frames."""
+    """-> deform [T, V, 3], poses [T, 4, 4], torso motion [T, 3, 4], gate [T] for the speech's T frames."""
     from pdgs.player.motion import MotionModel, playback_torso, playback_tracks
 
     t0 = time.perf_counter()

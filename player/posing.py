@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdgs.groups import FACE, STATIC
+from pdgs.torso_motion import as_motion
 
 
 def quat_from_rotmat(r: np.ndarray) -> np.ndarray:
@@ -83,7 +84,8 @@ def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind
     [N, 4] as canonical_head_space returns them, group [N], bind_vertices [N, 3] int,
     bind_weights [N, 3], deform D [V, 3] or None, pose [4, 4], follow [N] in [0, 1] (static
     Gaussians follow the head's motion since reference_pose [4, 4] by it; None: none do), torso
-    [3] the torso's motion since then (static Gaussians follow it by 1 - follow; None: zeros),
+    the torso's motion since then ([3, 4] the affine [A | s] or [3] a translation; static Gaussians
+    follow it by 1 - follow; None: the identity),
     torso_pose [N, 3, 3] the torso pose field's P (static Gaussians move by P r, r = rotation_feature
     of the head's motion; None: zeros) -> posed means [N, 3], quats [N, 4]."""
     pose = np.asarray(pose, np.float64)
@@ -103,7 +105,8 @@ def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind
         q_static = quat_multiply(blend / np.linalg.norm(blend, axis=1, keepdims=True), q_static)
     if torso is not None:
         keep = 1.0 - (np.zeros(len(x)) if follow is None else np.asarray(follow, np.float64))
-        static = static + keep[:, None] * np.asarray(torso, np.float64)
+        a = as_motion(torso)
+        static = static + keep[:, None] * (x @ a[:, :3].T + a[:, 3] - x)
     if torso_pose is not None:
         r = rotation_feature(head_motion(pose, reference_pose)[:3, :3])
         p = np.asarray(torso_pose, np.float64) * (group == STATIC)[:, None, None]

@@ -11,10 +11,10 @@ Groups (`group` [N] int64, ids in pdgs.groups):
               deformation through fixed skinning: offset = sum_k w_k D[v_k] (3 vertices each).
 Posing (frame t, head->camera pose [R | t], deformation D [V, 3] in head coordinates):
   mean_cam = R (mean + offset) + t, quat_cam = q(R) * quat   for RIGID and FACE,
-  mean_cam = (1 - f) (mean + s) + f (M mean + m), quat_cam = nlerp(1, q(M), f) * quat   for STATIC,
+  mean_cam = (1 - f) (A mean + s) + f (M mean + m), quat_cam = nlerp(1, q(M), f) * quat   for STATIC,
   with [M | m] = pose * reference_pose^-1 (the head's motion since the reference frame),
-  f = clamp(follow, 0, 1) and s [3] the torso's translation since the reference frame (0 when not
-  given; trainer/torso.py).
+  f = clamp(follow, 0, 1) and [A | s] [3, 4] the torso's camera-space affine motion since the
+  reference frame (identity when not given; trainer/torso.py; a translation s alone for a run of before).
 Follow weights: one per Gaussian (`follow` [N], learned each on its own: runs of before), or a
 smooth field over the reference camera's image plane (`follow_grid` [Gv, Gu] on the box
 `follow_box` = (u0, v0, u1, v1) of u = x / z, v = y / z), each static Gaussian taking the field's
@@ -84,6 +84,13 @@ def rotation_feature(rel_rot: torch.Tensor) -> torch.Tensor:
     """[3, 3] the head's rotation since the reference -> r [3] = 2 * the vector part of its unit
     quaternion (w >= 0): the rotation vector to second order, what the torso pose field multiplies."""
     return 2.0 * rotmat_to_quat(rel_rot)[1:]
+
+
+def torso_moved(x: torch.Tensor, torso: torch.Tensor) -> torch.Tensor:
+    """x [N, 3] moved by the torso's motion: [3, 4] the affine [A | s] (A x + s) or [3] a translation."""
+    if torso.shape == (3, 4):
+        return x @ torso[:, :3].T + torso[:, 3]
+    return x + torso
 
 
 def _grid_size(box, cell: float) -> tuple[int, int]:
@@ -193,8 +200,9 @@ class Avatar(nn.Module):
 
     def posed(self, pose: torch.Tensor, deform: torch.Tensor | None = None,
               torso: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """pose [4, 4] head->camera, deform [V, 3] or None, torso [3] the torso's camera-space motion
-        since the reference frame (trainer/torso.py) or None -> render() arguments in camera space."""
+        """pose [4, 4] head->camera, deform [V, 3] or None, torso the torso's camera-space motion
+        since the reference frame (trainer/torso.py: [3, 4] the affine [A | s], or [3] a translation
+        s) or None -> render() arguments in camera space."""
         means = self.means
         if deform is not None:
             offset = (deform[self.bind_vertices] * self.bind_weights[..., None]).sum(1)  # [N, 3]
@@ -206,7 +214,7 @@ class Avatar(nn.Module):
         f = self.follow_weights()[:, None]
         static = means + f * (means @ rel[:3, :3].T + rel[:3, 3] - means)
         if torso is not None:  # what does not follow the head follows the torso
-            static = static + (1.0 - f) * torso.to(means.dtype)
+            static = static + (1.0 - f) * (torso_moved(means, torso.to(means.dtype)) - means)
         if self.pose_grid is not None:  # and the torso pose field: P r
             r = rotation_feature(rel[:3, :3])
             static = static + self.pose_offsets() @ r

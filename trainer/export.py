@@ -28,6 +28,7 @@ from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
+from pdgs.torso_motion import as_motion
 from pdgs.trainer.torso import torso_track
 
 OPSET = 17
@@ -89,12 +90,12 @@ def static_torso_pose(avatar: Avatar) -> np.ndarray:
 def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
     speaker's pause face from the training split, the mask of what rests), the blink shape
-    (trainer/blink_shape.py) and the torso's motion torso [T, 3] (trainer/torso.py; None: not
+    (trainer/blink_shape.py) and the torso's motion torso [T, 3, 4] (trainer/torso.py; None: not
     written, the player holds the torso still) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
     train = ds.train_ids
     face, info = pause_face_of(ds.residuals, ds.audio(), train)
     blink, blink_info = blink_shape_of(ds.residuals, ds.blink, train, ds.neutral)
-    extra = {} if torso is None else {"torso_shift": np.asarray(torso, np.float32)}
+    extra = {} if torso is None else {"torso_motion": as_motion(torso).astype(np.float32)}
     np.savez(path, head_pose=np.asarray(ds.head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
              rest_mask=rest_mask_of(ds.neutral), blink_shape=blink,
@@ -103,7 +104,7 @@ def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:
 
 
 def _torso_of(state: dict, cfg, ds, ref_frame: int) -> np.ndarray | None:
-    """The torso's motion [T, 3] the run trained with: its checkpoint's (measured again for a
+    """The torso's motion [T, 3, 4] the run trained with: its checkpoint's (measured again for a
     checkpoint written before runs kept it); None for a run without it."""
     if "torso" in state:
         return np.asarray(state["torso"], np.float32) if cfg.torso_track else None

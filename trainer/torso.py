@@ -1,5 +1,5 @@
 """The torso's own motion (issue 11): how far the shoulders and clothes below the chin moved in each
-frame since the seeding frame, measured on the dataset's frames, as the camera-space translation that
+frame since the seeding frame, measured on the dataset's frames, as the camera-space affine map that
 the static Gaussians follow (each by 1 - its follow weight; docs/training.md "Posing").
 
 The head pose does not carry it: on the shared Obama clip the collar moves by up to 17 px (of 256)
@@ -25,15 +25,24 @@ Measure, per frame t (numpy and OpenCV, no torch):
            between +17 and -17 px for 55 frames (his hands in the band), which the body cannot do
            in 1/30 s. Frames whose local peak is weaker than MIN_RESPONSE keep the neighbour's
            shift (and are not a step for the next frame)
-  smooth   a running median over 2 x SMOOTH + 1 frames (tracking noise, not the body's motion)
-  check    every band moved back by its shift against the seeding frame's band: the mean absolute
-           difference with the shifts and without (the fixed torso). Unless the shifts lower it by
-           MIN_GAIN, the band's motion is not a translation the static Gaussians could follow, and
-           the track is all zeros: on the shared Andrew clip (a plain shirt below a thin band; the
+  affine   the shift refined to an affine warp W [2, 3] of the band (ECC, cv2.findTransformECC, from
+           the shift): the seeding frame's band at x is frame t's at W x. Shoulders that roll and a
+           chest that leans change the band's scale and shear, which no translation gives (on the
+           Obama clip's test frames, warping the tracked render's torso onto the real one by an
+           affine gained 4.1 dB of torso PSNR, by a translation 1.8 dB). A warp whose linear part
+           differs from the identity by more than MAX_LINEAR, or that fails, keeps the translation
+  smooth   a running median over 2 x SMOOTH + 1 frames of each warp entry (tracking noise, not the
+           body's motion)
+  check    every band moved back by its warp against the seeding frame's band: the mean absolute
+           difference with the warps and without (the fixed torso). Unless the warps lower it by
+           MIN_GAIN, the band's motion is not one the static Gaussians could follow, and
+           the track is the identity (checked with the translations alone, as measured before): on the shared Andrew clip (a plain shirt below a thin band; the
            neck, turning with the head, and the shoulders' outline are what correlates) the shifts
            raise it from 0.047 to 0.064; on the Obama clip they lower it from 0.070 to 0.051
-  metres   (du z / fx, dv z / fy, 0) at the seeding frame's head depth z (where the static Gaussians
-           were seeded), camera coordinates
+  camera   the warp in full-frame pixels H [3, 3] (last row 0 0 1) as the camera-space map of a
+           point X: A X with A = K^-1 H K (K the seeding frame's intrinsics): every point keeps its
+           depth and lands where H moves its pixel. The track is [A | 0] [T, 3, 4]; a translation
+           (du, dv) moves a point at depth z by (du z / fx, dv z / fy, 0)
 """
 
 from __future__ import annotations
@@ -43,6 +52,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pdgs.torso_motion import identity_track
+
 CHIN = 152  # mediapipe face mesh: the chin's lowest point
 MIN_BAND = 0.08  # of the frame size: a thinner band has no torso to measure
 MIN_RESPONSE = 0.05  # phase correlation peaks weaker than this are not trusted
@@ -51,6 +62,9 @@ CANDIDATES = 4  # local correlation maxima near the neighbour's shift that are c
 SMOOTH = 2  # running median half width, frames
 MIN_GAIN = 0.1  # the shifts must explain this share of the band's difference to the seeding frame
 THRESHOLD = 128  # mask pixels >= this are in
+MAX_LINEAR = 0.08  # an affine warp's linear part may differ from the identity by this much per entry
+ECC_CRITERIA = (3, 60, 1e-5)  # cv2.TERM_CRITERIA_COUNT | EPS, iterations, epsilon
+ECC_BLUR = 5  # the Gaussian filter ECC smooths both bands with, px
 
 
 def band_start(chin_rows: np.ndarray, size: int) -> int | None:
@@ -124,11 +138,34 @@ def local_peak(surface: np.ndarray, near: tuple[float, float], radius: float) ->
     return local_peaks(surface, near, radius)[0]
 
 
+def translation(shift) -> np.ndarray:
+    """(du, dv) px -> the warp [2, 3] float64 that moves by it."""
+    return np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
+
+
 def _moved_back(img: np.ndarray, shift) -> np.ndarray:
-    """img [H, W] moved back by shift (du, dv) px (bilinear; uncovered pixels 0)."""
+    """img [H, W] moved back by shift (du, dv) px or by a warp [2, 3] (the reference's x is img's at
+    W x): the reference's view of it (bilinear; uncovered pixels 0)."""
     h, w = img.shape
-    m = np.float32([[1, 0, -shift[0]], [0, 1, -shift[1]]])
-    return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR)
+    warp = np.asarray(shift, np.float64)
+    warp = warp if warp.shape == (2, 3) else translation(warp)
+    return cv2.warpAffine(img, warp.astype(np.float32), (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+
+
+def refine_affine(reference: np.ndarray, img: np.ndarray, shift) -> np.ndarray:
+    """The band img [H, W]'s affine warp against the reference band [H, W] -> W [2, 3] float64 (the
+    reference's x is img's W x), refined by ECC from the translation `shift` (du, dv); the
+    translation when ECC fails or leaves the identity by more than MAX_LINEAR."""
+    start = translation(shift)
+    try:
+        _, warp = cv2.findTransformECC(reference.astype(np.float32), img.astype(np.float32),
+                                       start.astype(np.float32), cv2.MOTION_AFFINE, ECC_CRITERIA, None, ECC_BLUR)
+    except cv2.error:  # no convergence (a band with too little texture)
+        return start
+    warp = warp.astype(np.float64)
+    if not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR:
+        return start
+    return warp
 
 
 def overlap_error(img: np.ndarray, reference: np.ndarray, shift) -> float:
@@ -164,7 +201,8 @@ def image_shifts(images, reference_index: int, radius: float) -> tuple[np.ndarra
 
 
 def smooth_shifts(shifts: np.ndarray, smooth: int = SMOOTH) -> np.ndarray:
-    """[T, 2] shifts -> a running median of 2 smooth + 1 frames (edges: the window shrinks)."""
+    """[T, ...] shifts (or warps) -> a running median of 2 smooth + 1 frames, entry by entry
+    (edges: the window shrinks)."""
     shifts = np.asarray(shifts, np.float64)
     out = np.empty_like(shifts)
     for i in range(len(shifts)):
@@ -173,25 +211,47 @@ def smooth_shifts(shifts: np.ndarray, smooth: int = SMOOTH) -> np.ndarray:
 
 
 def shifted_back_error(bands, reference_index: int, shifts: np.ndarray) -> float:
-    """The mean absolute difference of every band [H, W] moved back by its shift (shifts [T, 2] px)
-    to the reference band (uncovered pixels count as 0)."""
+    """The mean absolute difference of every band [H, W] moved back by its shift (shifts [T, 2] px,
+    or warps [T, 2, 3]) to the reference band (uncovered pixels count as 0)."""
     reference = bands[reference_index]
     errors = [np.abs(_moved_back(img, shift) - reference).mean()
               for img, shift in zip(bands, np.asarray(shifts, np.float64), strict=True)]
     return float(np.mean(errors))
 
 
+def paired_errors(bands, reference_index: int, warps_a: np.ndarray, warps_b: np.ndarray) -> tuple[float, float]:
+    """The mean absolute difference to the reference band of every band moved back by warps_a
+    [T, 2, 3] and by warps_b, each over the pixels that both moves cover (a scaled band uncovers
+    rows at its edge, which must not count against it)."""
+    reference = bands[reference_index]
+    out_a, out_b = [], []
+    for img, a, b in zip(bands, warps_a, warps_b, strict=True):
+        ones = np.ones_like(img)
+        valid = (_moved_back(ones, a) > 0.999) & (_moved_back(ones, b) > 0.999)
+        if valid.any():
+            out_a.append(np.abs(_moved_back(img, a) - reference)[valid].mean())
+            out_b.append(np.abs(_moved_back(img, b) - reference)[valid].mean())
+    return (float(np.mean(out_a)), float(np.mean(out_b))) if out_a else (0.0, 0.0)
+
+
 @dataclass
 class TorsoFit:
-    track: np.ndarray  # [T, 3] float32 camera-space metres since the seeding frame (zeros: not used)
+    track: np.ndarray  # [T, 3, 4] float32 camera-space [A | s] since the seeding frame (identity: not used)
     fixed_error: float  # the bands' difference to the seeding frame's, the torso fixed
     moved_error: float  # the same, each band moved back by its shift
     used: bool  # the shifts lowered it by MIN_GAIN
+    affine_error: float = 0.0  # each band moved back by its affine warp, over the pixels both moves cover
+    shifted_error: float = 0.0  # ... and by its shift, over the same pixels
+    affine: bool = False  # the affine warps explained the bands better than the shifts: the track has them
 
     def describe(self) -> str:
         verdict = "follows the frames" if self.used else "stays fixed (its motion is not a translation)"
-        return (f"the torso {verdict}: the band's difference to the seeding frame {self.fixed_error:.3f} "
+        text = (f"the torso {verdict}: the band's difference to the seeding frame {self.fixed_error:.3f} "
                 f"fixed, {self.moved_error:.3f} moved back by its shifts")
+        if self.used:
+            text += (f"; where both cover, {self.shifted_error:.3f} by the shifts, {self.affine_error:.3f} by "
+                     f"affine warps ({'used' if self.affine else 'not used'})")
+        return text
 
 
 def torso_fit(ds, reference_frame: int) -> TorsoFit:
@@ -200,23 +260,38 @@ def torso_fit(ds, reference_frame: int) -> TorsoFit:
     n = int(ds.n_frames)
     y0 = band_start(np.asarray(ds.landmarks)[:, CHIN, 1], size)
     if y0 is None:
-        return TorsoFit(np.zeros((n, 3), np.float32), 0.0, 0.0, False)
+        return TorsoFit(identity_track(n), 0.0, 0.0, False)
     bands = [torso_image(ds.frame(t), ds.mask("person", t), y0) for t in range(n)]
     shifts, _ = image_shifts(bands, reference_frame, MAX_STEP * size)
     px = smooth_shifts(shifts)
     px = px - px[reference_frame]  # the seeding frame is where the static Gaussians are
     fixed = shifted_back_error(bands, reference_frame, np.zeros_like(px))
     moved = shifted_back_error(bands, reference_frame, px)
-    used = moved <= (1.0 - MIN_GAIN) * fixed
-    if not used:
-        return TorsoFit(np.zeros((n, 3), np.float32), fixed, moved, False)
-    cam = ds.camera(reference_frame)
-    z = float(np.asarray(ds.head_pose)[reference_frame][2, 3])
-    track = np.stack([px[:, 0] * z / cam.fx, px[:, 1] * z / cam.fy, np.zeros(n)], 1).astype(np.float32)
-    return TorsoFit(track, fixed, moved, True)
+    if not moved <= (1.0 - MIN_GAIN) * fixed:
+        return TorsoFit(identity_track(n), fixed, moved, False)
+    reference = bands[reference_frame]
+    shifts = np.stack([translation(s) for s in px])
+    warps = smooth_shifts(np.stack([refine_affine(reference, bands[t], px[t]) for t in range(n)]))
+    warps[reference_frame] = translation((0.0, 0.0))
+    affine_error, shifted_error = paired_errors(bands, reference_frame, warps, shifts)
+    affine = affine_error < shifted_error  # else the translations: the affine explains the bands worse
+    return TorsoFit(camera_track(warps if affine else shifts, y0, ds.camera(reference_frame)), fixed, moved,
+                    True, affine_error, shifted_error, affine)
+
+
+def camera_track(warps: np.ndarray, y0: int, cam) -> np.ndarray:
+    """Band warps [T, 2, 3] (band rows from y0) -> the camera-space torso motion [T, 3, 4] float32
+    [A | 0], A = K^-1 H K with H the warp in full-frame pixels and K the camera's intrinsics."""
+    to_band = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+    k = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    out = np.zeros((len(warps), 3, 4))
+    for i, w in enumerate(np.asarray(warps, np.float64)):
+        h = np.linalg.inv(to_band) @ np.vstack([w, [0.0, 0.0, 1.0]]) @ to_band  # full-frame pixels
+        out[i, :, :3] = np.linalg.inv(k) @ h @ k
+    return out.astype(np.float32)
 
 
 def torso_track(ds, reference_frame: int) -> np.ndarray:
-    """The dataset's torso motion since `reference_frame` -> [T, 3] float32 camera-space metres
-    (zeros when the frames show no torso below the chin, or its motion is not a translation)."""
+    """The dataset's torso motion since `reference_frame` -> [T, 3, 4] float32 camera-space [A | s]
+    (the identity when the frames show no torso below the chin, or its motion is not one to follow)."""
     return torso_fit(ds, reference_frame).track

@@ -40,6 +40,7 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
+from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.torso import torso_fit
 from pdgs.trainer.visemes import closure_pose_of
 
@@ -127,11 +128,11 @@ class Trainer:
             box, _ = self._follow_field_box(cfg.optim.follow_cell)
             self.avatar.use_pose_field(box, self._follow_field_box(cfg.optim.torso_pose_cell)[1])
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
-        # [T, 3] the torso's motion since the seeding frame, camera space (zeros: off); measured once
+        # [T, 3, 4] the torso's motion since the seeding frame, camera space [A | s] (identity: off); measured once
         # per run and kept in the checkpoint, so that a resumed run and its export use the same track
-        torso = np.zeros((self.ds.n_frames, 3), np.float32)
+        torso = identity_track(self.ds.n_frames)
         if ckpt is not None and "torso" in ckpt:
-            torso = ckpt["torso"]
+            torso = as_motion(np.asarray(ckpt["torso"])).astype(np.float32)  # (a translation in runs of before)
         elif cfg.torso_track:
             fit = torso_fit(self.ds, int(self.seed_info["seed_frame"]))
             torso = fit.track

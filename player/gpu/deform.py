@@ -9,6 +9,7 @@ from pdgs.player.gpu.encoding import run_kernel
 from pdgs.player.gpu.layouts import GAUSSIAN_BINDING_DTYPE, HEAD_POSE_DTYPE
 from pdgs.player.gpu.shaders import kernel
 from pdgs.player.posing import head_motion, quat_from_rotmat
+from pdgs.torso_motion import as_motion
 
 WORKGROUP = 64
 
@@ -16,14 +17,15 @@ WORKGROUP = 64
 def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int,
                      reference_pose: np.ndarray | None = None, torso: np.ndarray | None = None) -> np.ndarray:
     """The HeadPose uniform of a head -> camera pose [4, 4] (and the head's motion since
-    reference_pose, identity when None; the torso's motion torso [3], zeros when None), shape []
-    of HEAD_POSE_DTYPE."""
+    reference_pose, identity when None; the torso's motion torso [3, 4] [A | s] or [3] a translation,
+    the identity when None), shape [] of HEAD_POSE_DTYPE."""
     pose = np.asarray(pose, np.float64)
     if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
         raise ValueError(f"a pose must be a finite 4x4 matrix, got shape {pose.shape}")
-    torso = np.zeros(3) if torso is None else np.asarray(torso, np.float64)
-    if torso.shape != (3,) or not np.all(np.isfinite(torso)):
-        raise ValueError(f"a torso motion must be 3 finite values, got shape {torso.shape}")
+    torso = np.eye(3, 4) if torso is None else np.asarray(torso, np.float64)
+    if torso.shape not in ((3,), (3, 4)) or not np.all(np.isfinite(torso)):
+        raise ValueError(f"a torso motion must be 3 or 3 x 4 finite values, got shape {torso.shape}")
+    torso = as_motion(torso)
     rel = np.eye(4) if reference_pose is None else head_motion(pose, reference_pose)
     rec = np.zeros((), HEAD_POSE_DTYPE)
     for i in range(3):
@@ -31,7 +33,8 @@ def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int,
         rec[f"rel_row{i}"] = rel[i, :4]
     rec["quat"] = quat_from_rotmat(pose[:3, :3])
     rec["rel_quat"] = quat_from_rotmat(rel[:3, :3])
-    rec["torso"][:3] = torso
+    for i in range(3):
+        rec[f"torso_row{i}"] = torso[i]
     rec["counts"] = (num_gaussians, num_vertices, 0, 0)
     return rec
 
@@ -112,7 +115,7 @@ class GpuDeformer:
 
     def set_frame(self, deform: np.ndarray | None, pose: np.ndarray, torso: np.ndarray | None = None) -> None:
         """Queue the frame's vertex motion D [V, 3] (None: no motion), head pose [4, 4] and torso
-        motion [3] (None: the torso at the reference)."""
+        motion [3, 4] or [3] (None: the torso at the reference)."""
         q = self.device.queue
         if deform is not None:
             if np.shape(deform) != (self.num_vertices, 3):

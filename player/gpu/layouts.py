@@ -69,7 +69,9 @@ HEAD_POSE_DTYPE = np.dtype([
     ("rel_row1", _f4),
     ("rel_row2", _f4),
     ("rel_quat", _f4),    # q(M)
-    ("torso", _f4),       # the torso's motion since the reference, s: x, y, z | 0
+    ("torso_row0", _f4),  # the torso's motion since the reference, [A | s]: row 0
+    ("torso_row1", _f4),
+    ("torso_row2", _f4),
     ("counts", _u4),      # N, V, 0, 0
 ])
 

@@ -67,7 +67,9 @@ struct HeadPose {
     rel_row1: vec4<f32>,  // M row 1 | m y
     rel_row2: vec4<f32>,  // M row 2 | m z
     rel_quat: vec4<f32>,  // q(M)
-    torso: vec4<f32>,     // the torso's motion since the reference pose, s: x, y, z | 0
+    torso_row0: vec4<f32>,  // the torso's motion since the reference pose, [A | s]: row 0 (x -> A x + s)
+    torso_row1: vec4<f32>,  // row 1
+    torso_row2: vec4<f32>,  // row 2
     counts: vec4<u32>,    // num_gaussians N, num_vertices V, 0, 0
 }
 

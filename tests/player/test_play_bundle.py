@@ -141,26 +141,37 @@ def test_the_torso_pose_field_is_optional_and_checked(bundle_copy):
 
 
 def test_the_torso_motion_is_optional_checked_and_played_with_the_head_poses(bundle_copy):
-    """tracks.npz's `torso_shift` [T, 3] (trainer/torso.py): the exporter writes it (the tiny run
-    tracks the torso); a bundle of before has none (zeros, the torso still); a wrong shape is
-    refused; playback gives it on the frames of the head poses, zeros in the still mode."""
+    """tracks.npz's `torso_motion` [T, 3, 4] (trainer/torso.py, [A | s] per frame): the exporter
+    writes it (the tiny run tracks the torso); a bundle of before has `torso_shift` [T, 3] (a
+    translation: [I | s]) or neither (the identity, the torso still); a wrong shape or a non-finite
+    value is refused; playback gives it on the frames of the head poses, the identity in the still mode."""
     from pdgs.player.motion import playback_torso
 
     b = load_bundle(bundle_copy)
+    t = len(b.head_pose)
     with np.load(bundle_copy / "tracks.npz") as z:
-        assert "torso_shift" in z
-    assert b.torso_shift.shape == (len(b.head_pose), 3)
-    shift = np.random.default_rng(1).normal(0, 0.01, (len(b.head_pose), 3)).astype(np.float32)
-    _rewrite_npz(bundle_copy, "tracks.npz", torso_shift=shift)
+        assert "torso_motion" in z and "torso_shift" not in z
+    assert b.torso_motion.shape == (t, 3, 4)
+    identity = np.tile(np.eye(3, 4, dtype=np.float32), (t, 1, 1))
+    motion = identity + np.random.default_rng(1).normal(0, 0.01, (t, 3, 4)).astype(np.float32)
+    _rewrite_npz(bundle_copy, "tracks.npz", torso_motion=motion)
     b = load_bundle(bundle_copy)
     first = b.train_frames[0]
-    np.testing.assert_array_equal(playback_torso(b, 5, "loop"), shift[first:first + 5])
-    np.testing.assert_array_equal(playback_torso(b, 5, "still"), np.zeros((5, 3), np.float32))
+    np.testing.assert_array_equal(playback_torso(b, 5, "loop"), motion[first:first + 5])
+    np.testing.assert_array_equal(playback_torso(b, 5, "still"), identity[:5])
+    shift = motion[:, :, 3]
+    _rewrite_npz(bundle_copy, "tracks.npz", torso_motion=None, torso_shift=shift)
+    old = identity.copy()
+    old[:, :, 3] = shift
+    np.testing.assert_array_equal(load_bundle(bundle_copy).torso_motion, old)
     _rewrite_npz(bundle_copy, "tracks.npz", torso_shift=None)
-    assert np.all(load_bundle(bundle_copy).torso_shift == 0)
-    _rewrite_npz(bundle_copy, "tracks.npz", torso_shift=shift[:-1])
-    with pytest.raises(FormatError, match="torso_shift must be"):
-        load_bundle(bundle_copy)
+    np.testing.assert_array_equal(load_bundle(bundle_copy).torso_motion, identity)
+    for key, bad in (("torso_shift", shift[:-1]), ("torso_motion", motion[:, :2]),
+                     ("torso_motion", np.full_like(motion, np.nan))):
+        _rewrite_npz(bundle_copy, "tracks.npz", **{key: bad})
+        with pytest.raises(FormatError, match=f"{key} must be"):
+            load_bundle(bundle_copy)
+        _rewrite_npz(bundle_copy, "tracks.npz", **{key: None})
 
 
 def test_rest_face_mask_and_blink_shape_are_optional_and_checked(bundle_copy):

@@ -64,7 +64,9 @@ def test_deform_matches_the_numpy_reference(follows, torso, shaped):
     deform = rng.normal(0, 0.01, (v, 3)).astype(np.float32)
     pose = _random_pose(rng)
     follow = (rng.uniform(0, 1, n) * (rng.uniform(size=n) < 0.7)).astype(np.float32) if follows else None
-    shift = np.array([0.03, -0.02, 0.01]) if torso else None
+    shift = None
+    if torso:  # an affine [A | s]: a little scale and shear besides the translation
+        shift = np.eye(3, 4) + np.array([[0.02, -0.01, 0.0, 0.03], [0.01, -0.03, 0.0, -0.02], [0.0, 0.0, 0.0, 0.01]])
     field = (rng.normal(0, 0.02, (n, 3, 3)) * (group == 0)[:, None, None]).astype(np.float32) if shaped else None
     got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose,
                                  follow=follow, ref_pose=ref_pose, torso=shift, torso_pose=field)
@@ -81,10 +83,12 @@ def test_deform_matches_the_numpy_reference(follows, torso, shaped):
         np.testing.assert_allclose(got_m[static] - without[static], field[static] @ r, atol=2e-6)
         np.testing.assert_allclose(got_m[~static], without[~static], atol=2e-6)
         return
-    if torso:  # the torso's motion moves what does not follow the head: (1 - f) s
+    if torso:  # the torso's motion moves what does not follow the head: (1 - f) (A x + s - x)
         keep = 1.0 - (np.zeros(n) if follow is None else follow)
         without, _ = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose)
-        np.testing.assert_allclose(got_m[static] - without[static], keep[static, None] * shift, atol=2e-6)
+        x = canon_means[static].astype(np.float64)
+        np.testing.assert_allclose(got_m[static] - without[static],
+                                   keep[static, None] * (x @ shift[:, :3].T + shift[:, 3] - x), atol=2e-6)
         np.testing.assert_allclose(got_m[~static], without[~static], atol=2e-6)  # GPU vs numpy rounding
         return
     if not follows:
@@ -120,11 +124,14 @@ def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
         avatar.pose_grid.copy_(torch.as_tensor(rng_f.normal(0, 0.05, tuple(avatar.pose_grid.shape))))
     field = static_torso_pose(avatar)
     assert np.abs(field[b.group == 0]).max() > 0.01 and not np.any(field[b.group != 0])
+    # and an affine torso motion [A | s], as trainer/torso.py measures one
+    torso = (np.eye(3, 4) + rng_f.normal(0, 0.01, (3, 4))).astype(np.float32)
     got_m, got_q, timings = _gpu_posed(b.cloud, b.canonical_means, b.canonical_quats, b.group, b.bind_vertices,
                                        b.bind_weights, b.num_vertices, deform, pose, timing=True,
-                                       follow=follow, ref_pose=b.reference_pose, torso_pose=field)
+                                       follow=follow, ref_pose=b.reference_pose, torso=torso, torso_pose=field)
     with torch.no_grad():
-        want = avatar.posed(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(deform))
+        want = avatar.posed(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(deform),
+                            torch.as_tensor(torso))
     np.testing.assert_allclose(got_m, want["means"].numpy(), atol=1e-5)
     # Same rotation: quaternions equal up to sign.
     wq = want["quats"].numpy()
@@ -139,10 +146,14 @@ def test_pose_uniform_holds_the_rotation_quaternion():
 
     pose = _random_pose(np.random.default_rng(1))
     ref = _random_pose(np.random.default_rng(2))
-    rec = head_pose_record(pose, 7, 3, ref, np.array([0.01, -0.02, 0.03]))
-    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 160
-    np.testing.assert_allclose(rec["torso"], [0.01, -0.02, 0.03, 0.0])
-    assert np.all(head_pose_record(pose, 7, 3, ref)["torso"] == 0)
+    rec = head_pose_record(pose, 7, 3, ref, np.array([0.01, -0.02, 0.03]))  # a translation: [I | s]
+    assert rec.nbytes == HEAD_POSE_DTYPE.itemsize == 192
+    np.testing.assert_allclose(rec["torso_row0"], [1.0, 0.0, 0.0, 0.01])
+    np.testing.assert_allclose(rec["torso_row2"], [0.0, 0.0, 1.0, 0.03])
+    affine = np.arange(12.0).reshape(3, 4) / 10
+    for i in range(3):
+        np.testing.assert_allclose(head_pose_record(pose, 7, 3, ref, affine)[f"torso_row{i}"], affine[i], atol=1e-7)
+        np.testing.assert_array_equal(head_pose_record(pose, 7, 3, ref)[f"torso_row{i}"], np.eye(3, 4)[i])
     with pytest.raises(ValueError, match="torso motion"):
         head_pose_record(pose, 7, 3, ref, np.zeros(2))
     rel = pose @ np.linalg.inv(ref)

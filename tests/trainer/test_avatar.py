@@ -78,6 +78,14 @@ def test_what_does_not_follow_the_head_follows_the_torso():
     base, moved = av.posed(pose)["means"], av.posed(pose, torso=s)["means"]
     torch.testing.assert_close(moved - base, torch.stack([s, 0 * s, 0.75 * s, 0 * s]))
     torch.testing.assert_close(av.posed(pose, torso=torch.zeros(3))["means"], base)
+    # the affine torso motion [A | s] (trainer/torso.py): (1 - follow) (A x + s - x); [I | s] is s alone
+    same = torch.cat([torch.eye(3), s[:, None]], 1)
+    torch.testing.assert_close(av.posed(pose, torso=same)["means"], moved)
+    affine = same + torch.tensor([[0.02, 0.01, 0.0, 0.0], [0.0, -0.03, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    x = means[0]
+    want = affine[:, :3] @ x + affine[:, 3] - x
+    got = av.posed(pose, torso=affine)["means"] - base
+    torch.testing.assert_close(got, torch.stack([want, 0 * want, 0.75 * want, 0 * want]))
 
 
 def test_an_optimiser_state_of_before_the_follow_weights_resumes():

@@ -63,19 +63,26 @@ def test_the_bundle_plays_the_torso_track_the_run_trained_with(run_and_bundle, t
     run, bundle = run_and_bundle
     state = load_checkpoint(run / FILENAME)
     trained = np.asarray(state["torso"], np.float32)
-    np.testing.assert_array_equal(np.load(bundle / "tracks.npz")["torso_shift"], trained)
+    assert trained.shape[1:] == (3, 4)  # [A | s] per frame
+    np.testing.assert_array_equal(np.load(bundle / "tracks.npz")["torso_motion"], trained)
     marked = tmp_path / "marked"  # a track no measurement gives: the export must copy it
     marked.mkdir()
     state["torso"] = torch.full_like(torch.as_tensor(trained), 0.01)
     save_checkpoint(marked / FILENAME, state)
     monkeypatch.setattr(export, "torso_track", lambda ds, ref: pytest.fail("measured again"))
     out = export_bundle(marked, tmp_path / "b1")
-    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_shift"], np.full_like(trained, 0.01))
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_motion"], np.full_like(trained, 0.01))
     del state["torso"]  # a checkpoint written before runs kept their track
     save_checkpoint(marked / FILENAME, state)
-    monkeypatch.setattr(export, "torso_track", lambda ds, ref: np.full((len(trained), 3), 0.02, np.float32))
+    monkeypatch.setattr(export, "torso_track", lambda ds, ref: np.full((len(trained), 3, 4), 0.02, np.float32))
     out = export_bundle(marked, tmp_path / "b2")
-    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_shift"], np.full_like(trained, 0.02))
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_motion"], np.full_like(trained, 0.02))
+    state["torso"] = torch.full((len(trained), 3), 0.03)  # a run of before: a translation per frame
+    save_checkpoint(marked / FILENAME, state)
+    out = export_bundle(marked, tmp_path / "b3")
+    want = np.tile(np.eye(3, 4, dtype=np.float32), (len(trained), 1, 1))
+    want[:, :, 3] = 0.03
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_motion"], want)
 
 
 def test_manifest_reads_the_model_and_the_folder_is_ordinary(run_and_bundle):

@@ -19,16 +19,22 @@ S = 96
 class _Camera:
     fx: float = 120.0
     fy: float = 110.0
+    cx: float = 47.5
+    cy: float = 47.5
 
 
 class _Clip:
     """What torso_track reads of a dataset: a textured torso (the lower half) that moves by
     shifts [T, 2] px over a still textured plate, the chin at row `chin`."""
 
-    def __init__(self, shifts, chin=48.0):
+    def __init__(self, shifts, chin=48.0, warps=None):
         rng = np.random.default_rng(0)
         self.size, self.n_frames = S, len(shifts)
         self.shifts = np.asarray(shifts, np.float64)
+        # [T, 2, 3] the body's motion in pixels (the seeding frame's x is frame t's W x): the shifts'
+        # translations unless given
+        self.warps = (np.stack([torso.translation(s) for s in self.shifts]) if warps is None
+                      else np.asarray(warps, np.float64))
         self._plate = cv2.GaussianBlur(rng.uniform(0, 255, (S, S, 3)).astype(np.float32), (0, 0), 3)
         body = np.zeros((S, S), np.float32)
         body[S // 2 - 6:, 12:S - 12] = 1.0  # shoulders to the bottom
@@ -41,8 +47,8 @@ class _Clip:
         self.head_pose[:, 2, 3] = 0.8
 
     def _warp(self, img, t):
-        m = np.float32([[1, 0, self.shifts[t, 0]], [0, 1, self.shifts[t, 1]]])
-        return cv2.warpAffine(img, m, (S, S), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        return cv2.warpAffine(img, self.warps[t].astype(np.float32), (S, S), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REFLECT)
 
     def mask(self, kind, t):
         assert kind == "person"
@@ -56,28 +62,53 @@ class _Clip:
         return _Camera()
 
 
-def test_a_known_torso_motion_is_measured_in_metres_at_the_seeding_depth():
+def test_a_known_torso_translation_moves_each_point_by_its_pixels_at_its_depth():
+    """A body that translates: the track [A | 0] moves a point at depth z by (du z / fx, dv z / fy, 0),
+    its linear part the identity but for that (the affine refinement finds no scale or shear)."""
     shifts = np.array([[0, 0], [1, 0.5], [2, -0.5], [3, -1.5], [2.5, -1], [1.5, 0.5], [0.5, 1], [-0.5, 1]])
     clip = _Clip(shifts)
     ref = 2
     got = torso.torso_track(clip, ref)
-    assert got.shape == (8, 3) and got.dtype == np.float32
-    px = np.stack([got[:, 0] * 120.0 / 0.8, got[:, 1] * 110.0 / 0.8], 1)
+    assert got.shape == (8, 3, 4) and got.dtype == np.float32
+    px = np.stack([got[:, 0, 2] * 120.0, got[:, 1, 2] * 110.0], 1)  # per metre of depth: pixels
     # the median over 5 frames smooths these few frames: compare with the smoothed truth
     want = torso.smooth_shifts(shifts - shifts[ref])
     want = want - want[ref]
     np.testing.assert_allclose(px, want, atol=0.5)  # sub-pixel: phase correlation of a 48-row band
-    assert np.all(got[:, 2] == 0) and np.all(got[ref] == 0)
+    np.testing.assert_allclose(got[:, :2, :2], np.tile(np.eye(2), (8, 1, 1)), atol=0.02)
+    assert np.all(got[:, 2] == [0, 0, 1, 0]) and np.all(got[:, :, 3] == 0)
+    np.testing.assert_array_equal(got[ref], np.eye(3, 4))
     bands = [torso.torso_image(clip.frame(t), clip.mask("person", t), 48) for t in range(8)]
     raw, responses = torso.image_shifts(bands, 0, radius=2.0)
     np.testing.assert_allclose(raw, shifts, atol=0.3)  # each frame's own shift, content right / down
     assert np.all(responses > torso.MIN_RESPONSE)
 
 
+def test_a_known_torso_scale_is_measured_as_the_camera_space_map_of_its_pixels():
+    """A body that grows 4 % taller about its shoulder line (the chest leaning in) while moving 1 px
+    right: the track's A maps a point so that it projects where the pixel warp moves its pixel,
+    which no translation gives; the check reports the affine explaining the bands better."""
+    n, ref = 8, 0
+    grow = np.linspace(0.0, 0.04, n)
+    warps = np.stack([[[1.0, 0.0, 1.0 * i / (n - 1)], [0.0, 1.0 + g, -g * 48.0]] for i, g in enumerate(grow)])
+    clip = _Clip(np.zeros((n, 2)), warps=warps)
+    fit = torso.torso_fit(clip, ref)
+    assert fit.used and fit.affine and fit.affine_error < 0.7 * fit.shifted_error
+    want = torso.smooth_shifts(warps)
+    cam = _Camera()
+    k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1.0]])
+    for t in (3, 6):  # a point of the body at depth 0.8 lands where the warp moves its pixel
+        point = np.linalg.inv(k) @ np.array([30.0, 60.0, 1.0]) * 0.8
+        moved = fit.track[t, :, :3] @ point + fit.track[t, :, 3]
+        pixel = (k @ moved)[:2] / moved[2]
+        np.testing.assert_allclose(pixel, want[t] @ [30.0, 60.0, 1.0], atol=0.6)  # ECC: sub-pixel
+        assert moved[2] == pytest.approx(0.8)
+
+
 def test_no_torso_below_the_chin_is_no_motion():
     clip = _Clip(np.array([[0, 0], [3, 2], [5, 1]]), chin=S - 3)
     assert torso.band_start(clip.landmarks[:, torso.CHIN, 1], S) is None
-    np.testing.assert_array_equal(torso.torso_track(clip, 0), np.zeros((3, 3), np.float32))
+    np.testing.assert_array_equal(torso.torso_track(clip, 0), np.tile(np.eye(3, 4, dtype=np.float32), (3, 1, 1)))
 
 
 def test_a_band_whose_motion_is_no_translation_leaves_the_torso_fixed():
@@ -97,7 +128,7 @@ def test_a_band_whose_motion_is_no_translation_leaves_the_torso_fixed():
     clip.frame = frame
     fit = torso.torso_fit(clip, 0)
     assert not fit.used and fit.moved_error > 0.9 * fit.fixed_error > 0
-    np.testing.assert_array_equal(fit.track, np.zeros((n, 3), np.float32))
+    np.testing.assert_array_equal(fit.track, np.tile(np.eye(3, 4, dtype=np.float32), (n, 1, 1)))
     moving = torso.torso_fit(_Clip(np.stack([np.linspace(0, 3, n), np.zeros(n)], 1)), 0)
     assert moving.used and moving.moved_error < 0.5 * moving.fixed_error
     assert "follows" in moving.describe() and "stays fixed" in fit.describe()
