@@ -131,7 +131,9 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
         np.savez(tmp / "binding.npz", group=avatar.group.numpy().astype(np.uint8),
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
                  bind_weights=avatar.bind_weights.numpy().astype(np.float32),
-                 follow=static_follow(avatar), torso_pose=static_torso_pose(avatar))
+                 follow=static_follow(avatar),
+                 # the torso pose field only where the run learned one (absent reads as zeros: 1 MB saved)
+                 **({"torso_pose": static_torso_pose(avatar)} if avatar.pose_grid is not None else {}))
         write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame))
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")

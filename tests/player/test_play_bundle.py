@@ -122,7 +122,7 @@ def test_follow_weights_are_optional_and_checked(bundle_copy):
 
 def test_the_torso_pose_field_is_optional_and_checked(bundle_copy):
     """binding.npz's `torso_pose` [N, 3, 3] (the collar taking the head's turn): the exporter writes
-    it (zeros for a run without the field); a bundle of before has none (zeros); a wrong shape, a
+    it for a run that learned one (the tiny run did not: none); absent, zeros; a wrong shape, a
     non-finite value or a value on a Gaussian that is not static is refused."""
     b = load_bundle(bundle_copy)
     n = len(b.group)
