@@ -34,7 +34,7 @@ class Bundle:
     canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
     head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
     blink: np.ndarray              # [T_track] float32 in [0, 1]
-    torso_motion: np.ndarray       # [T_track, 3, 4] float32: the torso's camera-space motion [A | s] since the reference frame
+    torso_motion: np.ndarray       # [T_track, 3, 4] float32: the torso's camera-space [A | s] since the reference frame
     train_frames: tuple[int, int]  # [first, end) of the training split within the tracks
     rest_face: np.ndarray          # [V, 3] float32: the deformation of the speaker's pause face (pdgs.pauses)
     rest_mask: np.ndarray          # [V] float32 in [0, 1]: how far each vertex rests in pauses

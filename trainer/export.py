@@ -20,6 +20,7 @@ from pdgs.phonemes import PHONES, VOCAB_VERSION
 from pdgs.ply import write_ply
 from pdgs.png import write_png
 from pdgs.timebase import FPS
+from pdgs.torso_motion import as_motion
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.blink_shape import blink_shape_of
 from pdgs.trainer.checkpoint import load_checkpoint
@@ -28,7 +29,6 @@ from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
-from pdgs.torso_motion import as_motion
 from pdgs.trainer.torso import torso_track
 
 OPSET = 17

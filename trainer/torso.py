@@ -33,10 +33,10 @@ Measure, per frame t (numpy and OpenCV, no torch):
            differs from the identity by more than MAX_LINEAR, or that fails, keeps the translation
   smooth   a running median over 2 x SMOOTH + 1 frames of each warp entry (tracking noise, not the
            body's motion)
-  check    every band moved back by its warp against the seeding frame's band: the mean absolute
-           difference with the warps and without (the fixed torso). Unless the warps lower it by
-           MIN_GAIN, the band's motion is not one the static Gaussians could follow, and
-           the track is the identity (checked with the translations alone, as measured before): on the shared Andrew clip (a plain shirt below a thin band; the
+  check    every band moved back by its shift against the seeding frame's band: the mean absolute
+           difference with the shifts and without (the fixed torso). Unless the shifts lower it by
+           MIN_GAIN, the band's motion is not one the static Gaussians could follow, and the track
+           is the identity: on the shared Andrew clip (a plain shirt below a thin band; the
            neck, turning with the head, and the shoulders' outline are what correlates) the shifts
            raise it from 0.047 to 0.064; on the Obama clip they lower it from 0.070 to 0.051
   camera   the warp in full-frame pixels H [3, 3] (last row 0 0 1) as the camera-space map of a

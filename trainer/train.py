@@ -17,6 +17,7 @@ from pdgs.atomic import atomic_write_text, remove_leftovers
 from pdgs.errors import PdgsError
 from pdgs.phonemes import BILABIALS, SIL, SP, VOCAB_SIZE, phone_to_id
 from pdgs.png import write_png
+from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.config import TrainConfig, from_dict, to_dict
@@ -40,7 +41,6 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
-from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.torso import torso_fit
 from pdgs.trainer.visemes import closure_pose_of
 
