@@ -125,8 +125,7 @@ class Trainer:
             self.seed_info = ckpt["seed_info"]
             self.step = ckpt["step"]
         if cfg.optim.lr_torso_pose > 0 and self.avatar.pose_grid is None:  # (also onto a Stage 1 of before)
-            box, _ = self._follow_field_box(cfg.optim.follow_cell)
-            self.avatar.use_pose_field(box, self._follow_field_box(cfg.optim.torso_pose_cell)[1])
+            self.avatar.use_pose_field(*self._follow_field_box(cfg.optim.torso_pose_cell))
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
         # [T, 3, 4] the torso's motion since the seeding frame, camera space [A | s] (identity: off); measured once
         # per run and kept in the checkpoint, so that a resumed run and its export use the same track

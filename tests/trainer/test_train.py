@@ -63,26 +63,35 @@ def test_resume_equals_uninterrupted(obama, tmp_path):
     assert [r["step"] for r in rows] == list(range(1, 13))
 
 
+def _field_trains_resumes_and_exports(dataset, tmp_path, setting: str, grid: str, values, key: str) -> Trainer:
+    """A learned field (the Avatar parameter `grid`, switched on by `setting`): it trains off 0, a
+    run killed and resumed ends with it exactly as an uninterrupted one, and the bundle's
+    binding.npz[key] is `values(avatar)` of the run. -> the uninterrupted run's Trainer."""
+    from pdgs.trainer.export import export_bundle
+
+    cfg = tiny(canonical=6, joint=2, **{setting: 1e-2})
+    full = Trainer(dataset, tmp_path / "full", cfg, progress=False)
+    full.run()
+    assert getattr(full.avatar, grid) is not None and float(getattr(full.avatar, grid).abs().max()) > 0
+    part = Trainer(dataset, tmp_path / "part", cfg, progress=False)
+    part.run(max_steps=5)
+    del part
+    resumed = Trainer(dataset, tmp_path / "part", cfg, resume=True, progress=False)
+    resumed.run()
+    torch.testing.assert_close(getattr(resumed.avatar, grid), getattr(full.avatar, grid), rtol=0, atol=0)
+    with torch.no_grad():
+        want = values(full.avatar).numpy()
+    binding = np.load(export_bundle(tmp_path / "full", tmp_path / "bundle") / "binding.npz")
+    np.testing.assert_allclose(binding[key], want, atol=1e-7)
+    return full
+
+
 def test_the_follow_field_trains_resumes_and_exports(obama, tmp_path):
     """--torso-follow learns the follow field (optim.follow_cell): the checkpoint keeps it, a
     resumed run continues it exactly, and the bundle's follow weights are its values; follow_cell 0
     is the weight per Gaussian of before."""
-    from pdgs.trainer.export import export_bundle
-
-    cfg = tiny(canonical=6, joint=2, **{"optim.lr_follow": 1e-2})
-    full = Trainer(obama, tmp_path / "full", cfg, progress=False)
-    full.run()
-    assert full.avatar.follow_grid is not None and float(full.avatar.follow_grid.abs().max()) > 0
-    part = Trainer(obama, tmp_path / "part", cfg, progress=False)
-    part.run(max_steps=5)
-    del part
-    resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
-    resumed.run()
-    torch.testing.assert_close(resumed.avatar.follow_grid, full.avatar.follow_grid, rtol=0, atol=0)
-    with torch.no_grad():
-        weights = full.avatar.follow_weights().numpy()
-    binding = np.load(export_bundle(tmp_path / "full", tmp_path / "bundle") / "binding.npz")
-    np.testing.assert_allclose(binding["follow"], weights, atol=1e-7)
+    _field_trains_resumes_and_exports(obama, tmp_path, "optim.lr_follow", "follow_grid", Avatar.follow_weights,
+                                      "follow")
     per_gaussian = Trainer(obama, tmp_path / "old", tiny(canonical=1, joint=0, **{"optim.lr_follow": 1e-2,
                                                                                   "optim.follow_cell": 0.0}),
                            progress=False)
@@ -93,24 +102,10 @@ def test_the_torso_pose_field_trains_resumes_and_exports(obama, tmp_path):
     """optim.lr_torso_pose learns the torso pose field with the Gaussians: the checkpoint keeps it,
     a resumed run continues it exactly, the bundle's torso_pose is its values, and Stage 2 from a
     Stage 1 checkpoint without one adds it."""
-    from pdgs.trainer.export import export_bundle
-
-    cfg = tiny(canonical=6, joint=2, **{"optim.lr_torso_pose": 1e-2})
-    full = Trainer(obama, tmp_path / "full", cfg, progress=False)
-    full.run()
-    assert full.avatar.pose_grid is not None and float(full.avatar.pose_grid.abs().max()) > 0
-    part = Trainer(obama, tmp_path / "part", cfg, progress=False)
-    part.run(max_steps=5)
-    del part
-    resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
-    resumed.run()
-    torch.testing.assert_close(resumed.avatar.pose_grid, full.avatar.pose_grid, rtol=0, atol=0)
-    with torch.no_grad():
-        field = full.avatar.pose_offsets().numpy()
-    binding = np.load(export_bundle(tmp_path / "full", tmp_path / "bundle") / "binding.npz")
-    np.testing.assert_allclose(binding["torso_pose"], field, atol=1e-7)
+    full = _field_trains_resumes_and_exports(obama, tmp_path, "optim.lr_torso_pose", "pose_grid",
+                                             Avatar.pose_offsets, "torso_pose")
     Trainer(obama, tmp_path / "s1", tiny(canonical=2, joint=0), progress=False).run()
-    stage2 = Trainer(obama, tmp_path / "s2", cfg, init_from=tmp_path / "s1" / "checkpoint.pt", progress=False)
+    stage2 = Trainer(obama, tmp_path / "s2", full.cfg, init_from=tmp_path / "s1" / "checkpoint.pt", progress=False)
     assert stage2.avatar.pose_grid is not None and float(stage2.avatar.pose_grid.abs().max()) == 0
 
 
