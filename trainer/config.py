@@ -109,6 +109,11 @@ class TrainConfig:
     # The static Gaussians follow the torso's own motion, measured on the frames (trainer/torso.py),
     # each by 1 - its follow weight; the bundle's tracks.npz carries it to the player.
     torso_track: bool = True
+    # Times Stage 1 re-measures that motion on the avatar's own renders, at evenly spaced steps
+    # (canonical_steps x i / (n + 1)): the affine warp from each frame's render onto the real frame,
+    # below the chin and outside the face (trainer/torso.py "refined on the avatar's own renders";
+    # docs/training.md has the measurements). 0: the track of the frames alone.
+    torso_refine: int = 2
 
     @property
     def total_steps(self) -> int:
@@ -155,7 +160,7 @@ def to_dict(cfg) -> dict:
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
 LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}, "optim": {"follow_cell": 0.0}}
-LEGACY_TOP = {"torso_track": False}  # the same for top-level settings
+LEGACY_TOP = {"torso_track": False, "torso_refine": 0}  # the same for top-level settings
 
 
 def from_dict(d: dict) -> TrainConfig:

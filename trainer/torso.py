@@ -295,3 +295,62 @@ def torso_track(ds, reference_frame: int) -> np.ndarray:
     """The dataset's torso motion since `reference_frame` -> [T, 3, 4] float32 camera-space [A | s]
     (the identity when the frames show no torso below the chin, or its motion is not one to follow)."""
     return torso_fit(ds, reference_frame).track
+
+
+# -- the track refined on the avatar's own renders ---------------------------------------------------
+# The band against the seeding frame measures the torso only as well as the frames' content lets a
+# correlation see it (the tie's stripes, the neck turning with the head, the silhouette). Once Stage 1
+# has an avatar, its render of each frame shows where the track puts the torso; the affine warp that
+# brings that render's band onto the real frame's is what the track still misses. On the shipped Obama
+# avatar, moving the static Gaussians by it raised the tracked render's torso PSNR on the test split
+# 27.10 -> 27.82 dB and on training frames 300-367 23.91 -> 26.20 dB.
+MAX_RESIDUAL = 0.03  # of the frame size: a residual that moves a torso pixel further is a failed alignment
+
+
+def refine_mask(person: np.ndarray, face: np.ndarray, y0: int) -> np.ndarray:
+    """uint8 masks [S, S] -> [S, S] uint8 (255 in): the person below row y0 outside the face hull
+    dilated by 2 % of S (the jaw and the chin move with the head, not with the torso)."""
+    s = person.shape[0]
+    k = 2 * max(1, round(0.02 * s)) + 1
+    face = cv2.dilate((face >= THRESHOLD).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    m = (person >= THRESHOLD) & ~face
+    m[:y0] = False
+    return m.astype(np.uint8) * 255
+
+
+def residual_warp(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Grey images [S, S] float32 in [0, 1] and a uint8 mask [S, S] -> W [2, 3] float64 with
+    real(x) = rendered(W x) over the mask (ECC, affine, from the identity): the rendered content at
+    W x belongs at x. The identity when ECC fails, or W leaves it by more than MAX_LINEAR in its
+    linear part or moves a pixel of the mask by more than MAX_RESIDUAL x S."""
+    eye = np.eye(2, 3)
+    if not (mask > 0).any():
+        return eye
+    try:
+        _, warp = cv2.findTransformECC(real.astype(np.float32), rendered.astype(np.float32),
+                                       eye.astype(np.float32), cv2.MOTION_AFFINE, ECC_CRITERIA, mask, ECC_BLUR)
+    except cv2.error:
+        return eye
+    warp = warp.astype(np.float64)
+    if not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR:
+        return eye
+    return warp if displacement(warp, mask).max() <= MAX_RESIDUAL * real.shape[0] else eye
+
+
+def displacement(warp: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """How far a warp [2, 3] moves each pixel x of the mask [S, S] (> 0: in) -> |W x - x| [M] px."""
+    ys, xs = np.nonzero(mask > 0)
+    x = np.stack([xs, ys, np.ones_like(xs)], 1).astype(np.float64)
+    return np.linalg.norm(x @ warp.T - x[:, :2], axis=1)
+
+
+def corrected_track(track: np.ndarray, residuals: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
+    """The camera-space track [T, 3, 4] [A | s] moved by each frame's residual pixel warp [T, 2, 3]
+    (residual_warp: real(x) = rendered(W x)) -> [T, 3, 4] float32 [C A | C s], C = K^-1 W^-1 K with K
+    [3, 3] the render's intrinsics: every point keeps its depth and its pixel moves by W^-1."""
+    k = np.asarray(intrinsics, np.float64)
+    out = np.empty((len(track), 3, 4))
+    for i, (a, w) in enumerate(zip(np.asarray(track, np.float64), np.asarray(residuals, np.float64), strict=True)):
+        c = np.linalg.inv(k) @ np.linalg.inv(np.vstack([w, [0.0, 0.0, 1.0]])) @ k
+        out[i] = c @ a
+    return out.astype(np.float32)

@@ -21,7 +21,7 @@ from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.config import TrainConfig, from_dict, to_dict
-from pdgs.trainer.data import TrainingData
+from pdgs.trainer.data import TrainingData, resize_square
 from pdgs.trainer.densify import Densifier
 from pdgs.trainer.losses import (
     Lpips,
@@ -41,7 +41,7 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
-from pdgs.trainer.torso import torso_fit
+from pdgs.trainer.torso import CHIN, band_start, corrected_track, refine_mask, residual_warp, torso_fit
 from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
@@ -268,6 +268,38 @@ class Trainer:
             self.motion.train(was)
         return deform[:, w], gate[:, w]
 
+    def torso_refine_steps(self) -> set[int]:
+        """The Stage 1 steps after which the torso track is refined on the avatar's renders."""
+        n, c = self.cfg.torso_refine, self.cfg.canonical_steps
+        return {c * i // (n + 1) for i in range(1, n + 1)} - {0}
+
+    @torch.no_grad()
+    def refine_torso(self) -> str:
+        """Move every frame's torso by the affine warp that brings the avatar's render of it (the
+        tracked face motion) onto the real frame below the chin (trainer/torso.py); -> a log line.
+        Nothing when the track is the identity (the torso does not follow the frames)."""
+        track = self.torso.cpu().numpy()
+        if np.allclose(track, identity_track(len(track))):
+            return "the torso does not follow the frames: nothing to refine"
+        d, ds = self.data, self.ds
+        y0 = band_start(np.asarray(ds.landmarks)[:, CHIN, 1] * d.res / ds.size, d.res)
+        if y0 is None:
+            return "no torso below the chin: nothing to refine"
+        warps = []
+        for t in range(ds.n_frames):
+            img, _ = self.render_frame(t, d.residuals[t])
+            grey = img.clamp(0, 1).mean(-1).cpu().numpy()
+            real = d.frame(t).mean(-1).cpu().numpy()
+            mask = refine_mask(resize_square(ds.mask("person", t), d.res), resize_square(ds.mask("face", t), d.res), y0)
+            warps.append(residual_warp(real, grey, mask))
+        warps = np.stack(warps)
+        cam = d.camera
+        k = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+        self.torso = torch.as_tensor(corrected_track(track, warps, k), device=self.device)
+        moved = np.abs(warps[:, :, 2]).max(-1)
+        return (f"torso refined on the avatar's renders at step {self.step}: residual translation median "
+                f"{np.median(moved):.2f} px, 95th percentile {np.percentile(moved, 95):.2f} px")
+
     # -- one step ----------------------------------------------------------------------------
     def motion_losses(self, batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, dict]:
         """The Stage 2 motion terms on training frames `batch` [B]: -> (deform [B, V, 3], weighted
@@ -390,6 +422,7 @@ class Trainer:
             {"config": to_dict(cfg), "perceptual": self.perceptual, "device": str(self.device)}, indent=2))
         if self.perceptual == "d-ssim":
             print("pdgs-train: perceptual term: D-SSIM (no --lpips-weights given)", file=sys.stderr)
+        refine_at = self.torso_refine_steps()
         end = cfg.total_steps if max_steps is None else min(cfg.total_steps, self.step + max_steps)
         bar = tqdm(total=cfg.total_steps, initial=self.step, disable=not self.progress, file=sys.stderr,
                    desc="train", dynamic_ncols=True)
@@ -399,6 +432,8 @@ class Trainer:
         try:
             while self.step < end:
                 row = self.train_step()
+                if self.step in refine_at:
+                    bar.write(f"pdgs-train: {self.refine_torso()}", file=sys.stderr)
                 bar.update(1)
                 bar.set_postfix(stage=row["stage"], loss=f"{row['loss']:.4f}", psnr=f"{row['psnr']:.2f}",
                                 n=row["gaussians"])

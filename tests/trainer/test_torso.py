@@ -182,3 +182,63 @@ def test_of_several_peaks_near_the_neighbours_shift_the_one_that_matches_the_ima
     monkeypatch.setattr(torso, "correlation", lambda spectrum, img, window: surface if img is up else bump(0, 0, 1))
     shifts, responses = torso.image_shifts(frames, 0, radius=20.0)
     assert shifts[1] == pytest.approx([0, -16], abs=0.2) and responses[1] == pytest.approx(0.6, abs=0.05)
+
+
+# -- the track refined on the avatar's renders ---------------------------------------------------------
+def _grey(img):
+    return img.astype(np.float32).mean(-1) / 255.0
+
+
+def test_the_residual_warp_from_a_render_to_the_real_frame_is_recovered_below_the_chin():
+    """A render whose torso is off by a known affine warp W (real(x) = rendered(W x)): ECC over the
+    person below the chin gives W back; the face hull and the rows above the chin are left out."""
+    clip = _Clip(np.zeros((1, 2)))
+    rendered = clip.frame(0)
+    true = np.array([[1.01, 0.004, 0.6], [-0.004, 0.99, 1.0]])
+    real = cv2.warpAffine(rendered, true, (S, S), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REFLECT)
+    face = np.zeros((S, S), np.uint8)
+    face[30:56, 36:60] = 255
+    person = cv2.warpAffine(clip.mask("person", 0), true, (S, S), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    mask = torso.refine_mask(person, face, 48)  # the real frame's person
+    assert not mask[:48].any() and not mask[48:56, 36:60].any() and mask[60:, 20:76].all()
+    got = torso.residual_warp(_grey(real), _grey(rendered), mask)
+    assert 0.8 < torso.displacement(true, mask).mean() and torso.displacement(true, mask).max() < torso.MAX_RESIDUAL * S
+    assert torso.displacement(np.eye(2, 3) + got - true, mask).mean() < 0.3  # |got x - true x|, px
+
+
+def test_a_failed_or_implausible_alignment_leaves_the_track_as_it_is():
+    clip = _Clip(np.zeros((1, 2)))
+    rendered = clip.frame(0)
+    mask = torso.refine_mask(clip.mask("person", 0), np.zeros((S, S), np.uint8), 48)
+    far = np.float32([[1, 0, 0], [0, 1, 0.06 * S]])  # 6 px down: beyond MAX_RESIDUAL x S
+    real = cv2.warpAffine(rendered, far, (S, S), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REFLECT)
+    assert torso.displacement(far, mask).min() > torso.MAX_RESIDUAL * S
+    assert np.array_equal(torso.residual_warp(_grey(real), _grey(rendered), mask), np.eye(2, 3))
+    empty = np.zeros((S, S), np.uint8)
+    assert np.array_equal(torso.residual_warp(_grey(real), _grey(rendered), empty), np.eye(2, 3))
+
+
+def test_the_corrected_track_moves_each_projected_point_by_the_inverse_residual_at_its_depth():
+    cam = _Camera()
+    k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1.0]])
+    track = np.zeros((2, 3, 4))
+    track[:, :, :3] = np.eye(3)
+    track[1, :, :3] += [[0.01, -0.02, 0.0], [0.015, 0.0, 0.01], [0.0, 0.0, 0.0]]
+    track[1, :, 3] = [0.01, -0.004, 0.0]
+    residual = np.array([np.eye(2, 3), [[1.01, 0.0, 1.2], [0.005, 0.98, -0.7]]])
+    out = torso.corrected_track(track, residual, k)
+    np.testing.assert_allclose(out[0], track[0], atol=1e-6)
+    rng = np.random.default_rng(1)
+    points = np.c_[rng.uniform(-0.2, 0.2, (20, 2)), rng.uniform(0.6, 1.2, 20)]
+
+    def pixels(a):
+        moved = points @ a[:, :3].T + a[:, 3]
+        return moved[:, :2] / moved[:, 2:] * [cam.fx, cam.fy] + [cam.cx, cam.cy], moved[:, 2]
+
+    before, depth = pixels(track[1])
+    after, depth_after = pixels(out[1].astype(np.float64))
+    inverse = np.linalg.inv(np.vstack([residual[1], [0, 0, 1]]))
+    np.testing.assert_allclose(after, before @ inverse[:2, :2].T + inverse[:2, 2], atol=1e-4)
+    np.testing.assert_allclose(depth_after, depth, atol=1e-6)

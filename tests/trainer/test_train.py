@@ -3,6 +3,7 @@ loss, resume equal to an uninterrupted run, and one-line errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -325,3 +326,42 @@ def test_an_older_config_resumes_without_the_settings_added_since():
         assert getattr(PRESETS["quick"], key) != value
         del d[key]
         assert getattr(from_dict(d), key) == value
+
+
+def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_frame(obama, tmp_path, monkeypatch):
+    """torso_refine: after its Stage 1 steps (evenly spaced) the track of every frame is corrected by
+    the affine warp that brings the avatar's render onto the real frame below the chin. Renders that
+    are the real frames moved by a known warp: every point's pixel moves back by it, at its depth."""
+    import cv2
+
+    cfg = dataclasses.replace(tiny(canonical=6, joint=2, torso_refine=2), resolution=128)  # a band of 25 rows
+    trainer = Trainer(obama, tmp_path / "run", cfg, progress=False)
+    assert trainer.torso_refine_steps() == {2, 4}
+    assert "nothing to refine" in trainer.refine_torso()  # the identity track: the torso does not follow
+    shift = np.array([[1.0, 0.0, 0.9], [0.0, 1.0, -0.6]])  # the render is the real frame moved by this
+
+    def moved_render(t, deform, data=None, region=None):
+        real = (trainer.data.frame(t).numpy() * 255).astype(np.uint8)
+        out = cv2.warpAffine(real, shift, real.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        return torch.as_tensor(out.astype(np.float32) / 255.0), None
+
+    track = np.tile(np.eye(3, 4, dtype=np.float32), (trainer.ds.n_frames, 1, 1))
+    track[:, 0, 2] = 0.01  # the torso follows the frames (a small shift, x by 1 % of the depth)
+    trainer.torso = torch.as_tensor(track)
+    monkeypatch.setattr(trainer, "render_frame", moved_render)
+    trainer.refine_torso()
+    cam = trainer.data.camera
+    point = np.array([(64 - cam.cx) / cam.fx * 0.9, (115 - cam.cy) / cam.fy * 0.9, 0.9])  # in the band
+
+    def pixel(a):
+        x = a[:, :3] @ point + a[:, 3]
+        return np.array([cam.fx * x[0] / x[2] + cam.cx, cam.fy * x[1] / x[2] + cam.cy])
+
+    moves = np.stack([pixel(new) - pixel(old) for new, old in zip(trainer.torso.numpy().astype(np.float64),
+                                                                  track.astype(np.float64), strict=True)])
+    np.testing.assert_allclose(np.median(moves, 0), -shift[:, 2], atol=0.25)
+
+    calls = []
+    monkeypatch.setattr(Trainer, "refine_torso", lambda self: calls.append(self.step) or "refined")
+    Trainer(obama, tmp_path / "run2", cfg, progress=False).run()
+    assert calls == [2, 4]
