@@ -304,7 +304,7 @@ def torso_track(ds, reference_frame: int) -> np.ndarray:
 # brings that render's band onto the real frame's is what the track still misses. On the shipped Obama
 # avatar, moving the static Gaussians by it raised the tracked render's torso PSNR on the test split
 # 27.10 -> 27.82 dB and on training frames 300-367 23.91 -> 26.20 dB.
-MAX_RESIDUAL = 0.03  # of the frame size: a residual that moves a torso pixel further is a failed alignment
+MAX_RESIDUAL = 0.03  # of the frame size: a residual translation beyond it is a failed alignment
 
 
 def refine_mask(person: np.ndarray, face: np.ndarray, y0: int) -> np.ndarray:
@@ -322,7 +322,9 @@ def residual_warp(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> n
     """Grey images [S, S] float32 in [0, 1] and a uint8 mask [S, S] -> W [2, 3] float64 with
     real(x) = rendered(W x) over the mask (ECC, affine, from the identity): the rendered content at
     W x belongs at x. The identity when ECC fails, or W leaves it by more than MAX_LINEAR in its
-    linear part or moves a pixel of the mask by more than MAX_RESIDUAL x S."""
+    linear part or by more than MAX_RESIDUAL x S in its translation (W's last column: the motion of
+    the frame's top-left corner, so a warp that scales or shears much about the band is refused
+    too; a bound on the motion of the mask's pixels instead is untried in training)."""
     eye = np.eye(2, 3)
     if not (mask > 0).any():
         return eye
@@ -332,16 +334,10 @@ def residual_warp(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> n
     except cv2.error:
         return eye
     warp = warp.astype(np.float64)
-    if not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR:
+    if (not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR
+            or np.abs(warp[:, 2]).max() > MAX_RESIDUAL * real.shape[0]):
         return eye
-    return warp if displacement(warp, mask).max() <= MAX_RESIDUAL * real.shape[0] else eye
-
-
-def displacement(warp: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """How far a warp [2, 3] moves each pixel x of the mask [S, S] (> 0: in) -> |W x - x| [M] px."""
-    ys, xs = np.nonzero(mask > 0)
-    x = np.stack([xs, ys, np.ones_like(xs)], 1).astype(np.float64)
-    return np.linalg.norm(x @ warp.T - x[:, :2], axis=1)
+    return warp
 
 
 def corrected_track(track: np.ndarray, residuals: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:

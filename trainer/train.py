@@ -285,8 +285,11 @@ class Trainer:
         y0 = band_start(np.asarray(ds.landmarks)[:, CHIN, 1] * d.res / ds.size, d.res)
         if y0 is None:
             return "no torso below the chin: nothing to refine"
+        from tqdm import tqdm
+
         warps = []
-        for t in range(ds.n_frames):
+        for t in tqdm(range(ds.n_frames), desc="torso", leave=False, disable=not self.progress, file=sys.stderr,
+                      dynamic_ncols=True):
             img, _ = self.render_frame(t, d.residuals[t])
             grey = img.clamp(0, 1).mean(-1).cpu().numpy()
             real = d.frame(t).mean(-1).cpu().numpy()
@@ -296,7 +299,7 @@ class Trainer:
         cam = d.camera
         k = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
         self.torso = torch.as_tensor(corrected_track(track, warps, k), device=self.device)
-        moved = np.abs(warps[:, :, 2]).max(-1)
+        moved = np.abs(warps[:, :, 2]).max(-1)  # the warps' translations (their larger axis)
         return (f"torso refined on the avatar's renders at step {self.step}: residual translation median "
                 f"{np.median(moved):.2f} px, 95th percentile {np.percentile(moved, 95):.2f} px")
 

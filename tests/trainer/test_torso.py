@@ -189,6 +189,13 @@ def _grey(img):
     return img.astype(np.float32).mean(-1) / 255.0
 
 
+def _displacement(warp, mask):
+    """How far a warp [2, 3] moves each pixel x of the mask [S, S] (> 0: in) -> |W x - x| [M] px."""
+    ys, xs = np.nonzero(mask > 0)
+    x = np.stack([xs, ys, np.ones_like(xs)], 1).astype(np.float64)
+    return np.linalg.norm(x @ np.asarray(warp).T - x[:, :2], axis=1)
+
+
 def test_the_residual_warp_from_a_render_to_the_real_frame_is_recovered_below_the_chin():
     """A render whose torso is off by a known affine warp W (real(x) = rendered(W x)): ECC over the
     person below the chin gives W back; the face hull and the rows above the chin are left out."""
@@ -203,8 +210,8 @@ def test_the_residual_warp_from_a_render_to_the_real_frame_is_recovered_below_th
     mask = torso.refine_mask(person, face, 48)  # the real frame's person
     assert not mask[:48].any() and not mask[48:56, 36:60].any() and mask[60:, 20:76].all()
     got = torso.residual_warp(_grey(real), _grey(rendered), mask)
-    assert 0.8 < torso.displacement(true, mask).mean() and torso.displacement(true, mask).max() < torso.MAX_RESIDUAL * S
-    assert torso.displacement(np.eye(2, 3) + got - true, mask).mean() < 0.3  # |got x - true x|, px
+    assert 0.8 < _displacement(true, mask).mean() and _displacement(true, mask).max() < torso.MAX_RESIDUAL * S
+    assert _displacement(np.eye(2, 3) + got - true, mask).mean() < 0.3  # |got x - true x|, px
 
 
 def test_a_failed_or_implausible_alignment_leaves_the_track_as_it_is():
@@ -214,7 +221,7 @@ def test_a_failed_or_implausible_alignment_leaves_the_track_as_it_is():
     far = np.float32([[1, 0, 0], [0, 1, 0.06 * S]])  # 6 px down: beyond MAX_RESIDUAL x S
     real = cv2.warpAffine(rendered, far, (S, S), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_REFLECT)
-    assert torso.displacement(far, mask).min() > torso.MAX_RESIDUAL * S
+    assert _displacement(far, mask).min() > torso.MAX_RESIDUAL * S
     assert np.array_equal(torso.residual_warp(_grey(real), _grey(rendered), mask), np.eye(2, 3))
     empty = np.zeros((S, S), np.uint8)
     assert np.array_equal(torso.residual_warp(_grey(real), _grey(rendered), empty), np.eye(2, 3))
