@@ -96,6 +96,11 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, text, se
                 break
             time.sleep(0.25)
         assert state.get("stats"), state
+        # the stats can arrive while the last frame is still being decoded (CI once: 183 of 184 shown)
+        settle = time.time() + 3.0
+        while state["frames"] < state["stats"]["frames"] and time.time() < settle:
+            time.sleep(0.1)
+            state = driver.execute_script("return window.pdgs")
         # the speech came after the connection (WebRTC here idle: 454 ms, with the text 926 ms)
         connected = state["connected_ms"]
         assert connected < 1000 * LEAD_S, f"connected {connected:.0f} ms after the capture began"
