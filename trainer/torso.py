@@ -302,8 +302,9 @@ def torso_track(ds, reference_frame: int) -> np.ndarray:
 # correlation see it (the tie's stripes, the neck turning with the head, the silhouette). Once Stage 1
 # has an avatar, its render of each frame shows where the track puts the torso; the affine warp that
 # brings that render's band onto the real frame's is what the track still misses. On the shipped Obama
-# avatar, moving the static Gaussians by it raised the tracked render's torso PSNR on the test split
-# 27.10 -> 27.82 dB and on training frames 300-367 23.91 -> 26.20 dB.
+# avatar, moving the static Gaussians by it (one pass, no bound, through the player) raised the tracked
+# render's torso PSNR on the test split 27.10 -> 27.82 dB and on training frames 300-367 23.91 -> 26.20
+# dB; in training, docs/training.md "Refined on the avatar's own renders".
 MAX_RESIDUAL = 0.03  # of the frame size: a residual translation beyond it is a failed alignment
 
 
