@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pdgs.torso_mask import torso_mask
 from pdgs.torso_motion import identity_track
 
 CHIN = 152  # mediapipe face mesh: the chin's lowest point
@@ -279,11 +280,16 @@ def torso_fit(ds, reference_frame: int) -> TorsoFit:
                     True, affine_error, shifted_error, affine)
 
 
+def intrinsics(cam) -> np.ndarray:
+    """A camera's (fx, fy, cx, cy) -> K [3, 3] float64."""
+    return np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+
+
 def camera_track(warps: np.ndarray, y0: int, cam) -> np.ndarray:
     """Band warps [T, 2, 3] (band rows from y0) -> the camera-space torso motion [T, 3, 4] float32
     [A | 0], A = K^-1 H K with H the warp in full-frame pixels and K the camera's intrinsics."""
     to_band = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-    k = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    k = intrinsics(cam)
     out = np.zeros((len(warps), 3, 4))
     for i, w in enumerate(np.asarray(warps, np.float64)):
         h = np.linalg.inv(to_band) @ np.vstack([w, [0.0, 0.0, 1.0]]) @ to_band  # full-frame pixels
@@ -309,12 +315,10 @@ MAX_RESIDUAL = 0.03  # of the frame size: a residual translation beyond it is a 
 
 
 def refine_mask(person: np.ndarray, face: np.ndarray, y0: int) -> np.ndarray:
-    """uint8 masks [S, S] -> [S, S] uint8 (255 in): the person below row y0 outside the face hull
-    dilated by 2 % of S (the jaw and the chin move with the head, not with the torso)."""
-    s = person.shape[0]
-    k = 2 * max(1, round(0.02 * s)) + 1
-    face = cv2.dilate((face >= THRESHOLD).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-    m = (person >= THRESHOLD) & ~face
+    """uint8 masks [S, S] -> [S, S] uint8 (255 in): the torso of pdgs-eval's torso PSNR (the person
+    outside the face hull dilated by 2 % of S: the jaw and the chin move with the head, not with the
+    torso; pdgs.torso_mask) below row y0."""
+    m = torso_mask(person, face)
     m[:y0] = False
     return m.astype(np.uint8) * 255
 

@@ -41,7 +41,7 @@ from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
 from pdgs.trainer.speedups import crop_to_region, face_region
-from pdgs.trainer.torso import CHIN, band_start, corrected_track, refine_mask, residual_warp, torso_fit
+from pdgs.trainer.torso import CHIN, band_start, corrected_track, intrinsics, refine_mask, residual_warp, torso_fit
 from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
@@ -296,9 +296,7 @@ class Trainer:
             mask = refine_mask(resize_square(ds.mask("person", t), d.res), resize_square(ds.mask("face", t), d.res), y0)
             warps.append(residual_warp(real, grey, mask))
         warps = np.stack(warps)
-        cam = d.camera
-        k = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
-        self.torso = torch.as_tensor(corrected_track(track, warps, k), device=self.device)
+        self.torso = torch.as_tensor(corrected_track(track, warps, intrinsics(d.camera)), device=self.device)
         moved = np.abs(warps[:, :, 2]).max(-1)  # the warps' translations (their larger axis)
         return (f"torso refined on the avatar's renders at step {self.step}: residual translation median "
                 f"{np.median(moved):.2f} px, 95th percentile {np.percentile(moved, 95):.2f} px")

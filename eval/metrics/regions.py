@@ -5,7 +5,8 @@ Masks at the evaluation size R, from the dataset's own per-frame masks and lip l
 frame's, so that every avatar is scored on the same pixels):
   mouth  the box around the 40 lip landmarks widened by a quarter of the mouth width on each side
          (pdgs.mouth_box, the box of the trainer's loss.mouth_weight)
-  torso  the person mask outside the face hull dilated by FACE_DILATE x R (neck, shoulders, clothes)
+  torso  the person mask outside the face hull dilated by 2 % of R (neck, shoulders, clothes;
+         pdgs.torso_mask, also the trainer's torso refinement)
   edge   the band of EDGE_BAND_PX pixels on either side of the person mask's edge (silhouette, plate)
 
 Besides each region's PSNR (how bad the error is there), its share of the squared error summed over
@@ -20,11 +21,10 @@ import numpy as np
 
 from pdgs.eval.metrics.image import psnr, squared_error
 from pdgs.mouth_box import MOUTH_MARGIN, mouth_box
+from pdgs.torso_mask import THRESHOLD, torso_mask
 
 REGIONS = ("mouth", "torso", "edge")
-FACE_DILATE = 0.02  # of the frame size: the jaw line belongs to the face
 EDGE_BAND_PX = 6
-THRESHOLD = 128  # a mask pixel is in when >= this (uint8 masks)
 
 
 def mouth_mask(lips: np.ndarray, size: int, margin: float = MOUTH_MARGIN) -> np.ndarray:
@@ -33,14 +33,6 @@ def mouth_mask(lips: np.ndarray, size: int, margin: float = MOUTH_MARGIN) -> np.
     m = np.zeros((size, size), bool)
     m[y0:y1, x0:x1] = True
     return m
-
-
-def torso_mask(person: np.ndarray, face: np.ndarray) -> np.ndarray:
-    """[R, R] bool: person and not the (dilated) face, from uint8 masks [R, R]."""
-    r = person.shape[0]
-    k = max(1, int(round(FACE_DILATE * r))) * 2 + 1
-    face = cv2.dilate((face >= THRESHOLD).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-    return (person >= THRESHOLD) & ~face
 
 
 def edge_band(person: np.ndarray, width: int = EDGE_BAND_PX) -> np.ndarray:
