@@ -114,6 +114,9 @@ class TrainConfig:
     # below the chin and outside the face (trainer/torso.py "refined on the avatar's own renders";
     # docs/training.md has the measurements). 0: the track of the frames alone.
     torso_refine: int = 2
+    # Times Stage 2 does the same, at canonical_steps + joint_steps x i / (n + 1): the finished
+    # avatar's torso is still off its track by what the Gaussians learnt around the last pass.
+    torso_refine_joint: int = 2
 
     @property
     def total_steps(self) -> int:
@@ -160,7 +163,7 @@ def to_dict(cfg) -> dict:
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
 LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}, "optim": {"follow_cell": 0.0}}
-LEGACY_TOP = {"torso_track": False, "torso_refine": 0}  # the same for top-level settings
+LEGACY_TOP = {"torso_track": False, "torso_refine": 0, "torso_refine_joint": 0}  # the same for top-level settings
 
 
 def from_dict(d: dict) -> TrainConfig:

@@ -269,9 +269,12 @@ class Trainer:
         return deform[:, w], gate[:, w]
 
     def torso_refine_steps(self) -> set[int]:
-        """The Stage 1 steps after which the torso track is refined on the avatar's renders."""
-        n, c = self.cfg.torso_refine, self.cfg.canonical_steps
-        return {c * i // (n + 1) for i in range(1, n + 1)} - {0}
+        """The steps after which the torso track is refined on the avatar's renders: `torso_refine`
+        evenly spaced in Stage 1, `torso_refine_joint` in Stage 2."""
+        cfg = self.cfg
+        n, c, m, j = cfg.torso_refine, cfg.canonical_steps, cfg.torso_refine_joint, cfg.joint_steps
+        stage1 = {c * i // (n + 1) for i in range(1, n + 1)} - {0}
+        return stage1 | ({c + j * i // (m + 1) for i in range(1, m + 1)} - {c})
 
     @torch.no_grad()
     def refine_torso(self) -> str:

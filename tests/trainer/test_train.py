@@ -329,14 +329,16 @@ def test_an_older_config_resumes_without_the_settings_added_since():
 
 
 def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_frame(obama, tmp_path, monkeypatch):
-    """torso_refine: after its Stage 1 steps (evenly spaced) the track of every frame is corrected by
-    the affine warp that brings the avatar's render onto the real frame below the chin. Renders that
-    are the real frames moved by a known warp: every point's pixel moves back by it, at its depth."""
+    """torso_refine: after its Stage 1 steps (evenly spaced), and torso_refine_joint's of Stage 2, the
+    track of every frame is corrected by the affine warp that brings the avatar's render onto the real
+    frame below the chin. Renders that are the real frames moved by a known warp: every point's pixel
+    moves back by it, at its depth."""
     import cv2
 
-    cfg = dataclasses.replace(tiny(canonical=6, joint=2, torso_refine=2), resolution=128)  # a band of 25 rows
+    cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=2, torso_refine_joint=1),
+                              resolution=128)  # a band of 25 rows
     trainer = Trainer(obama, tmp_path / "run", cfg, progress=False)
-    assert trainer.torso_refine_steps() == {2, 4}
+    assert trainer.torso_refine_steps() == {2, 4, 9}
     assert "nothing to refine" in trainer.refine_torso()  # the identity track: the torso does not follow
     shift = np.array([[1.0, 0.0, 0.9], [0.0, 1.0, -0.6]])  # the render is the real frame moved by this
 
@@ -364,4 +366,4 @@ def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_fr
     calls = []
     monkeypatch.setattr(Trainer, "refine_torso", lambda self: calls.append(self.step) or "refined")
     Trainer(obama, tmp_path / "run2", cfg, progress=False).run()
-    assert calls == [2, 4]
+    assert calls == [2, 4, 9]
