@@ -272,9 +272,12 @@ class Trainer:
         """The steps after which the torso track is refined on the avatar's renders: `torso_refine`
         evenly spaced in Stage 1, `torso_refine_joint` in Stage 2."""
         cfg = self.cfg
-        n, c, m, j = cfg.torso_refine, cfg.canonical_steps, cfg.torso_refine_joint, cfg.joint_steps
-        stage1 = {c * i // (n + 1) for i in range(1, n + 1)} - {0}
-        return stage1 | ({c + j * i // (m + 1) for i in range(1, m + 1)} - {c})
+
+        def evenly(start: int, steps: int, n: int) -> set[int]:  # n steps inside (start, start + steps)
+            return {start + steps * i // (n + 1) for i in range(1, n + 1)} - {start}
+
+        return (evenly(0, cfg.canonical_steps, cfg.torso_refine)
+                | evenly(cfg.canonical_steps, cfg.joint_steps, cfg.torso_refine_joint))
 
     @torch.no_grad()
     def refine_torso(self) -> str:

@@ -229,7 +229,7 @@ def test_a_failed_or_implausible_alignment_leaves_the_track_as_it_is():
 
 def test_the_corrected_track_moves_each_projected_point_by_the_inverse_residual_at_its_depth():
     cam = _Camera()
-    k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1.0]])
+    k = torso.intrinsics(cam)
     track = np.zeros((2, 3, 4))
     track[:, :, :3] = np.eye(3)
     track[1, :, :3] += [[0.01, -0.02, 0.0], [0.015, 0.0, 0.01], [0.0, 0.0, 0.0]]
