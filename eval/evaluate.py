@@ -25,6 +25,7 @@ from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
+from pdgs.eval.tracks import real_poses
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
 from pdgs.trainer.data import resize_square
@@ -60,7 +61,7 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     audio = ds.audio()[int(ids[0]) * SAMPLES_PER_FRAME:(int(ids[-1]) + 1) * SAMPLES_PER_FRAME]
     deform, gate = MotionModel.of(bundle).run(  # the face rests in the speech's pauses, as pdgs-play shows it
         np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids], audio=audio)
-    poses = np.asarray(ds.head_pose, np.float32)[ids]
+    poses = real_poses(bundle, ds)[ids]
     torso = bundle.torso_motion[ids]  # the real frames' torso, as their real head poses
     player.frame(deform[0], poses[0], torso[0])  # compiles the pipelines: not part of the frame rate
 

@@ -26,6 +26,7 @@ from pdgs.errors import PdgsError
 from pdgs.eval.metrics import closure
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import upper_face_motion
+from pdgs.eval.tracks import real_poses
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME, frame_times
 
@@ -252,7 +253,7 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     sl = slice(*clip)
     rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],
                           stats_on(*closure.lip_measures(lm), ivs, clip[0], deform=residuals[sl]), clip_real))
-    poses = np.asarray(ds.head_pose, np.float32)
+    poses = real_poses(r.bundle, ds)
     torso = r.bundle.torso_motion  # the real frames' torso, as their real head poses
     if residuals.shape[1] != r.bundle.num_vertices:
         rows.append(LadderRow("render, tracked deformation", "not rendered", 0, _not(

@@ -33,13 +33,14 @@ def refresh(bundle: Path, dataset: Path) -> dict:
     ds = load_dataset(dataset)
     frames = manifest.get("training", {}).get("dataset_frames")
     with np.load(bundle / "tracks.npz", allow_pickle=False) as z:
-        poses = z["head_pose"]
+        poses = z["head_pose"]  # kept: a run's passes may have refined them (trainer/head_track.py)
+        torso = z["torso_motion"] if "torso_motion" in z else None
     if frames not in (None, ds.n_frames) or len(poses) != ds.n_frames \
-            or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=1e-5):
+            or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=1e-2):
         raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on (its frames or head poses differ)")
     with atomic_dir(bundle) as part:
         shutil.copytree(bundle, part, dirs_exist_ok=True)
-        info = write_tracks(part / "tracks.npz", ds)
+        info = write_tracks(part / "tracks.npz", ds, torso, poses)
         manifest["files"] = file_entries(part)
         write_manifest(part, manifest)  # last: a folder with a manifest is a finished bundle
     return info

@@ -117,6 +117,9 @@ class TrainConfig:
     # Times Stage 2 does the same, at canonical_steps + joint_steps x i / (n + 1): the finished
     # avatar's torso is still off its track by what the Gaussians learnt around the last pass.
     torso_refine_joint: int = 2
+    # The same passes also re-measure each frame's head pose on the render (trainer/head_track.py):
+    # the rigid motion of the head's pixel similarity onto the real frame, outline and hair included.
+    head_refine: bool = True
 
     @property
     def total_steps(self) -> int:
@@ -163,7 +166,8 @@ def to_dict(cfg) -> dict:
 # Settings added after checkpoints were first written, with the value that reproduces the training
 # of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
 LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}, "optim": {"follow_cell": 0.0}}
-LEGACY_TOP = {"torso_track": False, "torso_refine": 0, "torso_refine_joint": 0}  # the same for top-level settings
+# the same for top-level settings
+LEGACY_TOP = {"torso_track": False, "torso_refine": 0, "torso_refine_joint": 0, "head_refine": False}
 
 
 def from_dict(d: dict) -> TrainConfig:

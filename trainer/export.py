@@ -87,16 +87,18 @@ def static_torso_pose(avatar: Avatar) -> np.ndarray:
         return avatar.pose_offsets().cpu().numpy().astype(np.float32)
 
 
-def write_tracks(path: Path, ds, torso: np.ndarray | None = None) -> dict:
+def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.ndarray | None = None) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
     speaker's pause face from the training split, the mask of what rests), the blink shape
     (trainer/blink_shape.py) and the torso's motion torso [T, 3, 4] (trainer/torso.py; None: not
-    written, the player holds the torso still) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
+    written, the player holds the torso still). head_pose [T, 4, 4]: the run's refined poses
+    (trainer/head_track.py; None: the dataset's) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
     train = ds.train_ids
     face, info = pause_face_of(ds.residuals, ds.audio(), train)
     blink, blink_info = blink_shape_of(ds.residuals, ds.blink, train, ds.neutral)
     extra = {} if torso is None else {"torso_motion": as_motion(torso).astype(np.float32)}
-    np.savez(path, head_pose=np.asarray(ds.head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
+    head_pose = ds.head_pose if head_pose is None else head_pose
+    np.savez(path, head_pose=np.asarray(head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
              rest_mask=rest_mask_of(ds.neutral), blink_shape=blink,
              blink_mean=np.float32(blink_info["blink_mean"]), **extra)
@@ -121,7 +123,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     if ds is None:
         raise PdgsError(f"the run's dataset {state['dataset']} is gone: the bundle needs its tracks and plate")
     res = int(state["resolution"])
-    poses = np.asarray(ds.head_pose, np.float32)
+    poses = np.asarray(state.get("head_pose", ds.head_pose), np.float32)  # as the run refined them
     ref_frame = int(state["seed_info"]["seed_frame"])
     reference = torch.as_tensor(poses[ref_frame])
     cam = ds.camera(0).with_size(res, res)
@@ -134,7 +136,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                  follow=static_follow(avatar),
                  # the torso pose field only where the run learned one (absent reads as zeros: 1 MB saved)
                  **({"torso_pose": static_torso_pose(avatar)} if avatar.pose_grid is not None else {}))
-        write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame))
+        write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame), poses)
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
         manifest = build_manifest(

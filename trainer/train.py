@@ -23,6 +23,7 @@ from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.config import TrainConfig, from_dict, to_dict
 from pdgs.trainer.data import TrainingData, resize_square
 from pdgs.trainer.densify import Densifier
+from pdgs.trainer.head_track import centre_shift, corrected_poses, head_mask
 from pdgs.trainer.losses import (
     Lpips,
     closure_frame_weights,
@@ -37,6 +38,7 @@ from pdgs.trainer.losses import (
 from pdgs.trainer.motion import MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.integrity import check_frames
+from pdgs.trainer.prepare.topology import N_MESH
 from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
@@ -137,6 +139,8 @@ class Trainer:
             torso = fit.track
             print(f"pdgs-train: {fit.describe()}", file=sys.stderr)
         self.torso = torch.as_tensor(torso, device=self.device)
+        if ckpt is not None and "head_pose" in ckpt:  # the head poses as the run's passes refined them
+            self._set_poses(np.asarray(ckpt["head_pose"], np.float32))
         mean, std = self.data.feature_stats()
         self.motion_args = {
             "audio_dim": int(self.data.audio.shape[1]), "vocab_size": VOCAB_SIZE,
@@ -233,7 +237,7 @@ class Trainer:
                              "intrinsics": self.ds.manifest["intrinsics"], "feature": self.ds.manifest["feature"],
                              "split": self.ds.split},
             "resolution": self.data.res, "extent": self.extent, "perceptual": self.perceptual,
-            "seed_info": self.seed_info, "torso": self.torso.cpu(),
+            "seed_info": self.seed_info, "torso": self.torso.cpu(), "head_pose": self.data.poses.cpu(),
             "avatar": a.arguments(),
             "motion": self.motion.state_dict(), "motion_args": self.motion_args,
             "motion_config": to_dict(self.cfg.motion),
@@ -269,8 +273,8 @@ class Trainer:
         return deform[:, w], gate[:, w]
 
     def torso_refine_steps(self) -> set[int]:
-        """The steps after which the torso track is refined on the avatar's renders: `torso_refine`
-        evenly spaced in Stage 1, `torso_refine_joint` in Stage 2."""
+        """The steps after which the torso track and the head poses are refined on the avatar's
+        renders: `torso_refine` evenly spaced in Stage 1, `torso_refine_joint` in Stage 2."""
         cfg = self.cfg
 
         def evenly(start: int, steps: int, n: int) -> set[int]:  # n steps inside (start, start + steps)
@@ -279,33 +283,61 @@ class Trainer:
         return (evenly(0, cfg.canonical_steps, cfg.torso_refine)
                 | evenly(cfg.canonical_steps, cfg.joint_steps, cfg.torso_refine_joint))
 
+    def _set_poses(self, poses: np.ndarray) -> None:
+        """The head poses [T, 4, 4] every later render and the lip landmark loss use (both sizes)."""
+        for d in (self.data, self.coarse):
+            if d is not None:
+                d.poses = torch.as_tensor(poses, dtype=torch.float32, device=self.device)
+
     @torch.no_grad()
-    def refine_torso(self) -> str:
+    def refine_tracks(self) -> list[str]:
         """Move every frame's torso by the affine warp that brings the avatar's render of it (the
-        tracked face motion) onto the real frame below the chin (trainer/torso.py); -> a log line.
-        Nothing when the track is the identity (the torso does not follow the frames)."""
-        track = self.torso.cpu().numpy()
-        if np.allclose(track, identity_track(len(track))):
-            return "the torso does not follow the frames: nothing to refine"
+        tracked face motion) onto the real frame below the chin (trainer/torso.py), and its head pose
+        by the rigid motion of the similarity that brings the render's head onto it
+        (trainer/head_track.py, `head_refine`); one render per frame serves both -> log lines.
+        The torso is left alone when its track is the identity (it does not follow the frames)."""
         d, ds = self.data, self.ds
+        track = self.torso.cpu().numpy()
+        torso = not np.allclose(track, identity_track(len(track)))
         y0 = band_start(np.asarray(ds.landmarks)[:, CHIN, 1] * d.res / ds.size, d.res)
-        if y0 is None:
-            return "no torso below the chin: nothing to refine"
+        lines = []
+        if not torso:
+            lines.append("the torso does not follow the frames: nothing to refine there")
+        elif y0 is None:
+            lines.append("no torso below the chin: nothing to refine there")
+            torso = False
+        head = self.cfg.head_refine
+        if not (torso or head):
+            return lines
         from tqdm import tqdm
 
-        warps = []
-        for t in tqdm(range(ds.n_frames), desc="torso", leave=False, disable=not self.progress, file=sys.stderr,
+        torso_warps, head_warps = [], []
+        for t in tqdm(range(ds.n_frames), desc="tracks", leave=False, disable=not self.progress, file=sys.stderr,
                       dynamic_ncols=True):
             img, _ = self.render_frame(t, d.residuals[t])
             grey = img.clamp(0, 1).mean(-1).cpu().numpy()
             real = d.frame(t).mean(-1).cpu().numpy()
-            mask = refine_mask(resize_square(ds.mask("person", t), d.res), resize_square(ds.mask("face", t), d.res), y0)
-            warps.append(residual_warp(real, grey, mask))
-        warps = np.stack(warps)
-        self.torso = torch.as_tensor(corrected_track(track, warps, intrinsics(d.camera)), device=self.device)
-        moved = np.abs(warps[:, :, 2]).max(-1)  # the warps' translations (their larger axis)
-        return (f"torso refined on the avatar's renders at step {self.step}: residual translation median "
-                f"{np.median(moved):.2f} px, 95th percentile {np.percentile(moved, 95):.2f} px")
+            person, face = resize_square(ds.mask("person", t), d.res), resize_square(ds.mask("face", t), d.res)
+            if torso:
+                torso_warps.append(residual_warp(real, grey, refine_mask(person, face, y0)))
+            if head:
+                head_warps.append(residual_warp(real, grey, head_mask(person, face, y0)))
+        k = intrinsics(d.camera)
+        if torso:
+            warps = np.stack(torso_warps)
+            self.torso = torch.as_tensor(corrected_track(track, warps, k), device=self.device)
+            moved = np.abs(warps[:, :, 2]).max(-1)  # the warps' translations (their larger axis)
+            lines.append(f"torso refined on the avatar's renders at step {self.step}: residual translation median "
+                         f"{np.median(moved):.2f} px, 95th percentile {np.percentile(moved, 95):.2f} px")
+        if head:
+            warps = np.stack(head_warps)
+            centre = np.asarray(ds.neutral, np.float64)[:N_MESH].mean(0)
+            self._set_poses(corrected_poses(d.poses.cpu().numpy(), warps, k, centre))
+            moved = np.array([centre_shift(w, d.res) for w in warps])
+            lines.append(f"head poses refined on the avatar's renders at step {self.step}: residual shift of the "
+                         f"frame centre median {np.median(moved):.2f} px, "
+                         f"95th percentile {np.percentile(moved, 95):.2f} px")
+        return lines
 
     # -- one step ----------------------------------------------------------------------------
     def motion_losses(self, batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, dict]:
@@ -440,7 +472,8 @@ class Trainer:
             while self.step < end:
                 row = self.train_step()
                 if self.step in refine_at:
-                    bar.write(f"pdgs-train: {self.refine_torso()}", file=sys.stderr)
+                    for line in self.refine_tracks():
+                        bar.write(f"pdgs-train: {line}", file=sys.stderr)
                 bar.update(1)
                 bar.set_postfix(stage=row["stage"], loss=f"{row['loss']:.4f}", psnr=f"{row['psnr']:.2f}",
                                 n=row["gaussians"])

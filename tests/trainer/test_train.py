@@ -336,10 +336,10 @@ def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_fr
     import cv2
 
     cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=2, torso_refine_joint=1),
-                              resolution=128)  # a band of 25 rows
+                              resolution=128, head_refine=False)  # a band of 25 rows; the head's own test below
     trainer = Trainer(obama, tmp_path / "run", cfg, progress=False)
     assert trainer.torso_refine_steps() == {2, 4, 9}
-    assert "nothing to refine" in trainer.refine_torso()  # the identity track: the torso does not follow
+    assert "nothing to refine" in trainer.refine_tracks()[0]  # the identity track: the torso does not follow
     shift = np.array([[1.0, 0.0, 0.9], [0.0, 1.0, -0.6]])  # the render is the real frame moved by this
 
     def moved_render(t, deform, data=None, region=None):
@@ -351,7 +351,9 @@ def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_fr
     track[:, 0, 2] = 0.01  # the torso follows the frames (a small shift, x by 1 % of the depth)
     trainer.torso = torch.as_tensor(track)
     monkeypatch.setattr(trainer, "render_frame", moved_render)
-    trainer.refine_torso()
+    poses = trainer.data.poses.clone()
+    trainer.refine_tracks()
+    assert torch.equal(trainer.data.poses, poses)  # head_refine off: the head poses stay
     cam = trainer.data.camera
     point = np.array([(64 - cam.cx) / cam.fx * 0.9, (115 - cam.cy) / cam.fy * 0.9, 0.9])  # in the band
 
@@ -364,6 +366,43 @@ def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_fr
     np.testing.assert_allclose(np.median(moves, 0), -shift[:, 2], atol=0.25)
 
     calls = []
-    monkeypatch.setattr(Trainer, "refine_torso", lambda self: calls.append(self.step) or "refined")
+    monkeypatch.setattr(Trainer, "refine_tracks", lambda self: calls.append(self.step) or ["refined"])
     Trainer(obama, tmp_path / "run2", cfg, progress=False).run()
     assert calls == [2, 4, 9]
+
+
+def test_head_refine_moves_each_frame_pose_so_its_render_lands_on_the_real_head(obama, tmp_path, monkeypatch):
+    """head_refine: renders that are the real frames shifted by a known 1.2 px: the refined pose of
+    every frame takes the head centre's pixel back by that shift, stays rigid, and is what a resumed
+    run (its checkpoint) and later renders use."""
+    import cv2
+
+    cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=1, torso_refine_joint=0), resolution=128)
+    trainer = Trainer(obama, tmp_path / "run", cfg, progress=False)
+    shift = np.array([[1.0, 0.0, -1.2], [0.0, 1.0, 0.0]])
+
+    def moved_render(t, deform, data=None, region=None):
+        real = (trainer.data.frame(t).numpy() * 255).astype(np.uint8)
+        out = cv2.warpAffine(real, shift, real.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        return torch.as_tensor(out.astype(np.float32) / 255.0), None
+
+    monkeypatch.setattr(trainer, "render_frame", moved_render)
+    before = trainer.data.poses.numpy().astype(np.float64)
+    lines = trainer.refine_tracks()
+    assert any(line.startswith("head poses refined") for line in lines), lines
+    after = trainer.data.poses.numpy().astype(np.float64)
+    cam = trainer.data.camera
+    centre = np.asarray(trainer.ds.neutral, np.float64)[:468].mean(0)
+
+    def pixel(p):
+        x = p[:3, :3] @ centre + p[:3, 3]
+        return np.array([cam.fx * x[0] / x[2] + cam.cx, cam.fy * x[1] / x[2] + cam.cy])
+
+    moves = np.stack([pixel(a) - pixel(b) for a, b in zip(after, before, strict=True)])
+    np.testing.assert_allclose(np.median(moves, 0), -shift[:, 2], atol=0.25)  # W = the shift: moved by W^-1
+    rot = after[:, :3, :3]
+    np.testing.assert_allclose(rot @ rot.transpose(0, 2, 1), np.broadcast_to(np.eye(3), rot.shape), atol=1e-5)
+    trainer.out.mkdir(parents=True, exist_ok=True)
+    trainer.save()
+    resumed = Trainer(obama, tmp_path / "run", cfg, resume=True, progress=False)
+    torch.testing.assert_close(resumed.data.poses, trainer.data.poses, rtol=0, atol=0)
