@@ -125,7 +125,9 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
     res = int(state["resolution"])
     poses = np.asarray(state.get("head_pose", ds.head_pose), np.float32)  # as the run refined them
     ref_frame = int(state["seed_info"]["seed_frame"])
-    reference = torch.as_tensor(poses[ref_frame])
+    # the pose the avatar's static group and head motion are defined against: the seeding frame's as
+    # tracked (its refined pose may differ; the player takes this one from the manifest)
+    reference = avatar.reference_pose.float()
     cam = ds.camera(0).with_size(res, res)
     remove_leftovers(out_dir.parent, [out_dir.name])  # the temporary folder of an export killed before
     with atomic_dir(out_dir) as tmp:  # renamed into place whole, with ordinary permissions
@@ -143,7 +145,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
             tmp, name=name, created=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             fps=FPS, camera={k: v for k, v in cam.to_dict().items()
                              if k in ("width", "height", "fx", "fy", "cx", "cy")},
-            reference_pose=poses[ref_frame].astype(np.float64).tolist(),
+            reference_pose=reference.numpy().astype(np.float64).tolist(),
             num_gaussians=len(avatar), sh_degree=int(round(avatar.sh.shape[1] ** 0.5)) - 1,
             num_vertices=int(motion.num_vertices),
             motion={

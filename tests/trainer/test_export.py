@@ -84,6 +84,32 @@ def test_the_bundle_plays_the_torso_track_the_run_trained_with(run_and_bundle, t
     np.testing.assert_array_equal(np.load(out / "tracks.npz")["torso_motion"], want)
 
 
+def test_the_bundle_plays_the_head_poses_the_run_refined_and_keeps_the_avatar_reference(run_and_bundle, tmp_path):
+    """tracks.npz's head_pose is the checkpoint's (the run's passes refine it, trainer/head_track.py),
+    the dataset's for a checkpoint of before; the manifest's reference pose is the avatar's own (the
+    seeding frame as tracked, what its static group moves against), whatever its frame's refined pose."""
+    from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
+
+    run, bundle = run_and_bundle
+    state = load_checkpoint(run / FILENAME)
+    ds = load_dataset(state["dataset"])
+    refined = np.asarray(state["head_pose"], np.float32).copy()
+    np.testing.assert_array_equal(np.load(bundle / "tracks.npz")["head_pose"], refined)  # the run's passes
+    refined[:, 0, 3] += 0.002  # every frame 2 mm to the right, the seeding frame too
+    state["head_pose"] = torch.as_tensor(refined)
+    marked = tmp_path / "marked"
+    marked.mkdir()
+    save_checkpoint(marked / FILENAME, state)
+    out = export_bundle(marked, tmp_path / "b1")
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["head_pose"], refined)
+    reference = np.asarray(json.loads((out / "bundle.json").read_text())["reference_pose"])
+    np.testing.assert_allclose(reference, state["avatar"]["reference_pose"].numpy(), atol=1e-7)
+    del state["head_pose"]  # a checkpoint of before: the dataset's poses
+    save_checkpoint(marked / FILENAME, state)
+    out = export_bundle(marked, tmp_path / "b2")
+    np.testing.assert_array_equal(np.load(out / "tracks.npz")["head_pose"], np.asarray(ds.head_pose, np.float32))
+
+
 def test_manifest_reads_the_model_and_the_folder_is_ordinary(run_and_bundle):
     import os
     import stat
