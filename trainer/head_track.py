@@ -5,7 +5,7 @@ about 0.6 px off the real frame at 256 (median over the Obama clip's test frames
 region of the render of the tracked motion), and the error of a misplaced head is its outline: the
 hair against the plate, the ears, the jaw line. Each refinement pass renders every frame with its
 tracked motion, measures the pixel similarity (rotation, scale, shift) that brings the render's head
-onto the real frame (ECC over the head region, `residual_warp`, reduced to a similarity), and moves
+onto the real frame (ECC over the head region above the nose, `residual_warp`, reduced to a similarity), and moves
 the frame's pose by the rigid motion that makes that similarity about the head centre:
 
   - a roll about the camera's optical axis by the similarity's angle (exact in the pixels),
@@ -32,16 +32,22 @@ from pdgs.torso_mask import torso_mask
 HEAD_DILATE = 0.015  # of the frame size: the head region takes in this much of the plate around it (its outline)
 
 
-def head_mask(person: np.ndarray, face: np.ndarray, y0: int | None) -> np.ndarray:
+def head_mask(person: np.ndarray, face: np.ndarray, y0: int | None, nose_row: float | None = None) -> np.ndarray:
     """uint8 masks [S, S] -> [S, S] uint8 (255 in): the person without the torso below row y0 (the
     head, the hair and the neck above the chin row; pdgs.torso_mask), dilated by HEAD_DILATE x S so
-    that its outline against the plate counts. y0 None: the person outside the torso mask."""
+    that its outline against the plate counts, and above `nose_row` only (the frame's subnasale: the
+    mouth and the jaw move with the articulation, not with the pose; a first run that measured them
+    too scaled the head with the jaw and opened the rendered lips). y0 None: the person outside the
+    torso mask; nose_row None: no cut."""
     torso = torso_mask(person, face)
     if y0 is not None:
         torso[:y0] = False
     head = (person >= 128) & ~torso
     k = max(1, int(round(HEAD_DILATE * person.shape[0]))) * 2 + 1
-    return cv2.dilate(head.astype(np.uint8) * 255, np.ones((k, k), np.uint8))
+    out = cv2.dilate(head.astype(np.uint8) * 255, np.ones((k, k), np.uint8))
+    if nose_row is not None:
+        out[max(0, int(np.ceil(nose_row))):] = 0
+    return out
 
 
 def similarity_of(warp: np.ndarray) -> tuple[float, float]:

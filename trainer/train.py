@@ -38,7 +38,7 @@ from pdgs.trainer.losses import (
 from pdgs.trainer.motion import MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.integrity import check_frames
-from pdgs.trainer.prepare.topology import N_MESH
+from pdgs.trainer.prepare.topology import N_MESH, SUBNASALE
 from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
 from pdgs.trainer.seed import seed_avatar
@@ -299,7 +299,8 @@ class Trainer:
         d, ds = self.data, self.ds
         track = self.torso.cpu().numpy()
         torso = not np.allclose(track, identity_track(len(track)))
-        y0 = band_start(np.asarray(ds.landmarks)[:, CHIN, 1] * d.res / ds.size, d.res)
+        rows = np.asarray(ds.landmarks)[:, :, 1] * d.res / ds.size  # [T, L] landmark rows at the render size
+        y0 = band_start(rows[:, CHIN], d.res)
         lines = []
         if not torso:
             lines.append("the torso does not follow the frames: nothing to refine there")
@@ -321,7 +322,7 @@ class Trainer:
             if torso:
                 torso_warps.append(residual_warp(real, grey, refine_mask(person, face, y0)))
             if head:
-                head_warps.append(residual_warp(real, grey, head_mask(person, face, y0)))
+                head_warps.append(residual_warp(real, grey, head_mask(person, face, y0, rows[t, SUBNASALE])))
         k = intrinsics(d.camera)
         if torso:
             warps = np.stack(torso_warps)

@@ -328,12 +328,23 @@ def test_an_older_config_resumes_without_the_settings_added_since():
         assert getattr(from_dict(d), key) == value
 
 
+def _moved_render(trainer, warp):
+    """A stand-in for Trainer.render_frame: the real frame moved by the pixel warp [2, 3]."""
+    import cv2
+
+    def render(t, deform, data=None, region=None):
+        real = (trainer.data.frame(t).numpy() * 255).astype(np.uint8)
+        out = cv2.warpAffine(real, warp, real.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        return torch.as_tensor(out.astype(np.float32) / 255.0), None
+
+    return render
+
+
 def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_frame(obama, tmp_path, monkeypatch):
     """torso_refine: after its Stage 1 steps (evenly spaced), and torso_refine_joint's of Stage 2, the
     track of every frame is corrected by the affine warp that brings the avatar's render onto the real
     frame below the chin. Renders that are the real frames moved by a known warp: every point's pixel
     moves back by it, at its depth."""
-    import cv2
 
     cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=2, torso_refine_joint=1),
                               resolution=128, head_refine=False)  # a band of 25 rows; the head's own test below
@@ -342,15 +353,10 @@ def test_torso_refine_moves_the_track_by_the_warp_from_the_render_to_the_real_fr
     assert "nothing to refine" in trainer.refine_tracks()[0]  # the identity track: the torso does not follow
     shift = np.array([[1.0, 0.0, 0.9], [0.0, 1.0, -0.6]])  # the render is the real frame moved by this
 
-    def moved_render(t, deform, data=None, region=None):
-        real = (trainer.data.frame(t).numpy() * 255).astype(np.uint8)
-        out = cv2.warpAffine(real, shift, real.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        return torch.as_tensor(out.astype(np.float32) / 255.0), None
-
     track = np.tile(np.eye(3, 4, dtype=np.float32), (trainer.ds.n_frames, 1, 1))
     track[:, 0, 2] = 0.01  # the torso follows the frames (a small shift, x by 1 % of the depth)
     trainer.torso = torch.as_tensor(track)
-    monkeypatch.setattr(trainer, "render_frame", moved_render)
+    monkeypatch.setattr(trainer, "render_frame", _moved_render(trainer, shift))
     poses = trainer.data.poses.clone()
     trainer.refine_tracks()
     assert torch.equal(trainer.data.poses, poses)  # head_refine off: the head poses stay
@@ -375,18 +381,12 @@ def test_head_refine_moves_each_frame_pose_so_its_render_lands_on_the_real_head(
     """head_refine: renders that are the real frames shifted by a known 1.2 px: the refined pose of
     every frame takes the head centre's pixel back by that shift, stays rigid, and is what a resumed
     run (its checkpoint) and later renders use."""
-    import cv2
 
     cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=1, torso_refine_joint=0), resolution=128)
     trainer = Trainer(obama, tmp_path / "run", cfg, progress=False)
     shift = np.array([[1.0, 0.0, -1.2], [0.0, 1.0, 0.0]])
 
-    def moved_render(t, deform, data=None, region=None):
-        real = (trainer.data.frame(t).numpy() * 255).astype(np.uint8)
-        out = cv2.warpAffine(real, shift, real.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        return torch.as_tensor(out.astype(np.float32) / 255.0), None
-
-    monkeypatch.setattr(trainer, "render_frame", moved_render)
+    monkeypatch.setattr(trainer, "render_frame", _moved_render(trainer, shift))
     before = trainer.data.poses.numpy().astype(np.float64)
     lines = trainer.refine_tracks()
     assert any(line.startswith("head poses refined") for line in lines), lines
