@@ -11,6 +11,7 @@ from pdgs.trainer.motion import MotionConfig
 
 
 def tiny(canonical=6, joint=6, fusion="gated", **kw):
+    kw.setdefault("head_refine", False)  # a pass renders every frame: the tests that want one ask for it
     cfg = with_overrides(PRESETS["quick"], resolution=64, canonical_steps=canonical, joint_steps=joint,
                          compile=False, preview_every=1000, checkpoint_every=1000, log_every=1, **kw)
     return dataclasses.replace(

@@ -68,7 +68,7 @@ def test_the_identity_warp_leaves_the_pose_and_an_affine_is_reduced_to_its_simil
     assert head_track.centre_shift(np.eye(2, 3), 256) == 0.0
 
 
-def test_the_head_region_is_the_person_above_the_chin_row_and_the_face_with_its_outline():
+def test_the_head_region_is_the_person_above_the_chin_row_with_its_outline_and_above_the_nose():
     size = 128
     person = np.zeros((size, size), np.uint8)
     person[20:, 30:98] = 255  # head and shoulders as one block
@@ -79,3 +79,6 @@ def test_the_head_region_is_the_person_above_the_chin_row_and_the_face_with_its_
     assert m[18, 64]  # the outline: a row of plate above the head
     assert not m[120, 35] and not m[120, 64]  # the shoulders below the chin row (the torso's own pass)
     assert not m[5, 5]
+    cut = head_track.head_mask(person, face, y0=85, nose_row=55.4) > 0  # the mouth and jaw: no pose there
+    assert cut[25, 64] and cut[55, 64] and not cut[56, 64] and not cut[70, 64]
+    assert np.array_equal(cut[:56], m[:56])

@@ -382,7 +382,8 @@ def test_head_refine_moves_each_frame_pose_so_its_render_lands_on_the_real_head(
     every frame takes the head centre's pixel back by that shift, stays rigid, and is what a resumed
     run (its checkpoint) and later renders use."""
 
-    cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=1, torso_refine_joint=0), resolution=128)
+    cfg = dataclasses.replace(tiny(canonical=6, joint=6, torso_refine=1, torso_refine_joint=0, head_refine=True),
+                              resolution=128)
     trainer = Trainer(obama, tmp_path / "run", cfg, progress=False)
     shift = np.array([[1.0, 0.0, -1.2], [0.0, 1.0, 0.0]])
 
