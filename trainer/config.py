@@ -118,7 +118,8 @@ class TrainConfig:
     # avatar's torso is still off its track by what the Gaussians learnt around the last pass.
     torso_refine_joint: int = 2
     # The same passes also re-measure each frame's head pose on the render (trainer/head_track.py):
-    # the rigid motion of the head's pixel similarity onto the real frame, outline and hair included.
+    # the rigid motion of the head's pixel similarity onto the real frame, over the head above the
+    # subnasale, outline and hair included (the mouth and jaw move with the articulation).
     head_refine: bool = True
 
     @property
