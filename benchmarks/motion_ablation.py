@@ -14,6 +14,10 @@ median segment minimum, the rest gap, the open-vowel gap and the lip jitter, and
 motion (eval.metrics.upper_face: mm of the eye and brow points, median over frames),
   tracked   the dataset's tracked mesh on the training frames (the target: what the model can reach)
   train     the model on its own training speech (the same frames)
+  test      the model on the held-out test split's speech (its own blinks), against the tracked
+            mesh there: besides the lip measures, `lower_mm` / `upper_mm`, the mean vertex distance
+            to the tracked mesh at and below the subnasale / above it (trainer/rest_face.py's mask):
+            how near the audio-driven face comes to the real one on speech it did not learn from
   new       the model on each --speech (its transcript beside it, a still pose), pooled over files
   new_adapted  the same with the features' speech mean matched to the training speech's
             (pdgs.features.adapt; an experiment: pdgs-play does not do it)
@@ -34,8 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROWS = ("tracked", "train", "new", "new_adapted")
-KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap", "lip_jitter", "upper_face_motion")
+ROWS = ("tracked", "train", "test", "new", "new_adapted")
+KEYS = ("closure_rate", "median_segment_min", "rest_gap", "open_vowel_gap", "lip_jitter", "upper_face_motion",
+        "lower_mm", "upper_mm")
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -66,7 +71,7 @@ def _pooled(stats: list[dict]) -> dict:
     out["closure_rate"] = (sum(s["closure_rate"] * s["n_segments"] for s in stats
                                if isinstance(s["closure_rate"], float)) / n) if n else None
     for k in KEYS[1:]:
-        vals = [s[k] for s in stats if isinstance(s[k], float)]
+        vals = [s[k] for s in stats if isinstance(s.get(k), float)]
         out[k] = statistics.median(vals) if vals else None
     out["n_segments"] = n
     return out
@@ -75,6 +80,28 @@ def _pooled(stats: list[dict]) -> dict:
 def _floats(stats: dict) -> dict:
     return {k: (float(v) if isinstance(v, (float, int)) and not isinstance(v, bool) else None)
             for k, v in stats.items() if k in (*KEYS, "n_segments")}
+
+
+def _held_out(tr, ds, d) -> dict:
+    """The "test" row: the model on the test split's features, phonemes and blinks, measured like the
+    other rows plus its mean vertex distance (mm) to the tracked mesh below / above the subnasale."""
+    import torch
+
+    from pdgs.eval.metrics import closure
+    from pdgs.eval.metrics.upper_face import upper_face_motion
+    from pdgs.timebase import FPS
+    from pdgs.trainer.rest_face import rest_mask_of
+
+    lo, hi = int(d.test_ids[0]), int(d.test_ids[-1]) + 1
+    with torch.no_grad():
+        deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
+    tracked = np.asarray(ds.residuals, np.float64)[lo:hi]
+    err = np.linalg.norm(deform - tracked, axis=-1).mean(0) * 1000.0  # [V] mm
+    lower = rest_mask_of(ds.neutral) > 0.5
+    ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
+    gap, width = mesh_track(ds, deform, np.asarray(ds.head_pose, np.float64)[lo:hi])
+    return {**closure.closure_stats(gap, ivs, FPS, width), "upper_face_motion": upper_face_motion(deform),
+            "lower_mm": float(err[lower].mean()), "upper_mm": float(err[~lower].mean())}
 
 
 def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, speech: list, work: Path,
@@ -126,6 +153,7 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
 
     reference = speech_mean(np.asarray(ds.features)[lo:hi])
     pose = poses[0]
+    rows["test"] = _held_out(tr, ds, d)
     rows = {k: _floats(v) for k, v in rows.items()}
     for row, ref in (("new", None), ("new_adapted", reference)):
         new = []

@@ -59,6 +59,7 @@ class OptimConfig:
     lr_opacity: float = 5e-2
     lr_sh: float = 2.5e-3  # degree 0; the higher degrees use a twentieth
     lr_motion: float = 1e-3  # AdamW on the motion generator
+    wd_motion: float = 0.01  # ... its decoupled weight decay (0.01: AdamW's default)
     # the static Gaussians' follow weights (how far the torso moves with the head): off unless
     # `pdgs-train --torso-follow` (FOLLOW_LR); docs/training.md has what it gains and costs
     lr_follow: float = 0.0

@@ -160,7 +160,8 @@ class Trainer:
         names = Avatar.PARAMS + tuple(k for k in ("follow_grid", "pose_grid") if getattr(self.avatar, k) is not None)
         self.gopt = torch.optim.Adam(
             [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in names], eps=1e-15)
-        self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion)
+        self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion,
+                                      weight_decay=cfg.optim.wd_motion)
         self.densifier = Densifier(cfg.densify, self.extent, len(self.avatar), self.device)
         self.history: list[dict] = []
         if ckpt is not None:
