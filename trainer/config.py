@@ -73,6 +73,10 @@ class OptimConfig:
     torso_pose_cell: float = 0.06
     joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
 
+    def __post_init__(self) -> None:
+        if self.wd_motion < 0:
+            raise ValueError("wd_motion must be >= 0")
+
 
 @dataclass(frozen=True)
 class SpeedConfig:

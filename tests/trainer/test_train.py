@@ -306,11 +306,21 @@ def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, cap
     cfg = with_overrides(PRESETS["quick"], **dict(map(parse_setting, ["loss.mouth_weight=1.5", "seed=3",
                                                                       "motion.expression_on_lips=false"])))
     assert cfg.loss.mouth_weight == 1.5 and cfg.seed == 3 and cfg.motion.expression_on_lips is False
-    for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2"):
+    for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2", "optim.wd_motion=-1"):
         assert main([str(obama), "--out", str(tmp_path / "r"), "--set", bad, "--quiet"]) != 0
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pdgs-train: error: --set"), err
     assert not (tmp_path / "r" / "checkpoint.pt").exists()
+
+
+def test_the_motion_generators_weight_decay_reaches_its_optimizer(obama, tmp_path):
+    from pdgs.trainer.config import with_overrides
+
+    default = Trainer(obama, tmp_path / "a", tiny(canonical=0, joint=0), progress=False)
+    assert default.mopt.param_groups[0]["weight_decay"] == pytest.approx(0.01)  # AdamW's default, as before
+    cfg = with_overrides(tiny(canonical=0, joint=0), **{"optim.wd_motion": 0.25})
+    tr = Trainer(obama, tmp_path / "b", cfg, progress=False)
+    assert tr.mopt.param_groups[0]["weight_decay"] == pytest.approx(0.25)
 
 
 def test_an_older_config_resumes_without_the_settings_added_since():
