@@ -82,25 +82,39 @@ def _floats(stats: dict) -> dict:
             for k, v in stats.items() if k in (*KEYS, "n_segments")}
 
 
-def _held_out(tr, ds, d) -> dict:
-    """The "test" row: the model on the test split's features, phonemes and blinks, measured like the
-    other rows plus its mean vertex distance (mm) to the tracked mesh below / above the subnasale."""
+def _segment(tr, ds, d, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, list]:
+    """The model on frames [lo, hi) of the dataset (their features, phonemes and blinks) ->
+    (deform [T, V, 3], the frames' head poses [T, 4, 4], the phone intervals in the segment's time)."""
     import torch
 
+    from pdgs.timebase import FPS
+
+    with torch.no_grad():
+        deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
+    ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
+    return deform, np.asarray(ds.head_pose, np.float64)[lo:hi], ivs
+
+
+def _measured(ds, deform: np.ndarray, poses: np.ndarray, ivs: list) -> dict:
+    """A row's lip measures (eval.metrics.closure) and upper-face motion of the mesh neutral + deform."""
     from pdgs.eval.metrics import closure
     from pdgs.eval.metrics.upper_face import upper_face_motion
     from pdgs.timebase import FPS
+
+    gap, width = mesh_track(ds, deform, poses)
+    return {**closure.closure_stats(gap, ivs, FPS, width), "upper_face_motion": upper_face_motion(deform)}
+
+
+def _held_out(tr, ds, d) -> dict:
+    """The "test" row: the model on the test split, measured like the other rows, plus its mean
+    vertex distance (mm) to the tracked mesh below / above the subnasale."""
     from pdgs.trainer.rest_face import rest_mask_of
 
     lo, hi = int(d.test_ids[0]), int(d.test_ids[-1]) + 1
-    with torch.no_grad():
-        deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
-    tracked = np.asarray(ds.residuals, np.float64)[lo:hi]
-    err = np.linalg.norm(deform - tracked, axis=-1).mean(0) * 1000.0  # [V] mm
+    deform, poses, ivs = _segment(tr, ds, d, lo, hi)
+    err = np.linalg.norm(deform - np.asarray(ds.residuals, np.float64)[lo:hi], axis=-1).mean(0) * 1000.0  # [V] mm
     lower = rest_mask_of(ds.neutral) > 0.5
-    ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
-    gap, width = mesh_track(ds, deform, np.asarray(ds.head_pose, np.float64)[lo:hi])
-    return {**closure.closure_stats(gap, ivs, FPS, width), "upper_face_motion": upper_face_motion(deform),
+    return {**_measured(ds, deform, poses, ivs),
             "lower_mm": float(err[lower].mean()), "upper_mm": float(err[~lower].mean())}
 
 
@@ -109,9 +123,6 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     """speech: [(name, features, intervals, tokens)]."""
     import torch
 
-    from pdgs.eval.metrics import closure
-    from pdgs.eval.metrics.upper_face import upper_face_motion
-    from pdgs.timebase import FPS
     from pdgs.trainer.config import PRESETS, with_overrides
     from pdgs.trainer.train import Trainer
 
@@ -141,14 +152,9 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     seconds = time.perf_counter() - start
     tr.motion.eval()
     lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
-    poses = np.asarray(ds.head_pose, np.float64)[lo:hi]
-    with torch.no_grad():
-        deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
-    ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
-    rows = {}
-    for row, dfm in (("tracked", np.asarray(ds.residuals)[lo:hi]), ("train", deform)):
-        gap, width = mesh_track(ds, dfm, poses)
-        rows[row] = {**closure.closure_stats(gap, ivs, FPS, width), "upper_face_motion": upper_face_motion(dfm)}
+    deform, poses, ivs = _segment(tr, ds, d, lo, hi)
+    rows = {row: _measured(ds, dfm, poses, ivs)
+            for row, dfm in (("tracked", np.asarray(ds.residuals)[lo:hi]), ("train", deform))}
     from pdgs.features.adapt import match_speech_mean, speech_mean
 
     reference = speech_mean(np.asarray(ds.features)[lo:hi])
@@ -162,9 +168,7 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
             a = torch.as_tensor(match_speech_mean(features, ref).reshape(t, -1))[None]
             with torch.no_grad():
                 dn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))[0][0].numpy()
-            gap, width = mesh_track(ds, dn, np.repeat(pose[None], t, 0))
-            stats = closure.closure_stats(gap, intervals, FPS, width)
-            new.append({**stats, "upper_face_motion": upper_face_motion(dn)})
+            new.append(_measured(ds, dn, np.repeat(pose[None], t, 0), intervals))
             if per_file and ref is None:
                 rows[f"new {name}"] = _floats(new[-1])
         rows[row] = _pooled(new) if new else None
