@@ -61,8 +61,11 @@ def background_plate(frames: list[np.ndarray], person: list[np.ndarray]) -> tupl
         # quarter of the size and paste the upscaled result into the hole only
         s = plate.shape[0]
         small = cv2.resize(plate, (max(16, s // 4),) * 2, interpolation=cv2.INTER_AREA)
-        small_hole = cv2.resize(hole.astype(np.uint8) * 255, small.shape[:2][::-1],
-                                interpolation=cv2.INTER_NEAREST)
+        # a small pixel is known only when none of its area is hole: one that averaged the hole's
+        # zeros in is darker than the background, and inpainting spread it along the hole's edge as
+        # a dotted dark outline that showed wherever the avatar's own outline is not opaque
+        small_hole = (cv2.resize(hole.astype(np.float32), small.shape[:2][::-1],
+                                 interpolation=cv2.INTER_AREA) > 0).astype(np.uint8) * 255
         filled = cv2.inpaint(small, small_hole, 3, cv2.INPAINT_TELEA)
         up = cv2.resize(filled, (s, s), interpolation=cv2.INTER_LINEAR)
         plate[hole] = up[hole]

@@ -310,7 +310,7 @@ STAGES = [
     Stage("track", 2, ("decode",), ("track",), run_track, _cfg("max_gap", "landmark_sigma")),
     Stage("face", 2, ("decode", "track"), ("face", "lips", "camera.json"), run_face,
           _cfg("fov_deg", "pose_sigma", "n_basis")),
-    Stage("masks", 1, ("decode", "track"), ("masks", "background.png"), run_masks,
+    Stage("masks", 2, ("decode", "track"), ("masks", "background.png"), run_masks,
           _cfg("background_samples")),
     Stage("preview", 2, ("face", "masks", "phonemes"), ("preview",), run_preview),
 ]
