@@ -1,9 +1,10 @@
 """Give an exported bundle the tracks.npz of the current export from the dataset it was trained on,
 without the run: the rest in pauses (`rest_face`, `rest_mask`, trainer/rest_face.py) and the blink
-shape (`blink_shape`, trainer/blink_shape.py); a bundle exported before them rests at the closed-lip
+shape (`blink_shape`, trainer/blink_shape.py) and the motion model's gain per vertex (`motion_gain`,
+trainer/rest_face.py); a bundle exported before them rests at the closed-lip
 neutral in every pause and blinks only as far as its motion model learned to.
 
-    .venv/bin/python -P scripts/refresh_tracks.py BUNDLE DATASET
+    .venv/bin/python -P scripts/refresh_tracks.py BUNDLE DATASET [--upper-face-gain G]
 
 tracks.npz is written by the export's own `write_tracks`, the manifest's checksums are rebuilt, and
 the bundle is replaced whole (`pdgs.atomic.atomic_dir`: a copy renamed into place). The dataset must
@@ -24,9 +25,10 @@ from pdgs.bundle_format import file_entries, read_manifest, write_manifest
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.trainer.export import write_tracks
 from pdgs.trainer.prepare.dataset import load_dataset
+from pdgs.trainer.rest_face import UPPER_FACE_GAIN
 
 
-def refresh(bundle: Path, dataset: Path) -> dict:
+def refresh(bundle: Path, dataset: Path, upper_face_gain: float = UPPER_FACE_GAIN) -> dict:
     """Rewrite bundle/tracks.npz from the dataset -> write_tracks' summary ({"pause_frames": n (0: the
     closed neutral), "lid_closing_mm": of a full blink})."""
     manifest = read_manifest(bundle)
@@ -40,7 +42,7 @@ def refresh(bundle: Path, dataset: Path) -> dict:
         raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on (its frames or head poses differ)")
     with atomic_dir(bundle) as part:
         shutil.copytree(bundle, part, dirs_exist_ok=True)
-        info = write_tracks(part / "tracks.npz", ds, torso, poses)
+        info = write_tracks(part / "tracks.npz", ds, torso, poses, upper_face_gain)
         manifest["files"] = file_entries(part)
         write_manifest(part, manifest)  # last: a folder with a manifest is a finished bundle
     return info
@@ -50,10 +52,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="refresh_tracks", description=__doc__.splitlines()[0])
     ap.add_argument("bundle", type=Path, help="an exported bundle folder")
     ap.add_argument("dataset", type=Path, help="the pdgs-prepare dataset it was trained on")
+    ap.add_argument("--upper-face-gain", type=float, default=UPPER_FACE_GAIN, metavar="G",
+                    help=f"the share of the motion model's eye and brow motion played ({UPPER_FACE_GAIN})")
     args = ap.parse_args(argv)
 
     def go() -> int:
-        info = refresh(args.bundle, args.dataset)
+        if not 0.0 <= args.upper_face_gain <= 1.0:
+            raise PdgsError(f"--upper-face-gain must lie in [0, 1], got {args.upper_face_gain}")
+        info = refresh(args.bundle, args.dataset, args.upper_face_gain)
         print(json.dumps({"bundle": str(args.bundle), **info}))
         return 0
 

@@ -28,7 +28,7 @@ from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.rest_face import pause_face_of, rest_mask_of
+from pdgs.trainer.rest_face import UPPER_FACE_GAIN, motion_gain_of, pause_face_of, rest_mask_of
 from pdgs.trainer.torso import torso_track
 
 OPSET = 17
@@ -87,9 +87,11 @@ def static_torso_pose(avatar: Avatar) -> np.ndarray:
         return avatar.pose_offsets().cpu().numpy().astype(np.float32)
 
 
-def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.ndarray | None = None) -> dict:
+def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.ndarray | None = None,
+                 upper_face_gain: float = UPPER_FACE_GAIN) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
-    speaker's pause face from the training split, the mask of what rests), the blink shape
+    speaker's pause face from the training split, the mask of what rests), the motion model's gain
+    per vertex (`upper_face_gain` on the eyes and brows, trainer/rest_face.py), the blink shape
     (trainer/blink_shape.py) and the torso's motion torso [T, 3, 4] (trainer/torso.py; None: not
     written, the player holds the torso still). head_pose [T, 4, 4]: the run's refined poses
     (trainer/head_track.py; None: the dataset's) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
@@ -98,9 +100,10 @@ def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.
     blink, blink_info = blink_shape_of(ds.residuals, ds.blink, train, ds.neutral)
     extra = {} if torso is None else {"torso_motion": as_motion(torso).astype(np.float32)}
     head_pose = ds.head_pose if head_pose is None else head_pose
+    mask = rest_mask_of(ds.neutral)
     np.savez(path, head_pose=np.asarray(head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
-             rest_mask=rest_mask_of(ds.neutral), blink_shape=blink,
+             rest_mask=mask, motion_gain=motion_gain_of(mask, upper_face_gain), blink_shape=blink,
              blink_mean=np.float32(blink_info["blink_mean"]), **extra)
     return {"pause_frames": info["frames"], "lid_closing_mm": blink_info["lid_closing_mm"]}
 
@@ -113,8 +116,9 @@ def _torso_of(state: dict, cfg, ds, ref_frame: int) -> np.ndarray | None:
     return torso_track(ds, ref_frame) if cfg.torso_track else None
 
 
-def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
-    """Write the bundle folder; returns its path."""
+def export_bundle(ckpt_path, out_dir, name: str | None = None, upper_face_gain: float = UPPER_FACE_GAIN) -> Path:
+    """Write the bundle folder; returns its path. upper_face_gain: the share of the motion model's
+    eye, brow and forehead deformation the player shows (trainer/rest_face.py motion_gain_of)."""
     state, avatar, motion = load_run(ckpt_path)
     cfg = from_dict(state["config"])
     out_dir = Path(out_dir)
@@ -138,7 +142,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None) -> Path:
                  follow=static_follow(avatar),
                  # the torso pose field only where the run learned one (absent reads as zeros: 1 MB saved)
                  **({"torso_pose": static_torso_pose(avatar)} if avatar.pose_grid is not None else {}))
-        write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame), poses)
+        write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame), poses, upper_face_gain)
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
         manifest = build_manifest(
@@ -168,8 +172,17 @@ def main(argv=None) -> int:
     ap.add_argument("checkpoint", help="a run folder of pdgs-train (or its checkpoint.pt)")
     ap.add_argument("--out", required=True, help="the bundle folder, e.g. exported_models/NAME")
     ap.add_argument("--name", help="the avatar's name (default: the folder's name)")
+    ap.add_argument("--upper-face-gain", type=float, default=UPPER_FACE_GAIN, metavar="G",
+                    help="the share in [0, 1] of the motion model's eye, brow and forehead motion the player "
+                         f"shows ({UPPER_FACE_GAIN}: nearest the real face on held-out speech; 1: all of it)")
     args = ap.parse_args(argv)
-    return exit_code_of("pdgs-export", lambda: print(export_bundle(args.checkpoint, args.out, args.name)))
+
+    def go() -> None:
+        if not 0.0 <= args.upper_face_gain <= 1.0:
+            raise PdgsError(f"--upper-face-gain must lie in [0, 1], got {args.upper_face_gain}")
+        print(export_bundle(args.checkpoint, args.out, args.name, args.upper_face_gain))
+
+    return exit_code_of("pdgs-export", go)
 
 
 if __name__ == "__main__":

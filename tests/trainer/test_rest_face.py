@@ -1,6 +1,7 @@
 """trainer/rest_face.py: the speaker's pause face (mean tracked motion in short pauses of the
 training frames) and the mask of what rests, on synthetic tracks with known answers; the export
-writes both into tracks.npz, and scripts/refresh_tracks.py gives them to a bundle of before."""
+writes both, and the motion model's gain per vertex, into tracks.npz, and scripts/refresh_tracks.py
+gives them to a bundle of before."""
 
 from __future__ import annotations
 
@@ -9,14 +10,24 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 
 from pdgs.bundle_format import file_entries
 from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES
 from pdgs.player.bundle import load_bundle
 from pdgs.timebase import SAMPLES_PER_FRAME
+from pdgs.trainer import export
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.topology import EYELIDS, N_MESH
-from pdgs.trainer.rest_face import EDGE_FRAMES, MIN_FRAMES, pause_face_of, pause_frames, rest_mask_of
+from pdgs.trainer.rest_face import (
+    EDGE_FRAMES,
+    MIN_FRAMES,
+    UPPER_FACE_GAIN,
+    motion_gain_of,
+    pause_face_of,
+    pause_frames,
+    rest_mask_of,
+)
 
 from media import REPO
 
@@ -68,6 +79,18 @@ def test_rest_mask_covers_the_lower_face_and_spares_the_eyes(obama):
     assert 0 < ((mask > 0) & (mask < 1)).sum()  # a band, not a seam
 
 
+def test_motion_gain_is_whole_where_the_face_rests_and_the_gain_above():
+    """motion_gain_of: 1 where rest_mask is 1 (the articulation region), the upper face gain where
+    it is 0 (eyes, brows), linear between; a gain outside [0, 1] is refused."""
+    mask = np.array([0.0, 0.5, 1.0, 0.25], np.float32)
+    np.testing.assert_allclose(motion_gain_of(mask, 0.5), [0.5, 0.75, 1.0, 0.625])
+    np.testing.assert_allclose(motion_gain_of(mask, 1.0), 1.0)
+    np.testing.assert_allclose(motion_gain_of(mask, 0.0), mask)
+    assert motion_gain_of(mask).dtype == np.float32 and 0 < UPPER_FACE_GAIN < 1
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        motion_gain_of(mask, 1.5)
+
+
 def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(tiny_bundle, obama, tmp_path, capsys):
     run, bundle = tiny_bundle
     ds = load_dataset(obama)
@@ -76,20 +99,24 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     want, _ = pause_face_of(ds.residuals, ds.audio(), ds.train_ids)
     np.testing.assert_array_equal(tracks["rest_face"], want)
     np.testing.assert_array_equal(tracks["rest_mask"], rest_mask_of(ds.neutral))
+    np.testing.assert_array_equal(tracks["motion_gain"], motion_gain_of(rest_mask_of(ds.neutral)))
+    assert tracks["motion_gain"].min() == UPPER_FACE_GAIN and tracks["motion_gain"].max() == 1
 
     old = tmp_path / "old"
     shutil.copytree(bundle, old)
-    np.savez(old / "tracks.npz", **{k: v for k, v in tracks.items() if not k.startswith("rest_")})
+    extras = ("rest_face", "rest_mask", "motion_gain")  # what a bundle of before lacks
+    np.savez(old / "tracks.npz", **{k: v for k, v in tracks.items() if k not in extras})
     manifest = json.loads((old / "bundle.json").read_text())
     manifest["files"] = file_entries(old)
     (old / "bundle.json").write_text(json.dumps(manifest))
-    assert np.all(load_bundle(old).rest_mask == 1)  # a bundle of before
+    assert np.all(load_bundle(old).rest_mask == 1) and np.all(load_bundle(old).motion_gain == 1)  # of before
 
-    assert refresh_tracks.main([str(old), str(obama)]) == 0
+    assert refresh_tracks.main([str(old), str(obama), "--upper-face-gain", "0.25"]) == 0
     assert '"pause_frames"' in capsys.readouterr().out
     b = load_bundle(old)  # checksums rebuilt
     np.testing.assert_array_equal(b.rest_face, want)
     np.testing.assert_array_equal(b.rest_mask, rest_mask_of(ds.neutral))
+    np.testing.assert_array_equal(b.motion_gain, motion_gain_of(rest_mask_of(ds.neutral), 0.25))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]  # no .partial / .old left
     for name in ("avatar.ply", "motion.onnx", "binding.npz"):
         assert (old / name).read_bytes() == (bundle / name).read_bytes()
@@ -106,3 +133,11 @@ def test_refresh_refuses_another_dataset_in_one_line(tiny_bundle, obama, tmp_pat
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is not the dataset" in err[0], err
     assert (other / "tracks.npz").read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+
+
+def test_export_refuses_a_gain_outside_0_1_in_one_line(tiny_bundle, tmp_path, capsys):
+    out = tmp_path / "b"
+    assert export.main([str(tiny_bundle[0]), "--out", str(out), "--upper-face-gain", "1.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--upper-face-gain must lie in [0, 1]" in err[0], err
+    assert not out.exists()
