@@ -39,7 +39,8 @@ class Bundle:
     rest_face: np.ndarray          # [V, 3] float32: the deformation of the speaker's pause face (pdgs.pauses)
     rest_mask: np.ndarray          # [V] float32 in [0, 1]: how far each vertex rests in pauses
     blink_shape: np.ndarray        # [V, 3] float32: the deformation per unit of blink, added x (blink_t - blink_mean)
-    motion_gain: np.ndarray        # [V] float32 in [0, 1]: the factor on the motion model's deformation per vertex
+    motion_gain: np.ndarray        # [V] float32 in [0, 1]: the factor on the model's deformation about motion_mean
+    motion_mean: np.ndarray        # [V, 3] float32: the training split's mean tracked deformation
     blink_mean: float              # the training frames' mean blink, where the motion model's eyelids are
     reference_pose: np.ndarray     # [4, 4] float64
     background: np.ndarray         # [H, W, 3] float32 in [0, 1]
@@ -117,17 +118,20 @@ def _torso_pose(path: Path, group: np.ndarray) -> np.ndarray:
     return p
 
 
-def _face_extras(path: Path, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+def _face_extras(path: Path, v: int) -> tuple[np.ndarray, ...]:
     """tracks.npz's optional `rest_face` [V, 3], `rest_mask` [V], `blink_shape` [V, 3],
-    `blink_mean` [] and `motion_gain` [V] (a bundle of before has none: every vertex rests at the
-    closed-lip neutral, blinks are the model's own, the model's deformation is shown whole)."""
+    `blink_mean` [], `motion_gain` [V] and `motion_mean` [V, 3] -> (rest_face, rest_mask,
+    blink_shape, blink_mean, motion_gain, motion_mean) (a bundle of before has none: every vertex
+    rests at the closed-lip neutral, blinks are the model's own, the model's deformation is shown
+    whole: ones and zeros)."""
     with np.load(path, allow_pickle=False) as z:
         face = z["rest_face"].astype(np.float32) if "rest_face" in z else np.zeros((v, 3), np.float32)
         mask = z["rest_mask"].astype(np.float32) if "rest_mask" in z else np.ones(v, np.float32)
         blink = z["blink_shape"].astype(np.float32) if "blink_shape" in z else np.zeros((v, 3), np.float32)
         mean = z["blink_mean"] if "blink_mean" in z else np.zeros((), np.float32)
         gain = z["motion_gain"].astype(np.float32) if "motion_gain" in z else np.ones(v, np.float32)
-    for name, a in (("rest_face", face), ("blink_shape", blink)):
+        centre = z["motion_mean"].astype(np.float32) if "motion_mean" in z else np.zeros((v, 3), np.float32)
+    for name, a in (("rest_face", face), ("blink_shape", blink), ("motion_mean", centre)):
         if a.shape != (v, 3) or not np.all(np.isfinite(a)):
             raise FormatError(f"{path}: {name} must be [{v}, 3] finite values, got shape {a.shape}")
     for name, a in (("rest_mask", mask), ("motion_gain", gain)):
@@ -135,7 +139,7 @@ def _face_extras(path: Path, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
             raise FormatError(f"{path}: {name} must be [{v}] values in [0, 1], got shape {a.shape}")
     if mean.shape != () or not 0 <= float(mean) <= 1:
         raise FormatError(f"{path}: blink_mean must be one value in [0, 1], got shape {mean.shape}")
-    return face, mask, blink, float(mean), gain
+    return face, mask, blink, float(mean), gain, centre
 
 
 def _torso_motion(path: Path, t: int) -> np.ndarray:
@@ -212,7 +216,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     if len(blink) != len(head_pose) or not (0 <= first < end <= len(head_pose)):
         raise FormatError(f"{root / 'tracks.npz'}: inconsistent tracks (train_frames {first}..{end} of "
                           f"{len(head_pose)} poses, {len(blink)} blinks)")
-    rest_face, rest_mask, blink_shape, blink_mean, motion_gain = _face_extras(root / "tracks.npz", v)
+    rest_face, rest_mask, blink_shape, blink_mean, motion_gain, motion_mean = _face_extras(root / "tracks.npz", v)
     torso_motion = _torso_motion(root / "tracks.npz", len(head_pose))
     reference = np.asarray(manifest["reference_pose"], np.float64)
     if reference.shape != (4, 4) or not np.all(np.isfinite(reference)):
@@ -226,5 +230,5 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
                   canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
                   torso_motion=torso_motion,
                   train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,
-                  blink_mean=blink_mean, motion_gain=motion_gain,
+                  blink_mean=blink_mean, motion_gain=motion_gain, motion_mean=motion_mean,
                   reference_pose=reference, background=background, camera=camera)

@@ -21,17 +21,19 @@ class MotionModel:
                  history: int | None = None, lookahead: int | None = None,
                  rest_face: np.ndarray | None = None, rest_mask: np.ndarray | None = None,
                  blink_shape: np.ndarray | None = None, blink_mean: float = 0.0,
-                 motion_gain: np.ndarray | None = None):
+                 motion_gain: np.ndarray | None = None, motion_mean: np.ndarray | None = None):
         """receptive_field: frames of context of the model, from the bundle's manifest (the export
         reads it off the model); never assumed here. history / lookahead: the past / future frames
         one output depends on (bundle.history / bundle.lookahead; default receptive_field // 2).
         rest_face [V, 3] / rest_mask [V]: how the face rests in pauses (pdgs.pauses; the bundle's
         tracks); None: the closed-lip neutral on every vertex. blink_shape [V, 3]: the deformation per
         unit of blink, added to the model's times (blink_t - blink_mean) (None: the model's blinks alone).
-        motion_gain [V]: the factor on the model's deformation of each vertex, before the blink shape
-        is added (the bundle's tracks: less of the upper face than the model says; None: 1)."""
+        motion_gain [V] / motion_mean [V, 3]: the model's deformation D is shown as
+        mean + gain x (D - mean), before the blink shape is added (the bundle's tracks: less of the
+        upper face's motion than the model says, about the speaking mean; None: D whole)."""
         self.rest_face, self.rest_mask = rest_face, rest_mask
         self.motion_gain = None if motion_gain is None else np.asarray(motion_gain, np.float32)
+        self.motion_mean = None if motion_mean is None else np.asarray(motion_mean, np.float32)
         self.blink_shape, self.blink_mean = blink_shape, np.float32(blink_mean)
         import onnxruntime as ort
         from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
@@ -60,12 +62,14 @@ class MotionModel:
     def of(cls, bundle, threads: int | None = None) -> MotionModel:
         """The motion model of a loaded bundle (player.bundle.Bundle), with its context sizes."""
         return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead,
-                   bundle.rest_face, bundle.rest_mask, bundle.blink_shape, bundle.blink_mean, bundle.motion_gain)
+                   bundle.rest_face, bundle.rest_mask, bundle.blink_shape, bundle.blink_mean, bundle.motion_gain,
+                   bundle.motion_mean)
 
     def run(self, features: np.ndarray, tokens: np.ndarray, blink: np.ndarray,
             block: int = BLOCK_FRAMES, audio: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """features [T, 4, 81] (or [T, F]), tokens [T], blink [T] -> deform [T, V, 3], gate [T] float32:
-        the model's deformation times motion_gain, plus (blink_t - blink_mean) x blink_shape.
+        the model's deformation D as motion_mean + motion_gain x (D - motion_mean), plus
+        (blink_t - blink_mean) x blink_shape.
 
         Blocks of `block` frames each see `history` frames more before and `lookahead` after and keep
         their centre, which equals one run over the whole sequence (the model is convolutional in time).
@@ -90,7 +94,9 @@ class MotionModel:
             gates.append(g[0, start - lo:end - lo])
         deform = np.concatenate(deforms).astype(np.float32)
         if self.motion_gain is not None:
-            deform *= self.motion_gain[None, :, None]
+            gain = self.motion_gain[:, None]
+            centre = 0.0 if self.motion_mean is None else (1.0 - gain) * self.motion_mean
+            deform = (gain * deform + centre).astype(np.float32)
         if self.blink_shape is not None:
             deform += (blink - self.blink_mean)[:, None, None] * self.blink_shape[None]
         if audio is not None:

@@ -8,7 +8,8 @@ neutral in every pause and blinks only as far as its motion model learned to.
 
 tracks.npz is written by the export's own `write_tracks`, the manifest's checksums are rebuilt, and
 the bundle is replaced whole (`pdgs.atomic.atomic_dir`: a copy renamed into place). The dataset must
-be the bundle's: its frame count (the manifest's training.dataset_frames) and tracks must match."""
+be the bundle's: its frame count (the manifest's training.dataset_frames) and blink track must match,
+and its head poses lie within POSE_TOLERANCE of the bundle's (which the run may have refined)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ from pdgs.trainer.export import write_tracks
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.rest_face import UPPER_FACE_GAIN
 
+POSE_TOLERANCE = 0.1  # the most a run's refined head pose matrix entry lies from the dataset's
+
 
 def refresh(bundle: Path, dataset: Path, upper_face_gain: float = UPPER_FACE_GAIN) -> dict:
     """Rewrite bundle/tracks.npz from the dataset -> write_tracks' summary ({"pause_frames": n (0: the
@@ -37,8 +40,12 @@ def refresh(bundle: Path, dataset: Path, upper_face_gain: float = UPPER_FACE_GAI
     with np.load(bundle / "tracks.npz", allow_pickle=False) as z:
         poses = z["head_pose"]  # kept: a run's passes may have refined them (trainer/head_track.py)
         torso = z["torso_motion"] if "torso_motion" in z else None
-    if frames not in (None, ds.n_frames) or len(poses) != ds.n_frames \
-            or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=1e-2):
+        blink = z["blink"]
+    # The blink track is the dataset's, as tracked; the poses only near it: a run's refinement moves
+    # them (by up to 0.034 on the shipped bundles' matrices)
+    if frames not in (None, ds.n_frames) or len(poses) != ds.n_frames or len(blink) != ds.n_frames \
+            or not np.allclose(blink, np.asarray(ds.blink, np.float32), atol=1e-6) \
+            or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=POSE_TOLERANCE):
         raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on (its frames or head poses differ)")
     with atomic_dir(bundle) as part:
         shutil.copytree(bundle, part, dirs_exist_ok=True)

@@ -28,7 +28,7 @@ from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.rest_face import UPPER_FACE_GAIN, motion_gain_of, pause_face_of, rest_mask_of
+from pdgs.trainer.rest_face import UPPER_FACE_GAIN, motion_gain_of, motion_mean_of, pause_face_of, rest_mask_of
 from pdgs.trainer.torso import torso_track
 
 OPSET = 17
@@ -91,7 +91,8 @@ def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.
                  upper_face_gain: float = UPPER_FACE_GAIN) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
     speaker's pause face from the training split, the mask of what rests), the motion model's gain
-    per vertex (`upper_face_gain` on the eyes and brows, trainer/rest_face.py), the blink shape
+    per vertex about the training split's mean deformation (`upper_face_gain` on the eyes and brows,
+    trainer/rest_face.py), the blink shape
     (trainer/blink_shape.py) and the torso's motion torso [T, 3, 4] (trainer/torso.py; None: not
     written, the player holds the torso still). head_pose [T, 4, 4]: the run's refined poses
     (trainer/head_track.py; None: the dataset's) -> {"pause_frames": n, "lid_closing_mm": of a full blink}."""
@@ -103,7 +104,8 @@ def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.
     mask = rest_mask_of(ds.neutral)
     np.savez(path, head_pose=np.asarray(head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
-             rest_mask=mask, motion_gain=motion_gain_of(mask, upper_face_gain), blink_shape=blink,
+             rest_mask=mask, motion_gain=motion_gain_of(mask, upper_face_gain),
+             motion_mean=motion_mean_of(ds.residuals, train), blink_shape=blink,
              blink_mean=np.float32(blink_info["blink_mean"]), **extra)
     return {"pause_frames": info["frames"], "lid_closing_mm": blink_info["lid_closing_mm"]}
 

@@ -53,18 +53,25 @@ def rest_mask_of(neutral: np.ndarray) -> np.ndarray:
     return mask.astype(np.float32)
 
 
-UPPER_FACE_GAIN = 0.5  # the motion model's deformation above the articulation region is played at this share
+UPPER_FACE_GAIN = 0.5  # the share of the motion model's upper face motion (about the speaking mean) played
 
 
 def motion_gain_of(rest_mask: np.ndarray, upper_face_gain: float = UPPER_FACE_GAIN) -> np.ndarray:
-    """[V] float32 in [0, 1]: the factor on the motion model's deformation of each vertex, as the
-    player applies it (before the blink shape and the rest in pauses): 1 where the face rests
-    (rest_mask 1: lips, jaw, chin, lower cheeks), `upper_face_gain` on the eyes, brows and forehead
-    (rest_mask 0), linear between. The audio says little about the brows and eyelids: on held-out
-    speech the model's upper face is right in its direction and too large, and half of it lies
-    nearer the real face than all of it or none (docs/training.md "The upper face on new speech")."""
+    """[V] float32 in [0, 1]: the factor on the motion model's deformation of each vertex about the
+    speaking mean (motion_mean_of), as the player applies it (before the blink shape and the rest in
+    pauses): 1 where the face rests (rest_mask 1: lips, jaw, chin, lower cheeks), `upper_face_gain`
+    on the eyes, brows and forehead (rest_mask 0), linear between. The audio says little about the
+    brows and lids: on held-out speech the model's upper face moves the right way and too far, and
+    half of its motion lies nearer the real face than all of it or none (docs/training.md "The
+    upper face on new speech")."""
     if not 0.0 <= upper_face_gain <= 1.0:
         raise ValueError(f"the upper face gain must lie in [0, 1], got {upper_face_gain}")
     mask = np.asarray(rest_mask, np.float32)
     return (mask + (1.0 - mask) * np.float32(upper_face_gain)).astype(np.float32)
 
+
+def motion_mean_of(residuals: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """[V, 3] float32: the mean tracked deformation over the training `frames` (residuals [T, V, 3]),
+    where the gain pulls the model's motion to: the speaking face's mean, not the rest face the
+    neutral is (on the Obama clip the brows sit up to 1.8 mm from it on average while he speaks)."""
+    return np.asarray(residuals, np.float64)[np.asarray(frames)].mean(0).astype(np.float32)

@@ -176,9 +176,9 @@ def test_the_torso_motion_is_optional_checked_and_played_with_the_head_poses(bun
 
 def test_rest_face_mask_and_blink_shape_are_optional_and_checked(bundle_copy):
     """tracks.npz's `rest_face` [V, 3], `rest_mask` [V] (pdgs.pauses), `blink_shape` [V, 3],
-    `blink_mean` [] and `motion_gain` [V]: read as written; a bundle of before has none (every vertex
-    rests at the closed neutral: zeros, ones; no blink shape: zeros, 0; the model's motion whole:
-    ones); bad ones are refused."""
+    `blink_mean` [], `motion_gain` [V] and `motion_mean` [V, 3]: read as written; a bundle of before
+    has none (every vertex rests at the closed neutral: zeros, ones; no blink shape: zeros, 0; the
+    model's motion whole: ones, zeros); bad ones are refused."""
     b = load_bundle(bundle_copy)
     v = b.num_vertices
     face = np.random.default_rng(0).normal(0, 1e-3, (v, 3)).astype(np.float32)
@@ -197,22 +197,26 @@ def test_rest_face_mask_and_blink_shape_are_optional_and_checked(bundle_copy):
     _rewrite_npz(bundle_copy, "tracks.npz", blink_shape=None, blink_mean=None)
     b = load_bundle(bundle_copy)
     assert np.all(b.blink_shape == 0) and b.blink_mean == 0  # a bundle of before: the model's blinks
-    _rewrite_npz(bundle_copy, "tracks.npz", motion_gain=mask)
-    np.testing.assert_array_equal(load_bundle(bundle_copy).motion_gain, mask)
-    _rewrite_npz(bundle_copy, "tracks.npz", motion_gain=None)
-    assert np.all(load_bundle(bundle_copy).motion_gain == 1)  # a bundle of before: the model's motion whole
+    _rewrite_npz(bundle_copy, "tracks.npz", motion_gain=mask, motion_mean=face)
+    b = load_bundle(bundle_copy)
+    np.testing.assert_array_equal(b.motion_gain, mask)
+    np.testing.assert_array_equal(b.motion_mean, face)
+    _rewrite_npz(bundle_copy, "tracks.npz", motion_gain=None, motion_mean=None)
+    b = load_bundle(bundle_copy)
+    assert np.all(b.motion_gain == 1) and np.all(b.motion_mean == 0)  # a bundle of before: the model's motion whole
     for arrays, says in (({"rest_face": face[:-1]}, "rest_face must be"),
                          ({"blink_shape": face[:, :2]}, "blink_shape must be"),
                          ({"blink_mean": np.float32([0.2, 0.3])}, "blink_mean must be"),
                          ({"rest_face": np.full((v, 3), np.nan, np.float32)}, "rest_face must be"),
                          ({"rest_mask": mask * 2}, "rest_mask must be"),
                          ({"motion_gain": mask - 0.5}, "motion_gain must be"),
-                         ({"motion_gain": mask[:-1]}, "motion_gain must be")):
+                         ({"motion_gain": mask[:-1]}, "motion_gain must be"),
+                         ({"motion_mean": face[:, :1]}, "motion_mean must be")):
         _rewrite_npz(bundle_copy, "tracks.npz", **arrays)
         with pytest.raises(FormatError, match=says):
             load_bundle(bundle_copy)
         _rewrite_npz(bundle_copy, "tracks.npz", rest_face=None, rest_mask=None, blink_shape=None, blink_mean=None,
-                     motion_gain=None)
+                     motion_gain=None, motion_mean=None)
 
 
 def test_not_a_bundle(tmp_path):

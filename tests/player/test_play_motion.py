@@ -88,8 +88,8 @@ def test_the_face_rests_in_pauses_of_the_speech(tiny_bundle):
 
 
 def test_the_motion_gain_scales_the_model_and_not_the_blink(tiny_bundle):
-    """MotionModel.run: the model's deformation times the bundle's motion_gain per vertex, then the
-    blink shape added whole (the eyelids close as far as the tracked blink says)."""
+    """MotionModel.run: the model's deformation D as motion_mean + motion_gain x (D - motion_mean) per
+    vertex, then the blink shape added whole (the eyelids close as far as the tracked blink says)."""
     import dataclasses
 
     b = load_bundle(tiny_bundle[1])
@@ -99,12 +99,14 @@ def test_the_motion_gain_scales_the_model_and_not_the_blink(tiny_bundle):
     blink = np.linspace(0, 1, t, dtype=np.float32)
     shape = np.random.default_rng(1).normal(0, 1e-3, (v, 3)).astype(np.float32)
     gain = np.linspace(0, 1, v, dtype=np.float32)
+    centre = np.random.default_rng(2).normal(0, 1e-3, (v, 3)).astype(np.float32)
     plain = dataclasses.replace(b, blink_shape=np.zeros((v, 3), np.float32), blink_mean=0.0,
-                                motion_gain=np.ones(v, np.float32))
+                                motion_gain=np.ones(v, np.float32), motion_mean=centre)
     model, _ = MotionModel.of(plain).run(speech.features, speech.tokens, blink)
-    assert np.abs(model).max() > 1e-4
+    assert np.abs(model).max() > 1e-4  # gain 1: the model's motion whole, whatever the mean
     gained, _ = MotionModel.of(dataclasses.replace(plain, blink_shape=shape, blink_mean=0.25,
                                                    motion_gain=gain)).run(speech.features, speech.tokens, blink)
-    want = gain[None, :, None] * model + (blink - 0.25)[:, None, None] * shape[None]
+    want = centre + gain[None, :, None] * (model - centre) + (blink - 0.25)[:, None, None] * shape[None]
     np.testing.assert_allclose(gained, want, rtol=0, atol=1e-6)
-    assert np.abs(gained[:, 0] - want[:, 0]).max() < 1e-6 and np.abs(model[:, 0]).max() > 0  # gain 0: blink alone
+    np.testing.assert_allclose(gained[:, 0], centre[0] + (blink - 0.25)[:, None] * shape[0], rtol=0, atol=1e-6)
+    assert np.abs(model[:, 0] - centre[0]).max() > 1e-4  # gain 0: the mean and the blink, not the model

@@ -24,6 +24,7 @@ from pdgs.trainer.rest_face import (
     MIN_FRAMES,
     UPPER_FACE_GAIN,
     motion_gain_of,
+    motion_mean_of,
     pause_face_of,
     pause_frames,
     rest_mask_of,
@@ -89,6 +90,9 @@ def test_motion_gain_is_whole_where_the_face_rests_and_the_gain_above():
     assert motion_gain_of(mask).dtype == np.float32 and 0 < UPPER_FACE_GAIN < 1
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         motion_gain_of(mask, 1.5)
+    res = np.zeros((6, 2, 3), np.float32)
+    res[:, 0, 1] = np.arange(6)  # vertex 0 moves down by the frame index
+    np.testing.assert_allclose(motion_mean_of(res, np.array([1, 2, 3])), [[0, 2, 0], [0, 0, 0]])
 
 
 def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(tiny_bundle, obama, tmp_path, capsys):
@@ -101,10 +105,11 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     np.testing.assert_array_equal(tracks["rest_mask"], rest_mask_of(ds.neutral))
     np.testing.assert_array_equal(tracks["motion_gain"], motion_gain_of(rest_mask_of(ds.neutral)))
     assert tracks["motion_gain"].min() == UPPER_FACE_GAIN and tracks["motion_gain"].max() == 1
+    np.testing.assert_allclose(tracks["motion_mean"], np.asarray(ds.residuals)[ds.train_ids].mean(0), atol=1e-7)
 
     old = tmp_path / "old"
     shutil.copytree(bundle, old)
-    extras = ("rest_face", "rest_mask", "motion_gain")  # what a bundle of before lacks
+    extras = ("rest_face", "rest_mask", "motion_gain", "motion_mean")  # what a bundle of before lacks
     np.savez(old / "tracks.npz", **{k: v for k, v in tracks.items() if k not in extras})
     manifest = json.loads((old / "bundle.json").read_text())
     manifest["files"] = file_entries(old)
@@ -117,6 +122,7 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     np.testing.assert_array_equal(b.rest_face, want)
     np.testing.assert_array_equal(b.rest_mask, rest_mask_of(ds.neutral))
     np.testing.assert_array_equal(b.motion_gain, motion_gain_of(rest_mask_of(ds.neutral), 0.25))
+    np.testing.assert_array_equal(b.motion_mean, tracks["motion_mean"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]  # no .partial / .old left
     for name in ("avatar.ply", "motion.onnx", "binding.npz"):
         assert (old / name).read_bytes() == (bundle / name).read_bytes()
