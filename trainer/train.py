@@ -28,6 +28,7 @@ from pdgs.trainer.losses import (
     Lpips,
     closure_frame_weights,
     dssim,
+    frame_draw_probabilities,
     l1,
     lip_gap_loss,
     lip_landmark_loss,
@@ -113,6 +114,8 @@ class Trainer:
         self.closure_weights = torch.as_tensor(closure_frame_weights(  # [T] per-frame motion-loss weights
             np.asarray(self.ds.phone_tokens), [phone_to_id(p) for p in BILABIALS], [phone_to_id(SIL), phone_to_id(SP)],
             lc.closure_bilabial_weight, lc.closure_pause_weight), device=self.device)
+        self.frame_draw = frame_draw_probabilities(  # [train frames] or None (uniform)
+            np.asarray(self.ds.blink), self.data.train_ids, lc.blink_frame_weight)
         self.perceptual = "lpips" if self.lpips is not None else "d-ssim"
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
@@ -376,7 +379,7 @@ class Trainer:
         cfg, lc, d = self.cfg, self.cfg.loss, self.data
         joint = self.step >= cfg.canonical_steps
         self._set_learning_rates()
-        t = int(self.rng.choice(d.train_ids))
+        t = int(self.rng.choice(d.train_ids, p=self.frame_draw))
         logs = {}
         extra = torch.zeros((), device=self.device)
         if joint:

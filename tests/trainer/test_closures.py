@@ -5,6 +5,7 @@ behind closed lips, and the closure-weighted motion losses."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from pdgs.trainer.config import SeedConfig
@@ -166,3 +167,19 @@ def test_prepared_neutral_is_closed_and_mouth_gaussians_fold_behind_the_lips(oba
     off = (d[avatar.bind_vertices[mouth]] * avatar.bind_weights[mouth][..., None]).sum(1).numpy()
     open_spread = np.ptp(means[:, 1] + off[:, 1])
     assert open_spread > 2 * rest_spread
+
+
+def test_closed_eye_frames_are_drawn_more_often_by_the_blink_weight():
+    """frame_draw_probabilities: closed lids (blink >= 0.5) count 1 + the weight, the rest 1, over
+    the training frames only; weight 0 is the uniform draw (None: the random stream of before)."""
+    from pdgs.trainer.losses import frame_draw_probabilities
+
+    blink = np.array([0.0, 0.9, 0.5, 0.2, 1.0, 0.0], np.float32)
+    frames = np.array([0, 1, 2, 3])  # frame 4 is a test frame: not drawn
+    p = frame_draw_probabilities(blink, frames, 3.0)
+    np.testing.assert_allclose(p, np.array([1, 4, 4, 1]) / 10)
+    assert frame_draw_probabilities(blink, frames, 0.0) is None
+    with pytest.raises(ValueError, match=">= 0"):
+        frame_draw_probabilities(blink, frames, -1.0)
+    rng, same = np.random.default_rng(0), np.random.default_rng(0)
+    assert [int(rng.choice(frames, p=None)) for _ in range(20)] == [int(same.choice(frames)) for _ in range(20)]
