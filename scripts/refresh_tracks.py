@@ -26,7 +26,7 @@ from pdgs.bundle_format import file_entries, read_manifest, write_manifest
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.trainer.export import write_tracks
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.rest_face import UPPER_FACE_GAIN
+from pdgs.trainer.rest_face import UPPER_FACE_GAIN, check_upper_face_gain
 
 POSE_TOLERANCE = 0.1  # the most a run's refined head pose matrix entry lies from the dataset's
 
@@ -46,7 +46,8 @@ def refresh(bundle: Path, dataset: Path, upper_face_gain: float = UPPER_FACE_GAI
     if frames not in (None, ds.n_frames) or len(poses) != ds.n_frames or len(blink) != ds.n_frames \
             or not np.allclose(blink, np.asarray(ds.blink, np.float32), atol=1e-6) \
             or not np.allclose(poses, np.asarray(ds.head_pose, np.float32), atol=POSE_TOLERANCE):
-        raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on (its frames or head poses differ)")
+        raise PdgsError(f"{dataset} is not the dataset {bundle} was trained on "
+                        "(its frames, blink track or head poses differ)")
     with atomic_dir(bundle) as part:
         shutil.copytree(bundle, part, dirs_exist_ok=True)
         info = write_tracks(part / "tracks.npz", ds, torso, poses, upper_face_gain)
@@ -64,9 +65,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     def go() -> int:
-        if not 0.0 <= args.upper_face_gain <= 1.0:
-            raise PdgsError(f"--upper-face-gain must lie in [0, 1], got {args.upper_face_gain}")
-        info = refresh(args.bundle, args.dataset, args.upper_face_gain)
+        info = refresh(args.bundle, args.dataset, check_upper_face_gain(args.upper_face_gain))
         print(json.dumps({"bundle": str(args.bundle), **info}))
         return 0
 

@@ -28,7 +28,14 @@ from pdgs.trainer.config import from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
-from pdgs.trainer.rest_face import UPPER_FACE_GAIN, motion_gain_of, motion_mean_of, pause_face_of, rest_mask_of
+from pdgs.trainer.rest_face import (
+    UPPER_FACE_GAIN,
+    check_upper_face_gain,
+    motion_gain_of,
+    motion_mean_of,
+    pause_face_of,
+    rest_mask_of,
+)
 from pdgs.trainer.torso import torso_track
 
 OPSET = 17
@@ -180,9 +187,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     def go() -> None:
-        if not 0.0 <= args.upper_face_gain <= 1.0:
-            raise PdgsError(f"--upper-face-gain must lie in [0, 1], got {args.upper_face_gain}")
-        print(export_bundle(args.checkpoint, args.out, args.name, args.upper_face_gain))
+        print(export_bundle(args.checkpoint, args.out, args.name, check_upper_face_gain(args.upper_face_gain)))
 
     return exit_code_of("pdgs-export", go)
 

@@ -56,6 +56,15 @@ def rest_mask_of(neutral: np.ndarray) -> np.ndarray:
 UPPER_FACE_GAIN = 0.5  # the share of the motion model's upper face motion (about the speaking mean) played
 
 
+def check_upper_face_gain(gain: float) -> float:
+    """The command lines' `--upper-face-gain`: gain, or one PdgsError line when it lies outside [0, 1]."""
+    from pdgs.errors import PdgsError
+
+    if not 0.0 <= gain <= 1.0:
+        raise PdgsError(f"--upper-face-gain must lie in [0, 1], got {gain}")
+    return gain
+
+
 def motion_gain_of(rest_mask: np.ndarray, upper_face_gain: float = UPPER_FACE_GAIN) -> np.ndarray:
     """[V] float32 in [0, 1]: the factor on the motion model's deformation of each vertex about the
     speaking mean (motion_mean_of), as the player applies it (before the blink shape and the rest in
