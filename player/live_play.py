@@ -5,10 +5,13 @@ The loop is paced at 25 fps by the wall clock: each tick feeds the samples that 
 real-time position (a file piped in plays at its own speed, not faster). When the input stalls
 (nothing for `stall_s`), silence is fed in its place so the timeline goes on, and the avatar eases
 to its rest face (zero deformation, the closed-lip neutral) within a few frames; speech picks up
-where it resumes. A pause in the speech itself (player.motion's pause rule) rests the face the
-same way: the motion model's own output in silence is not exactly the rest face. The mp4's
-audio track is exactly what was fed (the speech and the inserted silence), so sound and lips stay
-in sync.
+where it resumes. A stall's length comes from the samples' arrival times (stamped by the source's
+thread, `Heard`), not from when the loop got to them, so a loop that runs behind real time (a
+loaded machine) still puts the whole pause on the timeline; a source opens, and "waiting for
+speech" is printed, once the player is set up. A pause in the speech itself (player.motion's
+pause rule) rests the face the same way: the motion model's own output in silence is not exactly
+the rest face. The mp4's audio track is exactly what was fed (the speech and the inserted
+silence), so sound and lips stay in sync.
 
 Latency, per frame: from the moment the last sample it depends on (frame t + lookahead's last
 feature window, 640 (t + L) + 760 samples) entered the pipeline to the frame being written; the
@@ -23,6 +26,7 @@ import threading
 import time
 from array import array
 from collections import deque
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,6 +42,18 @@ from pdgs.pauses import (  # as offline
 from pdgs.timebase import FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 
 STALL_S = 0.25  # no input for this long: silence is fed and the face rests
+
+
+class Heard(NamedTuple):
+    """Samples of a source's queue with when they arrived (time.perf_counter() of the source's
+    thread); a bare float32 array in the queue counts as arriving when the loop takes it."""
+
+    samples: np.ndarray  # [n] float32
+    at: float
+
+
+def heard(samples: np.ndarray) -> Heard:
+    return Heard(samples, time.perf_counter())
 
 
 class PcmSource:
@@ -71,7 +87,7 @@ class PcmSource:
                 data = rest + buf
                 n = len(data) // 2 * 2
                 if n:
-                    self.queue.put(np.frombuffer(data[:n], "<i2").astype(np.float32) / 32768.0)
+                    self.queue.put(heard(np.frombuffer(data[:n], "<i2").astype(np.float32) / 32768.0))
                 rest = data[n:]  # half a sample waits for the next read
                 if not buf:
                     break
@@ -134,7 +150,7 @@ class MicrophoneSource:
             raise PdgsError(f"cannot open the microphone ({exc})") from None
 
     def _callback(self, data, frames, time_info, status) -> None:
-        self.queue.put(data[:, 0].copy())
+        self.queue.put(heard(data[:, 0].copy()))
 
     def close(self) -> None:
         self._stream.stop()
@@ -241,9 +257,23 @@ class LiveLoop:
         except PdgsError as exc:  # refused text: the speech goes on with recognised phones
             print(f"pdgs-play: live: text dropped: {exc}", file=sys.stderr)
 
+    def _resume(self, pending: np.ndarray, at: float, write) -> np.ndarray:
+        """Samples arrived at `at` after the input had stalled: the timeline is filled with silence
+        up to where they belong (their arrival less the jitter allowance), however far behind the
+        loop ran meanwhile; -> the pending samples left (none once it filled)."""
+        if at - self.clock.last_input <= self.clock.stall_s:
+            return pending
+        gap = self.clock.due(at) - int(self.clock.stall_s * SAMPLE_RATE) - self.fed - pending.size
+        if gap < SAMPLES_PER_FRAME:
+            return pending
+        if pending.size:  # what came before the stall plays first; it is due (gap > 0)
+            self._out(self._feed(pending, False, at), write)
+        self._out(self._feed(np.zeros(gap // SAMPLES_PER_FRAME * SAMPLES_PER_FRAME, np.float32), True, at), write)
+        return np.zeros(0, np.float32)
+
     def run(self, source, write, max_seconds: float | None = None) -> None:
-        """Feed the source's queue (float32 sample chunks; a str: the text of the samples after it;
-        None: the end) at real-time pace and write every frame."""
+        """Feed the source's queue (Heard or bare float32 sample chunks; a str: the text of the
+        samples after it; None: the end) at real-time pace and write every frame."""
         pending = np.zeros(0, np.float32)
         ended = False
         while True:
@@ -259,11 +289,14 @@ class LiveLoop:
                     if isinstance(chunk, str):  # the text of the audio that follows (the TTS case)
                         self._text(chunk, self.fed + pending.size)
                         continue
+                    samples, at = (chunk.samples, chunk.at) if isinstance(chunk, Heard) else (chunk, now)
                     if self.clock.start is None:
-                        self.clock.start = now
-                    self.clock.last_input = now
-                    pending = np.concatenate([pending, chunk])
-                    self.live.hear(chunk)  # the phones start on it now, the frames wait for its time
+                        self.clock.start = at
+                    elif self.realtime:
+                        pending = self._resume(pending, at, write)
+                    self.clock.last_input = max(self.clock.last_input, at)
+                    pending = np.concatenate([pending, samples])
+                    self.live.hear(samples)  # the phones start on it now, the frames wait for its time
             except queue.Empty:
                 pass
             due = self.clock.due(now) if self.realtime else self.fed + pending.size
@@ -325,9 +358,11 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
     if output == "window":
         from pdgs.player.live_window import live_window
 
-        source = PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
-        print(f"pdgs-play: live: lookahead {bundle.lookahead} frames; waiting for speech", file=log)
-        stats = live_window(bundle, loop, source, f"pdgs-play --live {bundle.root.name}", source_name == "-", log)
+        def listen():  # once the window and the GPU are set up: samples are stamped from here on
+            print(f"pdgs-play: live: lookahead {bundle.lookahead} frames; waiting for speech", file=log)
+            return PcmSource(sys.stdin.buffer) if source_name == "-" else MicrophoneSource()
+
+        stats = live_window(bundle, loop, listen, f"pdgs-play --live {bundle.root.name}", source_name == "-", log)
         perf.frames = stats["shown"]
         perf.extra.update(stats)
         perf.total_s = time.perf_counter() - start

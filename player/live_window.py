@@ -55,9 +55,10 @@ class _Speaker:
             self._stream.close()
 
 
-def live_window(bundle, loop, source, title: str, play_sound: bool, log=sys.stderr) -> dict:
-    """Run `loop` (live_play.LiveLoop) on `source` in a worker thread and show its frames in a
-    window until the input ends or the window closes. -> {"shown", "skipped", "seconds"}."""
+def live_window(bundle, loop, open_source, title: str, play_sound: bool, log=sys.stderr) -> dict:
+    """Run `loop` (live_play.LiveLoop) in a worker thread on the source `open_source()` returns,
+    called once the window and the GPU are set up (the input counts from then on), and show its
+    frames in a window until the input ends or the window closes. -> {"shown", "skipped", "seconds"}."""
     from pdgs.player.play import BundlePlayer
     from pdgs.player.window import FrameWindow, check_display
 
@@ -67,6 +68,7 @@ def live_window(bundle, loop, source, title: str, play_sound: bool, log=sys.stde
     frames: queue.Queue = queue.Queue()
     speaker = _Speaker(log) if play_sound else None
     state = {"shown": 0, "skipped": 0, "done": False, "error": None}
+    source = open_source()
 
     def worker():
         try:

@@ -34,6 +34,7 @@ from importlib import resources
 import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
+from pdgs.player.live_play import heard
 from pdgs.timebase import FPS
 
 JPEG_QUALITY = 85
@@ -79,7 +80,7 @@ class Session:
 
     def feed(self, pcm: bytes) -> None:
         if len(pcm) >= 2:
-            self.queue.put(np.frombuffer(pcm[: len(pcm) // 2 * 2], "<i2").astype(np.float32) / 32768.0)
+            self.queue.put(heard(np.frombuffer(pcm[: len(pcm) // 2 * 2], "<i2").astype(np.float32) / 32768.0))
 
     def end(self) -> None:
         self.queue.put(None)

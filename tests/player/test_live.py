@@ -165,12 +165,15 @@ def test_live_motion_switches_to_the_text_aligner_only_before_any_audio(tiny_bun
 
 
 class _PacedSource:
-    """Pushes `parts` (audio arrays) in 20 ms chunks at real-time pace with `pause_s` between them."""
+    """Pushes `parts` (audio arrays) in 20 ms chunks at real-time pace with `pause_s` between them;
+    `stamp`: as the player's sources, with their arrival times (live_play.Heard)."""
 
-    def __init__(self, parts, pause_s):
+    def __init__(self, parts, pause_s, stamp=False):
         import queue
         import threading
         import time
+
+        from pdgs.player.live_play import heard
 
         self.queue = queue.Queue()
 
@@ -178,7 +181,7 @@ class _PacedSource:
             t0, sent = time.perf_counter(), 0
             for k, part in enumerate(parts):
                 for i in range(0, part.size, 320):
-                    self.queue.put(part[i:i + 320])
+                    self.queue.put(heard(part[i:i + 320]) if stamp else part[i:i + 320])
                     sent += 320
                     time.sleep(max(0.0, t0 + sent / 16000 - time.perf_counter()))
                 if k < len(parts) - 1:
@@ -215,6 +218,33 @@ def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bund
     assert resume >= 16000 * 2.0  # at least a second of inserted silence after the first second
     np.testing.assert_allclose(sound[resume:resume + 8000], audio[16000:24000], atol=1e-6)
     assert len(loop.latency_s) == len(got) and max(loop.latency_s) < 5.0
+
+
+def test_a_loop_running_behind_still_puts_the_whole_stall_on_the_timeline(tiny_bundle):
+    """A write that blocks across the end of a 1.5 s stall (a loaded machine: CI once wrote 0.8 s of
+    it): the silence still lasts from the stall's start to the speech's arrival less the 0.25 s
+    jitter allowance, because the samples carry their arrival times."""
+    import time
+
+    from pdgs.player.live_play import LiveLoop
+
+    b = load_bundle(tiny_bundle[1])
+    audio = load_audio(SPEECH / "peter.flac")[:16000 * 2]
+    loop = LiveLoop(LiveMotion(b, phones=GivenTokens(np.full(200, 5, np.int16))), stall_s=0.25)
+    got = []
+
+    def write(i, d, p, s, torso):
+        if i == 25:  # the first frame of the stall is written ~1.9 s in: blocked until past its end
+            time.sleep(1.6)
+        got.append(s)
+
+    loop.run(_PacedSource([audio[:16000], audio[16000:]], pause_s=1.5, stamp=True), write)
+    sound = np.concatenate(got)
+    lead = np.nonzero(audio[16000:])[0][0]
+    resume = 16000 + np.nonzero(sound[16000:])[0][0] - lead  # where the second second starts
+    silence = (resume - 16000) / 16000
+    assert 1.5 - 0.25 - 0.1 <= silence <= 1.5 + 0.05, silence  # before the arrival times: 0.68 s
+    np.testing.assert_allclose(sound[resume:resume + 8000], audio[16000:24000], atol=1e-6)
 
 
 def test_live_command_line_refuses_bad_input_in_one_line(tiny_bundle, tmp_path, capsys, monkeypatch):
@@ -264,7 +294,7 @@ def test_stdin_with_a_wav_header_is_read_or_refused_in_one_line():
     x = (np.sin(np.arange(1601) / 5.0) * 0.5).astype(np.float32)
     raw = (x * 32767).astype("<i2").tobytes()
     for data in (raw, wav(16000, 1, x)):
-        got = np.concatenate(drain(data))
+        got = np.concatenate([item.samples for item in drain(data)])
         assert got.size == x.size and np.abs(got - x).max() < 1e-3
     for rate, channels in ((44100, 1), (16000, 2)):
         items = drain(wav(rate, channels, np.tile(x, channels)))
