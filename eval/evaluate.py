@@ -25,6 +25,7 @@ from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
+from pdgs.eval.metrics.upper_face import UPPER_FACE_IDS
 from pdgs.eval.tracks import real_poses
 from pdgs.pixels import to_rgb8
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
@@ -96,11 +97,13 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     masks = []
     for t in ids:
         person, face = (resize_square(ds.mask(k, t), res) for k in ("person", "face"))
-        masks.append(regions.region_masks(person, face, np.asarray(ds.lip_landmarks[t]) * scale + (scale - 1) / 2))
-    m.update(_image_scores(rendered.frames, real, box, masks))
+        masks.append(regions.region_masks(person, face, np.asarray(ds.lip_landmarks[t]) * scale + (scale - 1) / 2,
+                                          lm[len(masks), UPPER_FACE_IDS]))
+    blink = np.asarray(ds.blink)[ids]
+    m.update(_image_scores(rendered.frames, real, box, masks, blink))
     # The same frames with the tracked deformation: how much of the error the Gaussians make, and
     # how much the motion model's prediction adds (docs/metrics.md).
-    tracked = (_image_scores(rendered.tracked, real, box, masks) if rendered.tracked is not None
+    tracked = (_image_scores(rendered.tracked, real, box, masks, blink) if rendered.tracked is not None
                else dict.fromkeys(TRACKED_SCORES, NotComputed("the dataset's mesh is not the bundle's")))
     m.update({f"tracked_{k}": tracked[k] for k in TRACKED_SCORES})
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
@@ -149,14 +152,14 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     return m
 
 
-TRACKED_SCORES = ("psnr_full", "psnr_face", "psnr_mouth", "ssim_full",
+TRACKED_SCORES = ("psnr_full", "psnr_face", "psnr_mouth", "psnr_eyes", "psnr_eyes_closed", "ssim_full",
                   *(f"error_share_{name}" for name in regions.REGIONS))
 
 
-def _image_scores(frames, real, box, masks) -> dict:
+def _image_scores(frames, real, box, masks, blink) -> dict:
     """PSNR and SSIM of frames against real ([T, R, R, 3] uint8): the full frame, the face crop
     `box`, and the regions of `masks` (regions.region_masks per frame): their PSNR and their share
-    of the frames' squared error."""
+    of the frames' squared error; the eyes box on the frames whose blink [T] closes the lids."""
     pairs = list(zip(frames, real, strict=True))
     m = {"psnr_full": float(np.mean([image.psnr(a, b) for a, b in pairs])),
          "ssim_full": float(np.mean([image.ssim(a, b) for a, b in pairs])),
@@ -166,6 +169,8 @@ def _image_scores(frames, real, box, masks) -> dict:
         m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")
     for name, value in regions.error_share(frames, real, masks).items():
         m[f"error_share_{name}"] = value if value is not None else NotComputed("the frames equal the real ones")
+    closed = regions.eyes_closed_psnr(frames, real, masks, blink)
+    m["psnr_eyes_closed"] = closed if closed is not None else NotComputed("no closed-lid frame in the test split")
     return m
 
 

@@ -49,7 +49,7 @@ class LossConfig:
     # predicted one (docs/training.md "Keeping closures"): 0 is the paper's joint training.
     tracked_render_share: float = 0.0
     mouth_margin: float = MOUTH_MARGIN  # that box's margin on each side, a fraction of the mouth width (pdgs.mouth_box)
-    # Extra draws of the closed-eye frames (blink >= losses.BLINK_CLOSED) for the image loss: such a
+    # Extra draws of the closed-eye frames (blink >= pdgs.lids.BLINK_CLOSED) for the image loss: such a
     # frame is drawn 1 + this times as often as another (docs/training.md "Closed lids"); 0: uniform.
     blink_frame_weight: float = 0.0
 

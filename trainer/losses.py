@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pdgs.errors import PdgsError
+from pdgs.lids import BLINK_CLOSED
 from pdgs.mouth_box import mouth_box
 
 
@@ -176,7 +177,6 @@ def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: floa
     return w.astype(np.float32)
 
 
-BLINK_CLOSED = 0.5  # the blink track's value from which a frame's lids count as closed
 
 
 def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float = BLINK_CLOSED):

@@ -8,6 +8,13 @@ frame's, so that every avatar is scored on the same pixels):
   torso  the person mask outside the face hull dilated by 2 % of R (neck, shoulders, clothes;
          pdgs.torso_mask, also the trainer's torso refinement)
   edge   the band of EDGE_BAND_PX pixels on either side of the person mask's edge (silhouette, plate)
+  eyes   the box around the real frame's eye contours and eyebrows (the 52 mediapipe points of
+         upper_face.UPPER_FACE_IDS) widened by a quarter of its height on every side: lids, brows
+         and the skin between them (empty where the caller gives no face points)
+
+`eyes_closed_psnr` scores the eyes box on the frames whose lids the blink track calls closed
+(>= pdgs.lids.BLINK_CLOSED, as the trainer's loss.blink_frame_weight): what a blink looks like, a few per
+cent of the frames, which the mean over all frames does not show.
 
 Besides each region's PSNR (how bad the error is there), its share of the squared error summed over
 all pixels of all frames (how much of the frame's error lies there: where a gain in full-frame PSNR
@@ -20,11 +27,13 @@ import cv2
 import numpy as np
 
 from pdgs.eval.metrics.image import psnr, squared_error
+from pdgs.lids import BLINK_CLOSED
 from pdgs.mouth_box import MOUTH_MARGIN, mouth_box
 from pdgs.torso_mask import THRESHOLD, torso_mask
 
-REGIONS = ("mouth", "torso", "edge")
+REGIONS = ("mouth", "torso", "edge", "eyes")
 EDGE_BAND_PX = 6
+EYES_MARGIN = 0.25  # of the eye-and-brow box's height, on every side
 
 
 def mouth_mask(lips: np.ndarray, size: int, margin: float = MOUTH_MARGIN) -> np.ndarray:
@@ -42,10 +51,28 @@ def edge_band(person: np.ndarray, width: int = EDGE_BAND_PX) -> np.ndarray:
     return cv2.dilate(m, k) != cv2.erode(m, k)
 
 
-def region_masks(person: np.ndarray, face: np.ndarray, lips: np.ndarray) -> dict[str, np.ndarray]:
-    """Uint8 person and face masks [R, R] and lip points [L, 2] at that size -> {region: [R, R] bool}."""
+def eyes_mask(points: np.ndarray | None, size: int, margin: float = EYES_MARGIN) -> np.ndarray:
+    """[R, R] bool: the box around eye and brow points [P, 2] (pixels) widened by `margin` of its
+    height on every side, clipped to the frame; all False for points None."""
+    m = np.zeros((size, size), bool)
+    if points is None:
+        return m
+    p = np.asarray(points, np.float64)
+    (x0, y0), (x1, y1) = p.min(0), p.max(0)
+    pad = margin * (y1 - y0)
+    c0, r0 = (max(0, int(np.floor(v - pad))) for v in (x0, y0))
+    c1, r1 = (min(size, int(np.ceil(v + pad)) + 1) for v in (x1, y1))
+    m[r0:r1, c0:c1] = True
+    return m
+
+
+def region_masks(person: np.ndarray, face: np.ndarray, lips: np.ndarray,
+                 eyes: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Uint8 person and face masks [R, R], lip points [L, 2] and eye and brow points [P, 2] (or
+    None) at that size -> {region: [R, R] bool}."""
     size = person.shape[0]
-    return {"mouth": mouth_mask(lips, size), "torso": torso_mask(person, face), "edge": edge_band(person)}
+    return {"mouth": mouth_mask(lips, size), "torso": torso_mask(person, face), "edge": edge_band(person),
+            "eyes": eyes_mask(eyes, size)}
 
 
 def region_psnr(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, float | None]:
@@ -68,3 +95,11 @@ def error_share(frames, real, masks: list[dict[str, np.ndarray]]) -> dict[str, f
         for name in REGIONS:
             inside[name] += float(se[m[name]].sum())
     return {name: (v / total if total > 0 else None) for name, v in inside.items()}
+
+
+def eyes_closed_psnr(frames, real, masks: list[dict[str, np.ndarray]], blink) -> float | None:
+    """Mean eyes-box PSNR over the frames with blink [T] >= BLINK_CLOSED (None: no such frame
+    with an eyes box)."""
+    vals = [psnr(a, b, m["eyes"]) for a, b, m, w in zip(frames, real, masks, blink, strict=True)
+            if w >= BLINK_CLOSED and m["eyes"].any()]
+    return float(np.mean(vals)) if vals else None

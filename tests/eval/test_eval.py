@@ -51,10 +51,12 @@ def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, oba
     assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--no-ladder"]) == 0
     own, _ = read_metrics(out / "metrics.json")
     for key in ("tracked_psnr_full", "tracked_psnr_face", "tracked_psnr_mouth", "tracked_ssim_full",
-                "tracked_error_share_torso", "error_share_mouth", "error_share_edge"):
+                "tracked_error_share_torso", "error_share_mouth", "error_share_edge", "psnr_eyes",
+                "tracked_psnr_eyes", "error_share_eyes"):
         assert isinstance(own[key], float), key
     assert own["tracked_psnr_mouth"] != own["psnr_mouth"]
-    assert all(0.0 < own[f"{p}error_share_{r}"] < 1.0 for p in ("", "tracked_") for r in ("mouth", "torso", "edge"))
+    assert all(0.0 < own[f"{p}error_share_{r}"] < 1.0 for p in ("", "tracked_")
+               for r in ("mouth", "torso", "edge", "eyes"))
 
     def tracked_run(self, features, *args, **kwargs):
         assert len(features) == len(ids)
@@ -64,7 +66,7 @@ def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, oba
     out = tmp_path / "tracked"
     assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--no-ladder"]) == 0
     same, _ = read_metrics(out / "metrics.json")
-    for key in ("psnr_full", "psnr_face", "psnr_mouth", "ssim_full", "error_share_torso"):
+    for key in ("psnr_full", "psnr_face", "psnr_mouth", "psnr_eyes", "ssim_full", "error_share_torso"):
         assert same[f"tracked_{key}"] == pytest.approx(same[key], abs=1e-9), key
 
 
