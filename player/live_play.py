@@ -369,6 +369,7 @@ def live_play(bundle_path, source_name: str, output, pose_mode: str = "loop", st
         perf.extra["latency_ms"] = latency_summary(loop)
         return perf
     player = BundlePlayer(bundle)
+    player.warm()  # before the clock starts: the first frame would wait ~1 s on the pipelines
     sink = output(bundle)
     perf.add("setup", time.perf_counter() - start)
     print(f"pdgs-play: live: lookahead {bundle.lookahead} frames ({1000 * bundle.lookahead / FPS:.0f} ms; phonemes "

@@ -64,6 +64,7 @@ def live_window(bundle, loop, open_source, title: str, play_sound: bool, log=sys
 
     check_display()  # before the GPU setup
     player = BundlePlayer(bundle)
+    player.warm()
     window = FrameWindow(bundle.camera.width, bundle.camera.height, title, 2 * FPS, player.renderer.device)
     frames: queue.Queue = queue.Queue()
     speaker = _Speaker(log) if play_sound else None

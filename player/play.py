@@ -50,6 +50,13 @@ class BundlePlayer:
     def frame(self, deform: np.ndarray | None, pose: np.ndarray, torso: np.ndarray | None = None) -> np.ndarray:
         return self.composite(self.render(deform, pose, torso))
 
+    def warm(self) -> None:
+        """Render one frame at the reference pose and forget it (its GPU timings too): the first
+        render creates the pipelines (obama on lavapipe: 1.09 s, then 0.11 s a frame), which a
+        live clock must not wait on."""
+        self.frame(None, self.bundle.reference_pose)
+        self.gpu_ms.clear()
+
 
 @dataclass
 class Performance:

@@ -156,6 +156,7 @@ class Server:
 
         self.bundle = load_bundle(bundle_path)
         self.player = BundlePlayer(self.bundle)
+        self.player.warm()  # the first session's first frame would wait ~1 s on the pipelines
         self.pose_mode = pose_mode
         self.stall_s = STALL_S if stall_s is None else stall_s
         self.phone_delay_s = phone_delay_s

@@ -38,3 +38,20 @@ def test_player_frames_equal_the_trainers_renders(tiny_bundle, obama):
                 played = player.frame(deform.numpy(), d.poses[t].numpy())
                 psnr = _psnr(played, trained.clamp(0, 1).numpy())
                 assert psnr >= 45, (int(t), psnr)
+
+
+def test_a_warmed_player_draws_what_a_cold_one_does_and_keeps_no_timings(tiny_bundle, obama):
+    """BundlePlayer.warm (the live paths call it before their clock starts) renders a frame and
+    forgets it: the next frame is a cold player's first, pixel for pixel."""
+    from pdgs.player.bundle import load_bundle
+    from pdgs.player.play import BundlePlayer
+    from pdgs.trainer.prepare.dataset import load_dataset
+
+    bundle = load_bundle(tiny_bundle[1])
+    ds = load_dataset(obama)
+    t = int(ds.train_ids[3])
+    deform, pose = np.asarray(ds.residuals[t], np.float32), np.asarray(ds.head_pose[t], np.float64)
+    warm = BundlePlayer(bundle)
+    warm.warm()
+    assert not warm.gpu_ms
+    np.testing.assert_array_equal(warm.frame(deform, pose), BundlePlayer(bundle).frame(deform, pose))
