@@ -95,10 +95,10 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     box = image.face_crop_box(lm, (res, res))
     m: dict = {"frames": len(ids), "resolution": res}
     masks = []
-    for t in ids:
+    for i, t in enumerate(ids):
         person, face = (resize_square(ds.mask(k, t), res) for k in ("person", "face"))
         masks.append(regions.region_masks(person, face, np.asarray(ds.lip_landmarks[t]) * scale + (scale - 1) / 2,
-                                          lm[len(masks), UPPER_FACE_IDS]))
+                                          lm[i, UPPER_FACE_IDS]))
     blink = np.asarray(ds.blink)[ids]
     m.update(_image_scores(rendered.frames, real, box, masks, blink))
     # The same frames with the tracked deformation: how much of the error the Gaussians make, and

@@ -257,10 +257,12 @@ class LiveLoop:
         except PdgsError as exc:  # refused text: the speech goes on with recognised phones
             print(f"pdgs-play: live: text dropped: {exc}", file=sys.stderr)
 
-    def _resume(self, pending: np.ndarray, at: float, write) -> np.ndarray:
-        """Samples arrived at `at` after the input had stalled: the timeline is filled with silence
-        up to where they belong (their arrival less the jitter allowance), however far behind the
-        loop ran meanwhile; -> the pending samples left (none once it filled)."""
+    def _fill_stall(self, pending: np.ndarray, at: float, write) -> np.ndarray:
+        """If the input has been silent for more than stall_s at time `at`: the timeline is filled
+        with silence up to `at` less the jitter allowance, in whole frames, after the pending samples
+        (due by then). Called as a stall goes on (at = now), and when samples arrive after one (at =
+        their arrival), so the whole pause is on the timeline however far behind the loop ran
+        meanwhile; -> the pending samples left (none once it filled)."""
         if at - self.clock.last_input <= self.clock.stall_s:
             return pending
         gap = self.clock.due(at) - int(self.clock.stall_s * SAMPLE_RATE) - self.fed - pending.size
@@ -293,7 +295,7 @@ class LiveLoop:
                     if self.clock.start is None:
                         self.clock.start = at
                     elif self.realtime:
-                        pending = self._resume(pending, at, write)
+                        pending = self._fill_stall(pending, at, write)
                     self.clock.last_input = max(self.clock.last_input, at)
                     pending = np.concatenate([pending, samples])
                     self.live.hear(samples)  # the phones start on it now, the frames wait for its time
@@ -306,12 +308,8 @@ class LiveLoop:
                 pending = pending[take:]
             if ended and pending.size == 0:
                 break
-            if (self.realtime and self.clock.start is not None and pending.size == 0
-                    and now - self.clock.last_input > self.clock.stall_s):
-                gap = due - int(self.clock.stall_s * SAMPLE_RATE) - self.fed  # keep the jitter allowance
-                if gap >= SAMPLES_PER_FRAME:
-                    gap = gap // SAMPLES_PER_FRAME * SAMPLES_PER_FRAME
-                    self._out(self._feed(np.zeros(gap, np.float32), True, now), write)
+            if self.realtime and self.clock.start is not None and pending.size == 0:  # a stall going on
+                self._fill_stall(pending, now, write)
             if max_seconds is not None and self.fed >= max_seconds * SAMPLE_RATE:
                 break
             if self.realtime:  # to the next 40 ms tick of the clock (from the first sample on)

@@ -177,8 +177,6 @@ def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: floa
     return w.astype(np.float32)
 
 
-
-
 def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float = BLINK_CLOSED):
     """The probability [len(frames)] (numpy float64, summing to 1) of drawing each of the training
     `frames` for an image step: each counts 1, plus `blink_weight` where the blink track [T] is at
