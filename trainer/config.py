@@ -52,6 +52,9 @@ class LossConfig:
     # Extra draws of the closed-eye frames (blink >= pdgs.lids.BLINK_CLOSED) for the image loss: such a
     # frame is drawn 1 + this times as often as another (docs/training.md "Closed lids"); 0: uniform.
     blink_frame_weight: float = 0.0
+    # Extra draws of the closed-lip frames (the tracked lip gap below 0.06 of the mouth width, as pdgs-eval
+    # counts a closure) for the image loss, the same way (docs/training.md "Closed lips"); 0: off.
+    closed_lip_frame_weight: float = 0.0
 
 
 @dataclass(frozen=True)

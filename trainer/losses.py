@@ -17,6 +17,7 @@ from torch import nn
 from pdgs.errors import PdgsError
 from pdgs.lids import BLINK_CLOSED
 from pdgs.mouth_box import mouth_box
+from pdgs.trainer.prepare.rest import CLOSED_BELOW as LIPS_CLOSED
 
 
 def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -177,19 +178,29 @@ def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: floa
     return w.astype(np.float32)
 
 
-def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float = BLINK_CLOSED):
+def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float = BLINK_CLOSED,
+                             lip_gap=None, lip_weight: float = 0.0, lips_closed: float = LIPS_CLOSED):
     """The probability [len(frames)] (numpy float64, summing to 1) of drawing each of the training
     `frames` for an image step: each counts 1, plus `blink_weight` where the blink track [T] is at
     least `closed` (closed lids: 25 of the 684 training frames of the Obama clip, and the worst
-    rendered, 28.4 dB in the eye band of the test split's against 30.3 with the eyes open). None
-    when `blink_weight` is 0: the uniform draw, on the random stream of before."""
+    rendered, 28.4 dB in the eye band of the test split's against 30.3 with the eyes open), plus
+    `lip_weight` where the tracked lip gap [T] (gap over mouth width, trainer/prepare/rest.py
+    lip_gap) is below `lips_closed` (closed lips: 97 of those 684 frames; the render of the tracked
+    deformation closed 6 of 14 /p b m/ where the tracked mesh closed 10). None when both weights are
+    0: the uniform draw, on the random stream of before."""
     import numpy as np
 
-    if blink_weight == 0:
+    if blink_weight == 0 and lip_weight == 0:
         return None
-    if blink_weight < 0:
-        raise ValueError(f"blink_frame_weight must be >= 0, got {blink_weight}")
-    w = 1.0 + blink_weight * (np.asarray(blink, np.float64)[np.asarray(frames)] >= closed)
+    for name, value in (("blink_frame_weight", blink_weight), ("closed_lip_frame_weight", lip_weight)):
+        if value < 0:
+            raise ValueError(f"{name} must be >= 0, got {value}")
+    frames = np.asarray(frames)
+    w = 1.0 + blink_weight * (np.asarray(blink, np.float64)[frames] >= closed)
+    if lip_weight > 0:
+        if lip_gap is None:
+            raise ValueError("closed_lip_frame_weight needs the tracked lip gap")
+        w = w + lip_weight * (np.asarray(lip_gap, np.float64)[frames] < lips_closed)
     return w / w.sum()
 
 

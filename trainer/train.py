@@ -39,6 +39,7 @@ from pdgs.trainer.losses import (
 from pdgs.trainer.motion import MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.integrity import check_frames
+from pdgs.trainer.prepare.rest import lip_gap
 from pdgs.trainer.prepare.topology import N_MESH, SUBNASALE
 from pdgs.trainer.preview import comparison_strip, plot_losses
 from pdgs.trainer.render import rasterize, render
@@ -115,7 +116,9 @@ class Trainer:
             np.asarray(self.ds.phone_tokens), [phone_to_id(p) for p in BILABIALS], [phone_to_id(SIL), phone_to_id(SP)],
             lc.closure_bilabial_weight, lc.closure_pause_weight), device=self.device)
         self.frame_draw = frame_draw_probabilities(  # [train frames] or None (uniform)
-            np.asarray(self.ds.blink), self.data.train_ids, lc.blink_frame_weight)
+            np.asarray(self.ds.blink), self.data.train_ids, lc.blink_frame_weight,
+            lip_gap=lip_gap(np.asarray(self.ds.landmarks)) if lc.closed_lip_frame_weight > 0 else None,
+            lip_weight=lc.closed_lip_frame_weight)
         self.perceptual = "lpips" if self.lpips is not None else "d-ssim"
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)

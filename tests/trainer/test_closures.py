@@ -183,3 +183,23 @@ def test_closed_eye_frames_are_drawn_more_often_by_the_blink_weight():
         frame_draw_probabilities(blink, frames, -1.0)
     rng, same = np.random.default_rng(0), np.random.default_rng(0)
     assert [int(rng.choice(frames, p=None)) for _ in range(20)] == [int(same.choice(frames)) for _ in range(20)]
+
+
+
+def test_closed_lip_frames_are_drawn_more_often_by_the_lip_weight():
+    """frame_draw_probabilities: a training frame whose tracked lip gap is below 0.06 of the mouth
+    width (as pdgs-eval counts a closure) counts 1 + the lip weight, on top of the blink weight; a lip
+    weight without the gap track is an error, not a silent uniform draw."""
+    from pdgs.trainer.losses import frame_draw_probabilities
+
+    blink = np.array([0.0, 0.9, 0.0, 0.0, 0.0], np.float32)
+    gap = np.array([0.01, 0.02, 0.059, 0.061, 0.0], np.float32)
+    frames = np.array([0, 1, 2, 3])
+    np.testing.assert_allclose(frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, lip_weight=2.0),
+                               np.array([3, 3, 3, 1]) / 10)
+    np.testing.assert_allclose(frame_draw_probabilities(blink, frames, 3.0, lip_gap=gap, lip_weight=2.0),
+                               np.array([3, 6, 3, 1]) / 13)
+    with pytest.raises(ValueError, match="lip gap"):
+        frame_draw_probabilities(blink, frames, 0.0, lip_weight=1.0)
+    with pytest.raises(ValueError, match="closed_lip_frame_weight must be >= 0"):
+        frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, lip_weight=-1.0)
