@@ -20,7 +20,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval import ablation
-from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, speech_pairs
+from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, mouth_sheets, speech_pairs
 from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
@@ -28,6 +28,7 @@ from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import UPPER_FACE_IDS
 from pdgs.eval.tracks import real_poses
 from pdgs.pixels import to_rgb8
+from pdgs.png import write_png
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.prepare.dataset import load_dataset
@@ -213,6 +214,8 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
             rows, gates = closure_ladder(Path(bundle), ds, list(speech), ladder_seconds, list(rendered.frames),
                                          source_video, rendered.deform)
             m.update(ladder_summary(rows))
+            for name, sheet in mouth_sheets(rows).items():
+                write_png(out_dir / name, sheet)
             if rendered.fusion == "gated":
                 for (sp, _), g in zip(speech, gates, strict=True):
                     plot_gate(g["times"], g["gate"], g["intervals"], out_dir / f"gate_speech_{Path(sp).stem}.png",
@@ -226,7 +229,8 @@ def main(argv=None) -> int:
                                         "grid (see pdgs-eval --grid --help)")
     ap.add_argument("target", nargs="?", help="a bundle (pdgs-export) or a pdgs-train run folder")
     ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
-    ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png")
+    ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png, "
+                    "mouths.png (the mouth at each /p b m/ and pause of the ladder)")
     ap.add_argument("--compare", nargs="+", metavar="RUN",
                     help="several runs of this dataset in one table; VARIANT=RUN,RUN,... groups seeds of one "
                          "variant (mean and spread, and whether a difference exceeds the spread)")

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.errors import PdgsError
-from pdgs.eval.metrics import closure
+from pdgs.eval.metrics import closure, mouth_crops
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import upper_face_motion
 from pdgs.eval.tracks import real_poses
@@ -46,13 +46,18 @@ THRESHOLDS = {
 class LadderRow:
     """One stage: `stats` (closure.STAT_KEYS and "upper_face_motion") on `frames` frames described by
     `scope`, and `real`, the real frames' statistics on the same frames (for new speech: over the
-    ladder's clip; the upper face's from the dataset's tracked residuals)."""
+    ladder's clip; the upper face's from the dataset's tracked residuals). `crops`: the stage's mouth
+    tiles at its /p b m/ minima and pause centres (eval/metrics/mouth_crops.py), `real_crops` the
+    real frames' on the same window where the stage has no row of its own for them (the test
+    split); neither is in `to_dict`."""
 
     name: str
     scope: str
     frames: int
     stats: dict
     real: dict = field(default_factory=dict)
+    crops: list = field(default_factory=list, repr=False)
+    real_crops: list = field(default_factory=list, repr=False)
 
     def to_dict(self) -> dict:
         return {"row": self.name, "scope": self.scope, "frames": self.frames, **self.stats,
@@ -66,6 +71,31 @@ def window_intervals(intervals, start_s: float, end_s: float) -> list[tuple[floa
         if b > start_s and a < end_s:
             out.append((max(a, start_s) - start_s, min(b, end_s) - start_s, lab))
     return out
+
+
+def crops_on(frames, meshes, gap, intervals, first: int, fps: float = FPS) -> list[np.ndarray]:
+    """The mouth tiles of a track [n] that starts at frame `first` of a clip with these intervals:
+    each /p b m/ segment's closest frame, then each long silence's centre (mouth_crops). frames and
+    meshes: indexable by the track's frame (frames may load on demand)."""
+    ivs = window_intervals(intervals, first / fps, (first + len(gap)) / fps)
+    picks = mouth_crops.closure_picks(gap, ivs, fps) + mouth_crops.pause_picks(gap, ivs, fps)
+    return mouth_crops.row_tiles(frames, meshes, picks)
+
+
+class _DatasetFrames:
+    """The dataset's frames [first, ...) by index, read when asked (a sheet needs a few of them)."""
+
+    def __init__(self, ds, first: int):
+        self.ds, self.first = ds, first
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.ds.frame(self.first + int(k))
+
+
+def real_crops(ds, first: int, end: int, gap, intervals) -> list[np.ndarray]:
+    """The real frames' mouth tiles on [first, end): their own closest frames, cut around the
+    dataset's tracked landmarks (the frames' pixels)."""
+    return crops_on(_DatasetFrames(ds, first), np.asarray(ds.landmarks)[first:end, :, :2], gap, intervals, first)
 
 
 def stats_on(gap, width, intervals, first: int, fps: float = FPS, deform=None) -> dict:
@@ -96,8 +126,12 @@ class _Renderer:
 
         return [to_rgb8(self.player.frame(at(deform, i), p, at(torso, i))) for i, p in enumerate(poses)]
 
-    def track(self, deform, poses, torso=None) -> tuple[np.ndarray, np.ndarray]:
-        return closure.track_frames(self.frames(deform, poses, torso))
+    def seen(self, deform, poses, torso=None) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
+        """The frames rendered (as `frames`) and what mediapipe sees on them -> (gap [T], width [T],
+        frames, meshes [T, 478, 2])."""
+        frames = self.frames(deform, poses, torso)
+        meshes = closure.track_meshes(frames)
+        return (*closure.lip_measures(meshes), frames, meshes)
 
 
 # What does not depend on the avatar is measured once per process: `pdgs-eval --compare` measures
@@ -180,10 +214,11 @@ def _speech_row(r: _Renderer, speech: Path, transcript: Path | None, real: dict)
     t = len(features)
     poses, blink = playback_tracks(r.bundle, t, "still")
     deform, gate = r.motion.run(features, tokens, blink, audio=info["audio"])  # as pdgs-play shows it
-    gap, width = r.track(deform, poses)
+    gap, width, frames, meshes = r.seen(deform, poses)
     scope = f"{t / FPS:.1f} s, phones: {info.get('source')}"
     stats = {**closure.closure_stats(gap, intervals, FPS, width), "upper_face_motion": upper_face_motion(deform)}
-    row = LadderRow(f"speech {Path(speech).name}", scope, t, stats, real)
+    row = LadderRow(f"speech {Path(speech).name}", scope, t, stats, real,
+                    crops=crops_on(frames, meshes, gap, intervals, 0))
     return row, {"times": frame_times(t, centre=True), "gate": gate, "intervals": intervals}
 
 
@@ -248,7 +283,8 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
                  "upper_face_motion": NotComputed("no mesh tracked at the video's rate")}
         rows.append(LadderRow("real video", f"{Path(source_video).name} at {fps:g} fps, first {len(gap) / fps:.1f} s",
                               len(gap), stats, clip_real))
-    rows.append(LadderRow("real frames", scope(clip, "dataset frames"), clip[1] - clip[0], clip_real, clip_real))
+    rows.append(LadderRow("real frames", scope(clip, "dataset frames"), clip[1] - clip[0], clip_real, clip_real,
+                          crops=real_crops(ds, *clip, real(clip)[0], ivs)))
     lm = np.asarray(ds.landmarks)[clip[0]:clip[1]]
     sl = slice(*clip)
     rows.append(LadderRow("tracked landmarks", scope(clip, "smoothed landmarks"), clip[1] - clip[0],
@@ -259,9 +295,10 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
         rows.append(LadderRow("render, tracked deformation", "not rendered", 0, _not(
             f"the dataset has {residuals.shape[1]} vertices, the bundle {r.bundle.num_vertices}"), clip_real))
     else:
+        gap, width, frames, meshes = r.seen(residuals[sl], poses[sl], torso[sl])
         rows.append(LadderRow("render, tracked deformation", scope(clip, "dataset residuals, real poses"),
-                              clip[1] - clip[0], stats_on(*r.track(residuals[sl], poses[sl], torso[sl]), ivs,
-                                                          clip[0], deform=residuals[sl]), clip_real))
+                              clip[1] - clip[0], stats_on(gap, width, ivs, clip[0], deform=residuals[sl]), clip_real,
+                              crops=crops_on(frames, meshes, gap, ivs, clip[0])))
     feats, toks, blink = (np.asarray(ds.features), np.asarray(ds.phone_tokens), np.asarray(ds.blink))
     for name, w, frames, deform in (("model, test split", test, test_frames, test_deform),
                                     ("model, training speech", train, None, None)):
@@ -271,9 +308,16 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
         if deform is None:  # the face rests in the speech's pauses, as pdgs-play shows it
             audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
             deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
-        gw = r.track(deform, poses[sl], torso[sl]) if frames is None else closure.track_frames(frames)
+        if frames is None:
+            gap, width, frames, meshes = r.seen(deform, poses[sl], torso[sl])
+        else:
+            meshes = closure.track_meshes(frames)
+            gap, width = closure.lip_measures(meshes)
+        own = w[0] >= clip[0] and w[1] <= clip[1]  # inside the clip: the real frames' row shows them
         rows.append(LadderRow(name, scope(w, "dataset audio and phones, real poses"), w[1] - w[0],
-                              stats_on(*gw, ivs, w[0], deform=deform), real_stats(w)))
+                              stats_on(gap, width, ivs, w[0], deform=deform), real_stats(w),
+                              crops=crops_on(frames, meshes, gap, ivs, w[0]),
+                              real_crops=[] if own else real_crops(ds, *w, real(w)[0], ivs)))
     gates = []
     for sp, tr in speech:
         print(f"pdgs-eval: ladder: speech {sp}", file=sys.stderr)
@@ -281,6 +325,28 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
         rows.append(row)
         gates.append(gate)
     return rows, gates
+
+
+SHEET_TITLE = ("/p b m/: each segment's frame nearest closed; pause: the centre of each silence of 1 s or more; "
+               "lip gap / mouth width, closed below 0.06")
+
+
+def mouth_sheets(rows: list[LadderRow]) -> dict[str, np.ndarray]:
+    """The ladder's mouth crops as sheets (mouth_crops.compose_sheet) -> {file name: image}:
+    "mouths.png" the dataset's stages (a row each, the real test frames before the model's), and
+    "mouths_speech.png" a row per new speech; a sheet with no tiles is left out."""
+    dataset, speech = [], []
+    for r in rows:
+        if r.name.startswith("speech "):
+            if r.crops:
+                speech.append((r.name[len("speech "):], r.crops))
+            continue
+        if r.real_crops:
+            dataset.append((f"real frames, {r.name.split(', ')[-1]}", r.real_crops))
+        if r.crops:
+            dataset.append((r.name, r.crops))
+    return {name: mouth_crops.compose_sheet(sheet, SHEET_TITLE)
+            for name, sheet in (("mouths.png", dataset), ("mouths_speech.png", speech)) if sheet}
 
 
 def _not(reason: str) -> dict:

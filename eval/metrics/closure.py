@@ -79,6 +79,12 @@ def track_frames(frames, video: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Mediapipe face mesh (refined, one face) over RGB uint8 frames [T, H, W, 3] (or an iterable of
     [H, W, 3]) -> (gap [T], width [T]), NaN where no face is found. `video=True`: the frames are one
     clip in order (tracked across frames); False detects each frame alone (unrelated frames)."""
+    return lip_measures(track_meshes(frames, video))
+
+
+def track_meshes(frames, video: bool = True) -> np.ndarray:
+    """The face mesh of each frame as `track_frames` finds it -> [T, 478, 2] float pixels, NaN rows
+    where no face is found."""
     from pdgs.eval.metrics.landmarks import MediapipeLips
 
     meshes = []
@@ -86,9 +92,7 @@ def track_frames(frames, video: bool = True) -> tuple[np.ndarray, np.ndarray]:
         for rgb in frames:
             m = tracker.mesh(rgb)
             meshes.append(np.full((478, 2), np.nan) if m is None else m)
-    if not meshes:
-        return np.zeros(0), np.zeros(0)
-    return lip_measures(np.stack(meshes))
+    return np.stack(meshes) if meshes else np.zeros((0, 478, 2))
 
 
 def _normalised(intervals) -> list[tuple[float, float, str]]:

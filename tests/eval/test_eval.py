@@ -132,6 +132,18 @@ def _check_stats(row):
     assert isinstance(row["n_segments"], int)
 
 
+def _check_sheet(path, rows: int):
+    """A mouth crop sheet (eval/metrics/mouth_crops.py): a PNG of whole tile rows, at least `rows`."""
+    import cv2
+
+    from pdgs.eval.metrics import mouth_crops as mc
+
+    img = cv2.imread(str(path))
+    assert img is not None, f"{path} missing or unreadable"
+    n, rest = divmod(img.shape[0] - mc.HEADER_H, mc.TILE_H)
+    assert rest == 0 and n >= rows and img.shape[1] >= mc.LABEL_W + mc.TILE_W
+
+
 def test_the_closure_ladder_is_in_the_report(two_runs, obama, tmp_path):
     from pdgs.eval.metrics.report import read_ladder
 
@@ -152,6 +164,7 @@ def test_the_closure_ladder_is_in_the_report(two_runs, obama, tmp_path):
     assert by["tracked landmarks"]["real"] == by["real frames"]["real"]
     md = (out / "report.md").read_text()
     assert "## Closure ladder" in md and "| tracked landmarks | 50 |" in md
+    _check_sheet(out / "mouths.png", rows=2)  # at least the real frames and the tracked render
     metrics, _ = read_metrics(out / "metrics.json")
     assert "closure_rate" in metrics and "closure_rate_real" in metrics
     assert main([str(two_runs / "gated"), str(obama), "--out", str(tmp_path / "n"), "--no-video",
@@ -173,6 +186,7 @@ def test_new_speech_rows_use_the_transcript_beside_it(tiny_bundle, obama, tmp_pa
 
     assert "forced_alignment" in sp["scope"] and sp["frames"] == -(-load_speech_audio(speech).size // 640)
     _check_stats(sp)
+    _check_sheet(out / "mouths_speech.png", rows=1)  # "Peter Piper picked": its /p/ segments
     assert sp["real"] == rows[0]["real"]  # beside the real speaker's own values over the clip
     assert (out / "gate_speech_peter.png").is_file()
 
