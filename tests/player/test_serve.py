@@ -28,7 +28,9 @@ pytestmark = [
 ]
 
 
-def _browser(wav):
+def _browser(wav, profile):
+    """Headless chromium playing `wav` as its microphone, its profile in `profile` (a test's tmp_path:
+    chromium's own default, /tmp/org.chromium.Chromium.*, was left behind by every run)."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -36,7 +38,8 @@ def _browser(wav):
     opts.binary_location = CHROMIUM
     for flag in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--use-fake-ui-for-media-stream",
                  "--use-fake-device-for-media-stream", f"--use-file-for-fake-audio-capture={wav}%noloop",
-                 "--autoplay-policy=no-user-gesture-required", "--window-size=800,800"):
+                 "--autoplay-policy=no-user-gesture-required", "--window-size=800,800",
+                 f"--user-data-dir={profile}"):
         opts.add_argument(flag)
     return webdriver.Chrome(service=Service(DRIVER), options=opts)
 
@@ -79,7 +82,7 @@ def test_the_page_speaks_from_the_microphone_and_rests_after(transport, text, se
                             np.zeros(int(16000 * (rest_s + 3.0)), np.float32)])
     wav = tmp_path / "mic.wav"
     write_wav16(wav, audio)
-    driver = _browser(wav)
+    driver = _browser(wav, tmp_path / "chromium-profile")
     try:
         seconds = LEAD_S + speech_s + rest_s
         query = f"auto=mic&seconds={seconds}&transport={transport}" + (f"&text={quote(text)}" if text else "")
