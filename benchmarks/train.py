@@ -3,6 +3,10 @@
 (also the coarse early Stage 1 and the Stage 2 face region), in one run.
 
     .venv/bin/python benchmarks/train.py /tmp/obama_ds [--steps 200] [--warmup 10] [--block 10] [--threads N]
+        [--variants baseline quick quick-fast quick-1thread]
+
+quick-1thread is the quick preset with `speed.threads=1` (torch's intra-op pool of one thread), the
+others at torch's default (the cores).
 
 Each variant runs in a process of its own with an empty inductor cache (both compile from cold) on
 the dataset at the quick preset's settings; they take turns, a block of steps each, so that a
@@ -34,6 +38,8 @@ import tempfile
 import time
 
 VARIANTS = ("baseline", "quick", "quick-fast")  # baseline: the quick preset's original schedule
+# more, by --variants: the quick preset at one torch thread (speed.threads=1), the others at torch's default
+EXTRA_VARIANTS = ("quick-1thread",)
 PRESET_PREVIEW_EVERY = PRESET_CHECKPOINT_EVERY = 250  # the quick preset's, read in _config
 RAMP_END = 1000  # the step by which a real quick run reaches its Gaussian budget (assumed)
 
@@ -43,11 +49,13 @@ def _config(variant: str):
     inside the timed phases (they are timed on their own)."""
     from pdgs.trainer.config import PRESETS, SpeedConfig
 
-    cfg = PRESETS["quick" if variant == "baseline" else variant]
+    cfg = PRESETS["quick" if variant in ("baseline", "quick-1thread") else variant]
     global PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY
     PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY = cfg.preview_every, cfg.checkpoint_every
     if variant == "baseline":
         cfg = dataclasses.replace(cfg, speed=SpeedConfig())
+    elif variant == "quick-1thread":
+        cfg = dataclasses.replace(cfg, speed=dataclasses.replace(cfg.speed, threads=1))
     return dataclasses.replace(cfg, preview_every=10**9, checkpoint_every=10**9)
 
 
@@ -210,7 +218,7 @@ class Remote:
 
 def measure(args) -> dict:
     """Both variants, alternating blocks of steps so that a change of the machine's load hits both."""
-    workers = {v: Remote(v, args) for v in VARIANTS}
+    workers = {v: Remote(v, args) for v in args.variants}
     blocks = max(1, args.steps // args.block)
     for name in ("s1_start", "grow", "s1_coarse", "s1_full", "s2", "extras"):
         print(f"  {name} ...", file=sys.stderr, flush=True)
@@ -237,14 +245,18 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=10, help="untimed steps before each phase")
     ap.add_argument("--block", type=int, default=10, help="steps per turn: the variants alternate blocks")
     ap.add_argument("--threads", type=int, default=0, help="OMP_NUM_THREADS for both (0: torch's default)")
-    ap.add_argument("--worker", choices=VARIANTS, help=argparse.SUPPRESS)
+    ap.add_argument("--variants", nargs="+", choices=VARIANTS + EXTRA_VARIANTS, default=list(VARIANTS),
+                    help="the variants to time (baseline first: the others are compared with it)")
+    ap.add_argument("--worker", choices=VARIANTS + EXTRA_VARIANTS, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if not args.worker and args.variants[0] != "baseline":
+        sys.exit("benchmarks/train.py: --variants must start with baseline (the others are compared with it)")
     if args.worker:
         serve(args.worker, args.dataset)
         return
     results = measure(args)
     base = results["baseline"]
-    others = [v for v in VARIANTS if v != "baseline"]
+    others = [v for v in args.variants if v != "baseline"]
     print(f"\n## Training steps, quick preset on {args.dataset} ({base['threads']} threads, "
           f"{blocks_of(args)} timed steps per phase after {args.warmup}, in alternating blocks of {args.block})\n")
     print("seconds per step (steps per second); speed-up over the baseline\n")
@@ -257,7 +269,7 @@ def main() -> None:
             b = results[v]["phases"].get(name, results[v]["phases"]["s1_full"] if name == "s1_coarse" else None)
             cells.append(f"{b['step_s']:.3f} ({1 / b['step_s']:.2f}) {a['step_s'] / b['step_s']:.2f}x")
         print(f"| {name} | {a['n']} | {a['step_s']:.3f} ({1 / a['step_s']:.2f}) | " + " | ".join(cells) + " |")
-    proj = {v: project(results[v]) for v in VARIANTS}
+    proj = {v: project(results[v]) for v in args.variants}
     print("\n## Projected wall time of the whole preset, seconds (speed-up over the baseline)\n")
     print("| part | baseline | " + " | ".join(others) + " |")
     print("|---|---|" + "---|" * len(others))
