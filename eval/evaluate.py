@@ -20,7 +20,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval import ablation
-from pdgs.eval.ladder import LadderRow, closure_ladder, ladder_summary, mouth_sheets, speech_pairs
+from pdgs.eval.ladder import SHEETS, LadderRow, closure_ladder, ladder_summary, mouth_sheets, speech_pairs
 from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
@@ -214,8 +214,12 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
             rows, gates = closure_ladder(Path(bundle), ds, list(speech), ladder_seconds, list(rendered.frames),
                                          source_video, rendered.deform)
             m.update(ladder_summary(rows))
-            for name, sheet in mouth_sheets(rows).items():
-                write_png(out_dir / name, sheet)
+            sheets = mouth_sheets(rows)
+            for name in SHEETS:  # a sheet of an earlier report in this folder is not this one's
+                if name in sheets:
+                    write_png(out_dir / name, sheets[name])
+                else:
+                    (out_dir / name).unlink(missing_ok=True)
             if rendered.fusion == "gated":
                 for (sp, _), g in zip(speech, gates, strict=True):
                     plot_gate(g["times"], g["gate"], g["intervals"], out_dir / f"gate_speech_{Path(sp).stem}.png",
@@ -258,6 +262,16 @@ def main(argv=None) -> int:
     return exit_code_of("pdgs-eval", _run, args)
 
 
+def sheet_lines(out: Path, ladder: list[LadderRow]) -> list[str]:
+    """report.md's section with the mouth crop sheets the ladder wrote in `out` (no ladder: no lines)."""
+    found = [name for name in SHEETS if ladder and (out / name).is_file()]
+    if not found:
+        return []
+    return ["", "## Mouth crops", "", "The mouth at each /p b m/ segment's frame nearest closed and at each "
+            "silence of 1 s or more, per stage of the ladder (docs/metrics.md \"Mouth crops\").", ""] + [
+        f"![{name}]({name})" for name in found]
+
+
 def _run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not (args.compare or args.target):
@@ -297,7 +311,8 @@ def _run(args: argparse.Namespace) -> int:
         write_report(out, {"dataset": str(args.dataset)}, compare=results, title="PD-GS ablation", **extra)
     else:
         name = next(iter(results))
-        write_report(out, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name])
+        write_report(out, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name],
+                     extra_lines=sheet_lines(out, ladders[name]))
     print(out / "report.md")
     return 0
 

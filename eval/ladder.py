@@ -327,6 +327,7 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
     return rows, gates
 
 
+SHEETS = ("mouths.png", "mouths_speech.png")  # the dataset's stages, the new speech
 SHEET_TITLE = ("/p b m/: each segment's frame nearest closed; pause: the centre of each silence of 1 s or more; "
                "lip gap / mouth width, closed below 0.06")
 
@@ -346,7 +347,7 @@ def mouth_sheets(rows: list[LadderRow]) -> dict[str, np.ndarray]:
         if r.crops:
             dataset.append((r.name, r.crops))
     return {name: mouth_crops.compose_sheet(sheet, SHEET_TITLE)
-            for name, sheet in (("mouths.png", dataset), ("mouths_speech.png", speech)) if sheet}
+            for name, sheet in zip(SHEETS, (dataset, speech), strict=True) if sheet}
 
 
 def _not(reason: str) -> dict:

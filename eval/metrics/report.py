@@ -115,8 +115,8 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
     DESCRIPTIONS. compare: avatar name -> such a dict, for the ablation table (rows avatars, columns
     the union of their keys in first-seen order). ladder: the closure ladder's rows (objects with
     `to_dict()`, pdgs.eval.ladder.LadderRow), under "ladder" in metrics.json and as a table. extra_json:
-    more top-level entries of metrics.json, extra_lines: more report lines after the comparison (the ablation's
-    summary, eval/ablation.py)."""
+    more top-level entries of metrics.json, extra_lines: more report lines at the end, after the comparison and
+    the ladder (the ablation's summary, eval/ablation.py; the mouth crops' pictures)."""
     out = Path(out_dir)
     doc = {"report_version": REPORT_VERSION, "metrics": {k: to_json(v) for k, v in metrics.items()}}
     if compare:
@@ -160,9 +160,9 @@ def write_report(out_dir: str | os.PathLike, metrics: dict[str, MetricValue | in
             lines.append(f"| {_esc(name)} | " + " | ".join(cmp_cell(m, k) for k in keys) + " |")
         if reasons:
             lines += [""] + [f"[{i + 1}] not computed: {r}  " for i, r in enumerate(reasons)]
-    lines += extra_lines or []
     if ladder:
         lines += ladder_table([r.to_dict() for r in ladder])
+    lines += extra_lines or []
     atomic_write_text(md_path, "\n".join(lines) + "\n")
     return json_path, md_path
 

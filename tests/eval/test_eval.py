@@ -165,6 +165,7 @@ def test_the_closure_ladder_is_in_the_report(two_runs, obama, tmp_path):
     md = (out / "report.md").read_text()
     assert "## Closure ladder" in md and "| tracked landmarks | 50 |" in md
     _check_sheet(out / "mouths.png", rows=2)  # at least the real frames and the tracked render
+    assert "![mouths.png](mouths.png)" in md and not (out / "mouths_speech.png").exists()  # no --speech
     metrics, _ = read_metrics(out / "metrics.json")
     assert "closure_rate" in metrics and "closure_rate_real" in metrics
     assert main([str(two_runs / "gated"), str(obama), "--out", str(tmp_path / "n"), "--no-video",
@@ -187,6 +188,7 @@ def test_new_speech_rows_use_the_transcript_beside_it(tiny_bundle, obama, tmp_pa
     assert "forced_alignment" in sp["scope"] and sp["frames"] == -(-load_speech_audio(speech).size // 640)
     _check_stats(sp)
     _check_sheet(out / "mouths_speech.png", rows=1)  # "Peter Piper picked": its /p/ segments
+    assert "![mouths_speech.png](mouths_speech.png)" in (out / "report.md").read_text()
     assert sp["real"] == rows[0]["real"]  # beside the real speaker's own values over the clip
     assert (out / "gate_speech_peter.png").is_file()
 
