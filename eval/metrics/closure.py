@@ -133,18 +133,34 @@ def _median(values, what: str) -> float | NotComputed:
     return float(np.median(v)) if len(v) else NotComputed(what)
 
 
-def segment_minima(gap, intervals, fps: float = FPS) -> np.ndarray:
-    """Per P/B/M interval: the minimum finite gap over the frames overlapping it widened by one frame
-    on each side; NaN where none of those frames has a face (or the interval is off the track)."""
+def segment_minimum_frames(gap, intervals, fps: float = FPS) -> list[tuple[str, int | None]]:
+    """Per P/B/M interval, in order: (its label, the frame of the minimum finite gap over the frames
+    overlapping it widened by one frame on each side); None where none of those frames has a face
+    (or the interval is off the track)."""
     g = np.asarray(gap, np.float64).reshape(-1)
-    mins = []
+    out = []
     for start, end, label in _normalised(intervals):
         if label not in BILABIAL:
             continue
         idx = _overlapping(start, end, fps, len(g), widen=1)
-        vals = g[idx][np.isfinite(g[idx])] if len(idx) else np.zeros(0)
-        mins.append(float(vals.min()) if len(vals) else np.nan)
-    return np.array(mins, np.float64)
+        idx = idx[np.isfinite(g[idx])] if len(idx) else idx
+        out.append((label, int(idx[np.argmin(g[idx])]) if len(idx) else None))
+    return out
+
+
+def segment_minima(gap, intervals, fps: float = FPS) -> np.ndarray:
+    """Per P/B/M interval: the minimum finite gap over the frames overlapping it widened by one frame
+    on each side (`segment_minimum_frames`); NaN where none of those frames has a face."""
+    g = np.asarray(gap, np.float64).reshape(-1)
+    return np.array([np.nan if k is None else g[k] for _, k in segment_minimum_frames(g, intervals, fps)],
+                    np.float64)
+
+
+def rest_frames(intervals, fps: float, n: int) -> list[np.ndarray]:
+    """Per SIL / SP interval of at least REST_MIN_SECONDS, in order: the frames [k] centred in it
+    with REST_TRIM_SECONDS left out at each end (where `rest_gap` measures), clipped to [0, n)."""
+    return [_centred(a + REST_TRIM_SECONDS, b - REST_TRIM_SECONDS, fps, n)
+            for a, b, lab in _normalised(intervals) if lab in SILENCE and b - a >= REST_MIN_SECONDS - 1e-9]
 
 
 def lip_jitter(gap, intervals, fps: float = FPS) -> float | NotComputed:
@@ -186,8 +202,7 @@ def closure_stats(gap, intervals, fps: float = FPS, width=None) -> dict:
         s["median_segment_min"] = float(np.median(mins))
     else:
         s["closure_rate"] = s["median_segment_min"] = NotComputed("no /p b m/ segment with a face")
-    rest = [_centred(a + REST_TRIM_SECONDS, b - REST_TRIM_SECONDS, fps, n)
-            for a, b, lab in ivs if lab in SILENCE and b - a >= REST_MIN_SECONDS - 1e-9]
+    rest = rest_frames(ivs, fps, n)
     rest = np.concatenate(rest) if rest else np.zeros(0, int)
     s["rest_gap"] = _median(g[rest], "no silence of 1 s or more with a face")
     centres = {lab: [] for lab in OPEN_VOWELS + ROUNDED + SPREAD}

@@ -1,7 +1,7 @@
 """Mouth crops where articulation shows, for looking at what the closure statistics count
 (`pdgs-eval` writes them beside the closure ladder: mouths.png, mouths_speech.png; docs/metrics.md):
 per /p b m/ segment the frame whose lip gap is that segment's minimum (the frame `segment_minima`
-counts), and per silence of REST_MIN_SECONDS or more its centre frame (the middle of what `rest_gap`
+counts), and per silence of closure.REST_MIN_SECONDS or more its centre frame (the middle of what `rest_gap`
 measures). Each tile is the box around that frame's own lips, captioned with the phone and the gap.
 
 Shapes: gap [T] float (NaN: no face), intervals [(start s, end s, label)], frames [T, H, W, 3] uint8
@@ -15,15 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pdgs.eval.metrics.closure import (
-    BILABIAL,
-    REST_MIN_SECONDS,
-    REST_TRIM_SECONDS,
-    SILENCE,
-    _centred,
-    _normalised,
-    _overlapping,
-)
+from pdgs.eval.metrics.closure import rest_frames, segment_minimum_frames
 from pdgs.timebase import FPS
 
 TILE_W, TILE_H = 120, 72  # px, one crop (5:3, about a mouth and its surroundings)
@@ -42,32 +34,19 @@ class Pick(NamedTuple):
 
 
 def closure_picks(gap, intervals, fps: float = FPS) -> list[Pick]:
-    """Per P/B/M interval, in time order: the frame of its minimum finite gap over the frames
-    overlapping it widened by one frame on each side (as closure.segment_minima)."""
+    """Per P/B/M interval, in time order: the frame of its minimum (closure.segment_minimum_frames,
+    the frame closure.segment_minima counts)."""
     g = np.asarray(gap, np.float64).reshape(-1)
-    out = []
-    for start, end, label in _normalised(intervals):
-        if label not in BILABIAL:
-            continue
-        idx = _overlapping(start, end, fps, len(g), widen=1)
-        idx = idx[np.isfinite(g[idx])] if len(idx) else idx
-        k = int(idx[np.argmin(g[idx])]) if len(idx) else None
-        out.append(Pick(label, k, float(g[k]) if k is not None else float("nan")))
-    return out
+    return [Pick(label, k, float("nan") if k is None else float(g[k]))
+            for label, k in segment_minimum_frames(g, intervals, fps)]
 
 
 def pause_picks(gap, intervals, fps: float = FPS) -> list[Pick]:
     """Per SIL / SP interval of at least REST_MIN_SECONDS (the rest gap's silences), in time order:
-    the centre frame of its measured part (REST_TRIM_SECONDS off each end), labelled "pause"."""
+    the centre frame of its measured part (closure.rest_frames), labelled "pause"."""
     g = np.asarray(gap, np.float64).reshape(-1)
-    out = []
-    for a, b, lab in _normalised(intervals):
-        if lab in SILENCE and b - a >= REST_MIN_SECONDS - 1e-9:
-            idx = _centred(a + REST_TRIM_SECONDS, b - REST_TRIM_SECONDS, fps, len(g))
-            if len(idx):
-                k = int(idx[len(idx) // 2])
-                out.append(Pick("pause", k, float(g[k])))
-    return out
+    return [Pick("pause", int(idx[len(idx) // 2]), float(g[idx[len(idx) // 2]]))
+            for idx in rest_frames(intervals, fps, len(g)) if len(idx)]
 
 
 def mouth_tile(frame: np.ndarray, mesh: np.ndarray | None, caption: str) -> np.ndarray:
