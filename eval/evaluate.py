@@ -21,7 +21,7 @@ import numpy as np
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval import ablation
 from pdgs.eval.ladder import SHEETS, LadderRow, closure_ladder, ladder_summary, mouth_sheets, speech_pairs
-from pdgs.eval.metrics import articulation, image, landmarks, quality, regions
+from pdgs.eval.metrics import articulation, image, landmarks, lmd_track, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
@@ -110,6 +110,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
     m["lmd_mediapipe"] = landmarks.lmd(ren_lips.points, real_lips.points)
+    per_frame = {"mediapipe lips": landmarks.lmd_frames(ren_lips.points, real_lips.points)}
     tokens = np.asarray(ds.phone_tokens)[ids]
     real_open = articulation.mouth_opening(real_lips.points)
     for name, track in (("", ren_lips), ("static_", sta_lips)):
@@ -120,7 +121,9 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     m["static_lmd_mediapipe"] = landmarks.lmd(sta_lips.points, real_lips.points)
     if landmarks.dlib_unavailable() is None:
         with landmarks.DlibMouth() as d1, landmarks.DlibMouth() as d2:
-            m["lmd_dlib"] = landmarks.lmd(d2.track(rendered.frames).points, d1.track(real).points)
+            dlib_pred, dlib_real = d2.track(rendered.frames).points, d1.track(real).points
+        m["lmd_dlib"] = landmarks.lmd(dlib_pred, dlib_real)
+        per_frame = {"dlib 48-67": landmarks.lmd_frames(dlib_pred, dlib_real), **per_frame}
     else:
         m["lmd_dlib"] = landmarks.dlib_unavailable()
     step = max(1, len(ids) // 10)  # BRISQUE and NIQE on 10 frames: they are slow and stable
@@ -136,6 +139,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     start = ids[0] / fps
     intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
                  for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
+    lmd_track.write_lmd_track(out_dir, ids, per_frame, intervals, fps)
     if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
         m["gate_mean"], m["gate_std"] = float(np.mean(rendered.gate)), float(np.std(rendered.gate))
         plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
@@ -234,7 +238,8 @@ def main(argv=None) -> int:
     ap.add_argument("target", nargs="?", help="a bundle (pdgs-export) or a pdgs-train run folder")
     ap.add_argument("dataset", help="the dataset folder (its test split is measured)")
     ap.add_argument("--out", required=True, help="report folder: metrics.json, report.md, side_by_side.mp4, gate.png, "
-                    "mouths.png (the mouth at each /p b m/ and pause of the ladder)")
+                    "lmd.png (the LMD of each test frame), mouths.png (the mouth at each /p b m/ and pause "
+                    "of the ladder)")
     ap.add_argument("--compare", nargs="+", metavar="RUN",
                     help="several runs of this dataset in one table; VARIANT=RUN,RUN,... groups seeds of one "
                          "variant (mean and spread, and whether a difference exceeds the spread)")
@@ -312,7 +317,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         name = next(iter(results))
         write_report(out, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name],
-                     extra_lines=sheet_lines(out, ladders[name]))
+                     extra_lines=lmd_track.report_lines(out) + sheet_lines(out, ladders[name]))
     print(out / "report.md")
     return 0
 

@@ -1,5 +1,6 @@
-"""The gate figure: the Linguistic Fusion Module's mean gate activation over time with the phoneme
-intervals labelled beneath it, bilabials (/p/ /b/ /m/) highlighted, as in the PD-GS paper."""
+"""Tracks over time with the phoneme intervals labelled beneath them, bilabials (/p/ /b/ /m/)
+highlighted: the gate figure (the Linguistic Fusion Module's mean gate activation, as in the PD-GS
+paper) and the test split's landmark distance per frame (`plot_over_phones`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from pdgs.phonemes import BILABIALS, SIL, SP
 BILABIAL_COLOR = "#d62728"
 BILABIAL_TEXT = "#7a0000"  # a label spilling out of its narrow red box
 LINE_COLOR = "#1f4e9c"
+SERIES_COLORS = ("#e08a1e", "#2a9d5c", "#7b4fa0")  # a second and further series
 PHONE_COLOR = "#c7d3e6"
 SILENCE_COLOR = "#eeeeee"
 
@@ -21,6 +23,15 @@ def plot_gate(times: np.ndarray, gate: np.ndarray, intervals: list[tuple[float, 
               out_png: str | os.PathLike, title: str = "Mean gate activation") -> None:
     """times [T] seconds, gate [T] the per-frame mean gate (0-1), intervals [(start_s, end_s, label)]
     (labels in any case, stress digits allowed) -> a PNG at out_png, written atomically."""
+    plot_over_phones(times, {"": gate}, intervals, out_png, title, "mean gate", unit_range=True)
+
+
+def plot_over_phones(times: np.ndarray, series: dict[str, np.ndarray], intervals: list[tuple[float, float, str]],
+                     out_png: str | os.PathLike, title: str, ylabel: str, unit_range: bool = False) -> None:
+    """times [T] seconds, series: legend label -> values [T] (NaN: no value at that frame; one
+    unlabelled series shows no legend), intervals as `plot_gate`'s -> a PNG at out_png, written
+    atomically. The value axis stays within [0, 1] where `unit_range`, else starts at 0 for values
+    that are all non-negative."""
     import matplotlib
 
     matplotlib.use("Agg")  # no display on the servers; must precede pyplot
@@ -28,9 +39,10 @@ def plot_gate(times: np.ndarray, gate: np.ndarray, intervals: list[tuple[float, 
     from matplotlib.patches import Patch
 
     t = np.asarray(times, np.float64).reshape(-1)
-    g = np.asarray(gate, np.float64).reshape(-1)
-    if t.shape != g.shape or t.size == 0:
-        raise ValueError(f"times and gate must be the same non-empty [T], got {t.shape} and {g.shape}")
+    values = {k: np.asarray(v, np.float64).reshape(-1) for k, v in series.items()}
+    if t.size == 0 or not values or any(v.shape != t.shape for v in values.values()):
+        raise ValueError(f"times and every series must be the same non-empty [T], got {t.shape} and "
+                         f"{[v.shape for v in values.values()]}")
     t0, t1 = float(t.min()), float(t.max())
     if intervals:
         t0, t1 = min(t0, min(s for s, _, _ in intervals)), max(t1, max(e for _, e, _ in intervals))
@@ -43,11 +55,19 @@ def plot_gate(times: np.ndarray, gate: np.ndarray, intervals: list[tuple[float, 
         for s, e, lab in intervals:
             if _norm(lab) in BILABIALS:  # shade the closures on the gate axis too
                 ax.axvspan(s, e, color=BILABIAL_COLOR, alpha=0.12, lw=0)
-        ax.plot(t, g, color=LINE_COLOR, lw=1.6)
-        lo, hi = float(np.nanmin(g)), float(np.nanmax(g))
+        for (label, v), color in zip(values.items(), (LINE_COLOR, *SERIES_COLORS), strict=False):
+            ax.plot(t, v, color=color, lw=1.6, label=label or None)
+        every = np.concatenate(list(values.values()))
+        every = every[np.isfinite(every)]
+        lo, hi = (float(every.min()), float(every.max())) if every.size else (0.0, 1.0)
         pad = max(0.05, 0.1 * (hi - lo))
-        ax.set_ylim(max(0.0, lo - pad) if lo >= 0 else lo - pad, min(1.0, hi + pad) if hi <= 1 else hi + pad)
-        ax.set_ylabel("mean gate")
+        if unit_range:
+            ax.set_ylim(max(0.0, lo - pad) if lo >= 0 else lo - pad, min(1.0, hi + pad) if hi <= 1 else hi + pad)
+        else:
+            ax.set_ylim(0.0 if lo >= 0 else lo - pad, hi + pad)
+        if any(values):
+            ax.legend(loc="upper left", fontsize=8)
+        ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.grid(alpha=0.3)
 

@@ -168,19 +168,42 @@ class DlibMouth(_ClosesMesh):
         return MouthTrack(np.array(pts, np.float32).reshape(-1, len(DLIB_MOUTH), 2), np.array(det, bool))
 
 
-def lmd(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) -> float | NotComputed:
-    """Landmark distance in pixels: pred_pts, real_pts [T, P, 2] (same point order). Each frame's set
-    is centred on its own mean (`center=False` skips that, to measure raw displacement), then the mean
-    over points of the L2 distance, averaged over the frames where both sets are finite."""
+def lmd_frames(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) -> np.ndarray:
+    """Landmark distance of each frame in pixels: pred_pts, real_pts [T, P, 2] (same point order) ->
+    [T] float64, NaN where either set has a non-finite point. Each frame's set is centred on its own
+    mean (`center=False` skips that, to measure raw displacement), then the mean over points of the L2
+    distance."""
     p = np.asarray(pred_pts, np.float64)
     r = np.asarray(real_pts, np.float64)
     if p.shape != r.shape or p.ndim != 3 or p.shape[2] != 2:
         raise ValueError(f"landmarks must both be [T, P, 2], got {p.shape} and {r.shape}")
-    ok = np.isfinite(p).all(axis=(1, 2)) & np.isfinite(r).all(axis=(1, 2))
-    if not ok.any():
-        return NotComputed("no frame with mouth landmarks in both videos")
-    p, r = p[ok], r[ok]
     if center:
         p = p - p.mean(axis=1, keepdims=True)
         r = r - r.mean(axis=1, keepdims=True)
-    return float(np.linalg.norm(p - r, axis=2).mean(axis=1).mean())
+    d = np.linalg.norm(p - r, axis=2).mean(axis=1)
+    d[~(np.isfinite(p).all(axis=(1, 2)) & np.isfinite(r).all(axis=(1, 2)))] = np.nan
+    return d
+
+
+def lmd(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) -> float | NotComputed:
+    """The field's LMD: `lmd_frames` averaged over the frames where both sets are finite."""
+    d = lmd_frames(pred_pts, real_pts, center)
+    if not np.isfinite(d).any():
+        return NotComputed("no frame with mouth landmarks in both videos")
+    return float(np.nanmean(d))
+
+
+def worst_window(per_frame: np.ndarray, frames: int) -> tuple[int, int] | None:
+    """The `frames` consecutive frames [start, end) of `per_frame` [T] (NaN: a frame without a value)
+    with the largest mean over their finite values; None when no frame has one. A track shorter than
+    `frames` is its own window."""
+    d = np.asarray(per_frame, np.float64).reshape(-1)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return None
+    n = int(min(max(frames, 1), len(d)))
+    sums = np.convolve(np.where(ok, d, 0.0), np.ones(n), "valid")
+    counts = np.convolve(ok.astype(np.float64), np.ones(n), "valid")
+    means = np.where(counts > 0, sums / np.maximum(counts, 1), -np.inf)
+    start = int(np.argmax(means))
+    return start, start + n

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pdgs.eval.evaluate import main
+from pdgs.eval.metrics import lmd_track
 from pdgs.eval.metrics.report import read_metrics
 from pdgs.trainer.train import Trainer
 
@@ -27,8 +28,10 @@ def two_runs(obama, tmp_path_factory):
 def test_report_files(two_runs, obama, tmp_path):
     out = tmp_path / "report"
     assert main([str(two_runs / "gated"), str(obama), "--out", str(out)]) == 0
-    for name in ("metrics.json", "report.md", "side_by_side.mp4", "gate.png"):
+    for name in ("metrics.json", "report.md", "side_by_side.mp4", "gate.png", "lmd.png", "lmd_frames.json"):
         assert (out / name).is_file(), name
+    frames, per_frame = lmd_track.read_lmd_track(out / "lmd_frames.json")
+    assert len(frames) == 7 and "mediapipe lips" in per_frame and np.isfinite(per_frame["mediapipe lips"]).any()
     metrics, compare = read_metrics(out / "metrics.json")
     assert compare is None and metrics["frames"] == 7
     for key in ("psnr_full", "psnr_face", "ssim_full", "ssim_face", "lmd_mediapipe", "static_opening_mae",
@@ -37,6 +40,7 @@ def test_report_files(two_runs, obama, tmp_path):
     assert 5 < metrics["psnr_full"] < 60
     assert "not_computed" in json.loads((out / "metrics.json").read_text())["metrics"]["sync_conf"]
     assert "PSNR full frame" in (out / "report.md").read_text()
+    assert "## LMD per frame" in (out / "report.md").read_text()
 
 
 def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, obama, tmp_path, monkeypatch):
