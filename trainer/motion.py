@@ -20,7 +20,7 @@ alone, `phoneme_lookahead`):
 
 The closure blend (cfg.closure_blend, docs/training.md "Keeping closures") pulls the lip/jaw vertices
 onto the speaker's closed lips on /p b m/ frames; the training-only options (dropouts, feature
-augmentation, phoneme noise) leave the exported graph as it is.
+augmentation, phoneme noise, wrong phone spans) leave the exported graph as it is.
 """
 
 from __future__ import annotations
@@ -50,6 +50,10 @@ class MotionConfig:
     expression_radius: float = 0.0
     viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
     phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
+    # share of training windows in which one span of PHONE_SPAN frames gets one wrong phone everywhere
+    # the tokens go (context, visemes, closure blend): a transcript's wrong or missing word, which the
+    # audio context must then override (docs/training.md "Wrong phones")
+    phoneme_span_noise: float = 0.0
     closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
     # Live playback: at most this many future frames seen by every stream (None: symmetric windows) ...
     lookahead: int | None = None
@@ -62,8 +66,8 @@ class MotionConfig:
             raise ValueError("closure_blend must be in [0, 1]")
         if not 0.0 <= self.expression_radius <= 1.0:
             raise ValueError("expression_radius must be a quantile in (0, 1], or 0 (off)")
-        if not 0.0 <= self.phoneme_noise < 1.0:
-            raise ValueError("phoneme_noise must be in [0, 1)")
+        if not (0.0 <= self.phoneme_noise < 1.0 and 0.0 <= self.phoneme_span_noise < 1.0):
+            raise ValueError("phoneme_noise and phoneme_span_noise must be in [0, 1)")
         if self.feature_augment < 0 or self.expression_augment < 0:
             raise ValueError("feature_augment and expression_augment must be >= 0")
         if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
@@ -114,6 +118,28 @@ class TemporalEncoder(nn.Module):
         for conv, pad in zip(self.convs, self.pads, strict=True):
             y = y + self.act(conv(nn.functional.pad(y, pad, mode="replicate")))
         return y.transpose(1, 2)
+
+
+PHONE_SPAN = (3, 12)  # frames of a wrong phone in `wrong_phone_spans`: one phone to a short word
+
+
+def wrong_phone_spans(phonemes: torch.Tensor, share: float, vocab: int, keep: torch.Tensor | None = None,
+                      span: tuple[int, int] = PHONE_SPAN) -> torch.Tensor:
+    """phonemes [B, T] tokens -> a copy where each window, with probability `share`, has one span of
+    span[0]..span[1] frames (uniform, clipped at the window's end) replaced by one random token of the
+    `vocab`, never one of `keep` (e.g. the /p b m/ tokens, whose closure blend no audio can undo)."""
+    b, t = phonemes.shape
+    dev = phonemes.device
+    allowed = torch.ones(vocab, dtype=torch.bool, device=dev)
+    if keep is not None:
+        allowed[keep.long()] = False
+    choices = allowed.nonzero()[:, 0]
+    token = choices[torch.randint(len(choices), (b,), device=dev)]  # [B]
+    length = torch.randint(span[0], span[1] + 1, (b,), device=dev)
+    start = (torch.rand(b, device=dev) * t).long()
+    pos = torch.arange(t, device=dev)[None]
+    hit = (pos >= start[:, None]) & (pos < (start + length)[:, None]) & (torch.rand(b, 1, device=dev) < share)
+    return torch.where(hit, token[:, None].to(phonemes.dtype), phonemes)
 
 
 FEATURE_CHANNELS = 81  # pdgs.features: 80 log-mel + log-energy per row
@@ -342,6 +368,9 @@ class MotionGenerator(nn.Module):
         """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T].
         With closure_blend a: on the lip/jaw vertices (1 - a w_t) D_total + a w_t closure_pose, w_t
         the closure weights of the frame's phonemes."""
+        if self.training and self.cfg.phoneme_span_noise > 0:
+            phonemes = wrong_phone_spans(phonemes, self.cfg.phoneme_span_noise, self.phoneme_embedding.num_embeddings,
+                                         getattr(self, "closure_tokens", None))
         s = self.streams(audio, phonemes, blink)
         d_lip_full = torch.zeros_like(s["d_exp"]).index_add(2, self.lip_vertices, s["d_lip"])
         deform = d_lip_full + s["d_exp"]

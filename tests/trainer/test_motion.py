@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from pdgs.trainer.motion import FUSIONS, MotionConfig, MotionGenerator
+from pdgs.trainer.motion import FUSIONS, MotionConfig, MotionGenerator, wrong_phone_spans
 
 
 def _model(fusion="gated", v=40, k=6):
@@ -233,6 +233,44 @@ def test_phoneme_noise_is_training_only():
     assert not torch.equal(m(*x)[0], m.eval()(*x)[0])
     with pytest.raises(ValueError):
         MotionConfig(phoneme_noise=1.0)
+
+
+def test_wrong_phone_spans_known_answers():
+    torch.manual_seed(0)
+    ph = torch.arange(60).reshape(3, 20) % 41
+    keep = torch.tensor([7, 9, 12])
+    assert torch.equal(wrong_phone_spans(ph, 0.0, 41, keep), ph)  # share 0: nothing changes
+    for _ in range(50):
+        out = wrong_phone_spans(ph, 0.9999, 41, keep, span=(3, 5))
+        for row, orig in zip(out, ph, strict=True):
+            changed = (row != orig).nonzero()[:, 0]
+            if len(changed) == 0:  # the one drawn token happened to equal every original under the span
+                continue
+            assert changed.max() - changed.min() + 1 <= 5  # one span of at most 5 frames ...
+            new = row[changed].unique()
+            assert len(new) == 1 and int(new) not in keep.tolist()  # ... of one token, never a kept one
+    hits = sum(bool((wrong_phone_spans(ph, 0.5, 41) != ph).any(1)[0]) for _ in range(400))
+    assert 150 < hits < 250  # about half of the windows
+    with pytest.raises(ValueError):
+        MotionConfig(phoneme_span_noise=1.0)
+
+
+def test_wrong_phone_spans_are_training_only_and_reach_the_closure_blend():
+    torch.manual_seed(0)
+    lips = torch.tensor([1, 3, 5])
+    pose = torch.tensor([[0.0, -1.0, 0.0]] * 3)
+    m = MotionGenerator(MotionConfig(hidden=16, closure_blend=1.0, phoneme_span_noise=0.9999), audio_dim=20,
+                        vocab_size=41, num_vertices=8, lip_vertices=lips, expression_basis=torch.randn(4, 8, 3),
+                        closure_pose=pose, closure_tokens=torch.tensor([7]))
+    g = torch.Generator().manual_seed(1)
+    audio, blink = torch.randn(4, 16, 20, generator=g), torch.rand(4, 16, generator=g)
+    ph = torch.full((4, 16), 7)  # every frame a bilabial: the blend holds every frame's lips closed
+    m.eval()
+    assert torch.allclose(m(audio, ph, blink)[0][:, :, lips], pose.expand(4, 16, 3, 3))  # evaluated: as given
+    m.train()
+    lips_now = m(audio, ph, blink)[0][:, 1:-1, lips]  # inner frames: the blend's kernel reaches no edge
+    open_frames = ~torch.isclose(lips_now, pose.expand_as(lips_now)).all(-1).all(-1)  # [B, T - 2]
+    assert 2 <= int(open_frames.sum(1).max()) <= 13  # a span of 3-12 wrong frames (+-1 of blend) left open
 
 
 @pytest.mark.parametrize("lookahead", [1, 4, 8])
