@@ -21,7 +21,7 @@ import numpy as np
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval import ablation
 from pdgs.eval.ladder import SHEETS, LadderRow, closure_ladder, ladder_summary, mouth_sheets, speech_pairs
-from pdgs.eval.metrics import articulation, image, landmarks, lmd_track, quality, regions
+from pdgs.eval.metrics import articulation, closure, image, landmarks, lmd_track, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
@@ -109,8 +109,8 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     m.update({f"tracked_{k}": tracked[k] for k in TRACKED_SCORES})
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
-    m["lmd_mediapipe"] = landmarks.lmd(ren_lips.points, real_lips.points)
     per_frame = {"mediapipe lips": landmarks.lmd_frames(ren_lips.points, real_lips.points)}
+    m["lmd_mediapipe"] = landmarks.mean_lmd(per_frame["mediapipe lips"])
     tokens = np.asarray(ds.phone_tokens)[ids]
     real_open = articulation.mouth_opening(real_lips.points)
     for name, track in (("", ren_lips), ("static_", sta_lips)):
@@ -122,8 +122,8 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     if landmarks.dlib_unavailable() is None:
         with landmarks.DlibMouth() as d1, landmarks.DlibMouth() as d2:
             dlib_pred, dlib_real = d2.track(rendered.frames).points, d1.track(real).points
-        m["lmd_dlib"] = landmarks.lmd(dlib_pred, dlib_real)
         per_frame = {"dlib 48-67": landmarks.lmd_frames(dlib_pred, dlib_real), **per_frame}
+        m["lmd_dlib"] = landmarks.mean_lmd(per_frame["dlib 48-67"])
     else:
         m["lmd_dlib"] = landmarks.dlib_unavailable()
     step = max(1, len(ids) // 10)  # BRISQUE and NIQE on 10 frames: they are slow and stable
@@ -137,8 +137,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     m["gate_mean"] = m["gate_std"] = NotComputed(f"the {rendered.fusion} fusion has no gate")
     fps = float(FPS)
     start = ids[0] / fps
-    intervals = [(max(a, start) - start, min(b, start + len(ids) / fps) - start, lab)
-                 for a, b, lab in ds.phone_intervals if b > start and a < start + len(ids) / fps]
+    intervals = closure.window_intervals(ds.phone_intervals, start, start + len(ids) / fps)
     lmd_track.write_lmd_track(out_dir, ids, per_frame, intervals, fps)
     if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
         m["gate_mean"], m["gate_std"] = float(np.mean(rendered.gate)), float(np.std(rendered.gate))

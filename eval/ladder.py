@@ -24,6 +24,7 @@ import numpy as np
 
 from pdgs.errors import PdgsError
 from pdgs.eval.metrics import closure, mouth_crops
+from pdgs.eval.metrics.closure import window_intervals
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import upper_face_motion
 from pdgs.eval.tracks import real_poses
@@ -62,15 +63,6 @@ class LadderRow:
     def to_dict(self) -> dict:
         return {"row": self.name, "scope": self.scope, "frames": self.frames, **self.stats,
                 "real": dict(self.real)}
-
-
-def window_intervals(intervals, start_s: float, end_s: float) -> list[tuple[float, float, str]]:
-    """The intervals overlapping [start_s, end_s), clipped to it and shifted so that start_s is 0."""
-    out = []
-    for a, b, lab in intervals:
-        if b > start_s and a < end_s:
-            out.append((max(a, start_s) - start_s, min(b, end_s) - start_s, lab))
-    return out
 
 
 def crops_on(frames, meshes, gap, intervals, first: int, fps: float = FPS) -> list[np.ndarray]:

@@ -104,6 +104,15 @@ def _normalised(intervals) -> list[tuple[float, float, str]]:
     return out
 
 
+def window_intervals(intervals, start_s: float, end_s: float) -> list[tuple[float, float, str]]:
+    """The intervals overlapping [start_s, end_s), clipped to it and shifted so that start_s is 0."""
+    out = []
+    for a, b, lab in intervals:
+        if b > start_s and a < end_s:
+            out.append((max(a, start_s) - start_s, min(b, end_s) - start_s, lab))
+    return out
+
+
 def _overlapping(start: float, end: float, fps: float, n: int, widen: int = 0) -> np.ndarray:
     """Frames whose time span [t / fps, (t + 1) / fps) overlaps [start, end), widened by `widen`
     frames on each side, clipped to [0, n)."""

@@ -185,12 +185,17 @@ def lmd_frames(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) 
     return d
 
 
-def lmd(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) -> float | NotComputed:
-    """The field's LMD: `lmd_frames` averaged over the frames where both sets are finite."""
-    d = lmd_frames(pred_pts, real_pts, center)
+def mean_lmd(per_frame: np.ndarray) -> float | NotComputed:
+    """The field's LMD from `lmd_frames`' [T]: the mean over the finite frames."""
+    d = np.asarray(per_frame, np.float64)
     if not np.isfinite(d).any():
         return NotComputed("no frame with mouth landmarks in both videos")
     return float(np.nanmean(d))
+
+
+def lmd(pred_pts: np.ndarray, real_pts: np.ndarray, center: bool = True) -> float | NotComputed:
+    """The field's LMD: `lmd_frames` averaged over the frames where both sets are finite."""
+    return mean_lmd(lmd_frames(pred_pts, real_pts, center))
 
 
 def worst_window(per_frame: np.ndarray, frames: int) -> tuple[int, int] | None:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.atomic import atomic_write_text
+from pdgs.eval.metrics.closure import window_intervals
 from pdgs.eval.metrics.gate_plot import plot_over_phones
 from pdgs.eval.metrics.landmarks import worst_window
 from pdgs.eval.metrics.result import NotComputed
@@ -23,8 +24,8 @@ FORMAT_VERSION = 1
 def window_phones(intervals: list[tuple[float, float, str]], start_s: float, end_s: float) -> list[str]:
     """The labels of the intervals overlapping [start_s, end_s), in time order, a repeated label once."""
     out: list[str] = []
-    for s, e, lab in sorted(intervals):
-        if e > start_s and s < end_s and (not out or out[-1] != lab):
+    for _, _, lab in window_intervals(sorted(intervals), start_s, end_s):
+        if not out or out[-1] != lab:
             out.append(lab)
     return out
 
