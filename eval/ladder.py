@@ -67,11 +67,13 @@ class LadderRow:
 
 def crops_on(frames, meshes, gap, intervals, first: int, fps: float = FPS) -> list[np.ndarray]:
     """The mouth tiles of a track [n] that starts at frame `first` of a clip with these intervals:
-    each /p b m/ segment's closest frame, then each long silence's centre (mouth_crops). frames and
-    meshes: indexable by the track's frame (frames may load on demand)."""
+    each /p b m/ segment's closest frame (the first ones, so that the rest fit MAX_TILES), then each
+    long silence's centre, then the open vowels' median and widest (mouth_crops). frames and meshes:
+    indexable by the track's frame (frames may load on demand)."""
     ivs = window_intervals(intervals, first / fps, (first + len(gap)) / fps)
-    picks = mouth_crops.closure_picks(gap, ivs, fps) + mouth_crops.pause_picks(gap, ivs, fps)
-    return mouth_crops.row_tiles(frames, meshes, picks)
+    rest = mouth_crops.pause_picks(gap, ivs, fps) + mouth_crops.open_vowel_picks(gap, ivs, fps)
+    closures = mouth_crops.closure_picks(gap, ivs, fps)[:max(0, mouth_crops.MAX_TILES - len(rest))]
+    return mouth_crops.row_tiles(frames, meshes, closures + rest)
 
 
 class _DatasetFrames:
@@ -321,7 +323,7 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
 
 SHEETS = ("mouths.png", "mouths_speech.png")  # the dataset's stages, the new speech
 SHEET_TITLE = ("/p b m/: each segment's frame nearest closed; pause: the centre of each silence of 1 s or more; "
-               "lip gap / mouth width, closed below 0.06")
+               "then two open vowels' centres, the median and the widest; lip gap / mouth width, closed below 0.06")
 
 
 def mouth_sheets(rows: list[LadderRow]) -> dict[str, np.ndarray]:

@@ -165,6 +165,17 @@ def segment_minima(gap, intervals, fps: float = FPS) -> np.ndarray:
                     np.float64)
 
 
+def centre_frames(intervals, labels, fps: float, n: int) -> list[tuple[str, int]]:
+    """Per interval labelled one of `labels`, in order: (its label, the frame showing its midpoint),
+    leaving out intervals whose midpoint is off the track [0, n)."""
+    out = []
+    for a, b, lab in _normalised(intervals):
+        t = _centre_frame(a, b, fps, n) if lab in labels else None
+        if t is not None:
+            out.append((lab, t))
+    return out
+
+
 def rest_frames(intervals, fps: float, n: int) -> list[np.ndarray]:
     """Per SIL / SP interval of at least REST_MIN_SECONDS, in order: the frames [k] centred in it
     with REST_TRIM_SECONDS left out at each end (where `rest_gap` measures), clipped to [0, n)."""
@@ -214,14 +225,8 @@ def closure_stats(gap, intervals, fps: float = FPS, width=None) -> dict:
     rest = rest_frames(ivs, fps, n)
     rest = np.concatenate(rest) if rest else np.zeros(0, int)
     s["rest_gap"] = _median(g[rest], "no silence of 1 s or more with a face")
-    centres = {lab: [] for lab in OPEN_VOWELS + ROUNDED + SPREAD}
-    for a, b, lab in ivs:
-        t = _centre_frame(a, b, fps, n)
-        if lab in centres and t is not None:
-            centres[lab].append(t)
-
     def at(labels):
-        return np.array([t for lab in labels for t in centres[lab]], int)
+        return np.array([t for _, t in centre_frames(ivs, labels, fps, n)], int)
 
     s["open_vowel_gap"] = _median(g[at(OPEN_VOWELS)], "no open vowel with a face")
     if width is None:

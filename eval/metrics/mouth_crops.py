@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pdgs.eval.metrics.closure import rest_frames, segment_minimum_frames
+from pdgs.eval.metrics.closure import OPEN_VOWELS, centre_frames, rest_frames, segment_minimum_frames
 from pdgs.timebase import FPS
 
 TILE_W, TILE_H = 120, 72  # px, one crop (5:3, about a mouth and its surroundings)
@@ -47,6 +47,21 @@ def pause_picks(gap, intervals, fps: float = FPS) -> list[Pick]:
     g = np.asarray(gap, np.float64).reshape(-1)
     return [Pick("pause", int(idx[len(idx) // 2]), float(g[idx[len(idx) // 2]]))
             for idx in rest_frames(intervals, fps, len(g)) if len(idx)]
+
+
+def open_vowel_picks(gap, intervals, fps: float = FPS) -> list[Pick]:
+    """Two of the open vowels' centre frames (the frames `open_vowel_gap` takes its median over):
+    the one whose gap is that median (the lower middle one of an even count) and the widest, in that
+    order (one pick when they are the same frame; none without an open vowel with a face)."""
+    g = np.asarray(gap, np.float64).reshape(-1)
+    found = [(lab, t) for lab, t in centre_frames(intervals, OPEN_VOWELS, fps, len(g)) if np.isfinite(g[t])]
+    if not found:
+        return []
+    order = sorted(range(len(found)), key=lambda i: (g[found[i][1]], found[i][1]))
+    picks = [found[order[(len(order) - 1) // 2]], found[order[-1]]]
+    if picks[0] == picks[1]:
+        picks = picks[:1]
+    return [Pick(lab, t, float(g[t])) for lab, t in picks]
 
 
 def mouth_tile(frame: np.ndarray, mesh: np.ndarray | None, caption: str) -> np.ndarray:

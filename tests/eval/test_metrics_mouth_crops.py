@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdgs.eval.metrics import mouth_crops as mc
-from pdgs.eval.metrics.closure import segment_minima
+from pdgs.eval.metrics.closure import closure_stats, segment_minima
 
 FPS = 25.0
 
@@ -31,6 +31,46 @@ def test_pauses_show_the_centre_of_each_long_silence():
     # 1.0-2.2 s less 0.2 s each end: centres of frames 30-49, the middle one; 0.5 s of SIL is too short
     assert [(p.label, p.frame) for p in picks] == [("pause", 40), ("pause", 75)]
     assert picks[0].gap == gap[40]
+
+
+def test_open_vowels_show_the_median_and_the_widest_centre_frame():
+    """The picks are centre frames of open vowels only (the frames open_vowel_gap counts): the one at
+    that median, then the widest; a vowel whose centre has no face is passed over."""
+    gap = np.full(50, 0.02)
+    ivs = [(0.0, 0.2, "AA1"), (0.2, 0.4, "IY"), (0.4, 0.6, "AE"), (0.6, 0.8, "EH"), (0.8, 1.0, "AO"),
+           (1.0, 1.2, "OW"), (1.2, 2.0, "SIL")]
+    for (a, b, _), g in zip(ivs, (0.10, 0.30, 0.20, 0.05, np.nan, 0.15), strict=False):
+        gap[int((a + b) / 2 * FPS)] = g  # centres: frames 2, 7, 12, 17, 22, 27
+    picks = mc.open_vowel_picks(gap, ivs, FPS)
+    # open vowels with a face: AA 0.10, AE 0.20, EH 0.05, OW 0.15 (IY is not open, AO has no face)
+    assert closure_stats(gap, ivs, FPS)["open_vowel_gap"] == np.median([0.10, 0.20, 0.05, 0.15])
+    assert [(p.label, p.frame, p.gap) for p in picks] == [("AA", 2, 0.10), ("AE", 12, 0.20)]
+    one = mc.open_vowel_picks(gap, ivs[:1], FPS)
+    assert [(p.label, p.frame) for p in one] == [("AA", 2)]
+    assert mc.open_vowel_picks(gap, [(0.0, 2.0, "SIL")], FPS) == []
+
+
+def test_a_row_keeps_its_pauses_and_vowels_when_closures_fill_it():
+    """crops_on: with more /p b m/ segments than a row holds, the first closures give way to the
+    pause and the two vowels, which are always shown."""
+    from pdgs.eval.ladder import crops_on
+
+    n = 200
+    gap = np.full(n, 0.1)
+    ivs, t = [], 0.0
+    for _ in range(mc.MAX_TILES):
+        ivs += [(t, t + 0.08, "M"), (t + 0.08, t + 0.2, "AA")]
+        t += 0.2
+    ivs += [(t, t + 2.0, "SIL")]
+    gap[[int((a + b) / 2 * FPS) for a, b, lab in ivs if lab == "AA"][3]] = 0.3  # the widest vowel
+    frame, mesh = _mouth_frame(64, 64)
+    tiles = crops_on([frame] * n, np.stack([mesh] * n), gap, ivs, 0)
+    assert len(tiles) == mc.MAX_TILES
+    row = mc.closure_picks(gap, ivs, FPS)[:mc.MAX_TILES - 3] + mc.pause_picks(gap, ivs, FPS)
+    row += mc.open_vowel_picks(gap, ivs, FPS)
+    assert [p.label for p in row[-3:]] == ["pause", "AA", "AA"] and row[-1].gap == 0.3
+    assert all(np.array_equal(a, b) for a, b in zip(tiles, mc.row_tiles([frame] * n, np.stack([mesh] * n), row),
+                                                     strict=True))
 
 
 def _mouth_frame(cx: int, cy: int, size: int = 128) -> tuple[np.ndarray, np.ndarray]:
