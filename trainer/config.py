@@ -15,11 +15,22 @@ from pdgs.trainer.motion import MotionConfig
 class SeedConfig:
     face_per_triangle: int = 6  # Gaussians sampled on each proxy-mesh triangle
     mouth_points: int = 600  # Gaussians inside the mouth (teeth, tongue), bound to the lip ring
+    # what the mouth's Gaussians follow: "lips" (skinned to the inner-lip strip: they stretch across
+    # the opening) or "jaw" (teeth: the upper half rigid with the head, the lower half with the chin;
+    # docs/training.md "Teeth")
+    mouth_binding: str = "lips"
     lip_per_triangle: int = 6  # extra Gaussians on each triangle touching a lip point (lips that meet)
     lip_edge_points: int = 4  # Gaussians along each of the 20 edges of the inner-lip ring (lip margins)
     rigid_points: int = 4000  # random Gaussians around the head (hair, ears), rigid with the head
     static_points: int = 3000  # random Gaussians over the torso and neck, fixed in camera space
     sh_degree: int = 1  # spherical harmonics degree of the colours
+
+    def __post_init__(self) -> None:
+        if self.mouth_binding not in MOUTH_BINDINGS:
+            raise ValueError(f"seeding.mouth_binding must be one of {MOUTH_BINDINGS}, got {self.mouth_binding!r}")
+
+
+MOUTH_BINDINGS = ("lips", "jaw")
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from pdgs.trainer.losses import INNER_LIP_PAIRS, closure_frame_weights, lip_gap_
 from pdgs.trainer.prepare import facemodel, rest, topology
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.track import gaussian_smooth, smooth_landmarks
-from pdgs.trainer.seed import INNER_LIP, _open_frame, mouth_triangles, seed_avatar
+from pdgs.trainer.seed import INNER_LIP, JAW_VERTICES, _open_frame, mouth_triangles, seed_avatar, teeth_binding
 
 
 def _face(n_frames: int, gap_px: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -167,6 +167,31 @@ def test_prepared_neutral_is_closed_and_mouth_gaussians_fold_behind_the_lips(oba
     off = (d[avatar.bind_vertices[mouth]] * avatar.bind_weights[mouth][..., None]).sum(1).numpy()
     open_spread = np.ptp(means[:, 1] + off[:, 1])
     assert open_spread > 2 * rest_spread
+
+
+def test_teeth_binding_keeps_the_upper_teeth_with_the_head_and_the_lower_with_the_chin():
+    """seeding.mouth_binding=jaw: a point on the upper inner lip gets no skinning (rigid with the
+    head), one on the lower lip the chin's vertices, each placed so that on the open frame it is where
+    the strip was; a point on the corners' middle counts as upper (share 1/2)."""
+    rng = np.random.default_rng(1)
+    neutral = rng.normal(0, 0.01, (478, 3))
+    open_mesh = neutral + rng.normal(0, 0.002, (478, 3))
+    tris = mouth_triangles()
+    t_upper = next(tri for tri in tris if sum(v in INNER_LIP[1:10] for v in tri) == 2)
+    t_lower = next(tri for tri in tris if sum(v in INNER_LIP[11:] for v in tri) == 2)
+    vids = np.stack([t_upper, t_lower, np.array([78, 308, t_lower[0]])])
+    w = np.array([[0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.5, 0.0]])
+    w[1] = [0.0, 0.5, 0.5] if t_lower[0] in INNER_LIP[:11] else [0.5, 0.5, 0.0]
+    pts, out_vids, out_w = teeth_binding(vids, w, neutral, open_mesh)
+    strip = np.einsum("pk,pkc->pc", w, open_mesh[vids])
+    assert pts.shape == out_vids.shape == out_w.shape == (3, 3)
+    assert np.all(out_w[0] == 0) and np.all(out_w[2] == 0)
+    np.testing.assert_allclose(pts[[0, 2]], strip[[0, 2]])
+    assert set(out_vids[1]) == set(JAW_VERTICES) and np.allclose(out_w[1], 1 / 3)
+    motion = ((open_mesh - neutral)[out_vids[1]] * out_w[1][:, None]).sum(0)
+    np.testing.assert_allclose(pts[1] + motion, strip[1])
+    with pytest.raises(ValueError, match="mouth_binding"):
+        SeedConfig(mouth_binding="teeth")
 
 
 def test_closed_eye_frames_are_drawn_more_often_by_the_blink_weight():
