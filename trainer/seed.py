@@ -21,7 +21,7 @@ INNER_LIP = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 31
 LIP_POINTS = (0, 17, 37, 39, 40, 61, 84, 91, 146, 181, 185, 267, 269, 270, 291, 314, 321, 375, 405, 409)
 CHIN = 152
 UPPER_INNER_LIP = INNER_LIP[:11]  # 78 ... 308 along the upper lip (the corners are in both)
-LIP_CORNERS = (78, 308)
+LIP_CORNERS = (INNER_LIP[0], INNER_LIP[10])  # 78, 308
 JAW_VERTICES = (200, 199, 175)  # the chin below the lower lip: moves with the jaw
 
 
@@ -48,8 +48,8 @@ def mouth_triangles() -> np.ndarray:
     """[18, 3] triangles spanning the inner-lip opening: a strip between the upper inner lip
     (78 ... 308) and the lower one (78 ... 308), which collapses onto the lip line when the lips
     close."""
-    upper = list(INNER_LIP[:11])
-    lower = [INNER_LIP[0]] + list(INNER_LIP[11:][::-1]) + [INNER_LIP[10]]
+    upper = list(UPPER_INNER_LIP)
+    lower = [LIP_CORNERS[0]] + list(INNER_LIP[11:][::-1]) + [LIP_CORNERS[1]]
     tris = []
     for j in range(10):
         for tri in ((upper[j], upper[j + 1], lower[j + 1]), (upper[j], lower[j + 1], lower[j])):
