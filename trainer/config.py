@@ -66,6 +66,22 @@ class LossConfig:
     # Extra draws of the closed-lip frames (the tracked lip gap below 0.06 of the mouth width, as pdgs-eval
     # counts a closure) for the image loss, the same way (docs/training.md "Closed lips"); 0: off.
     closed_lip_frame_weight: float = 0.0
+    # The same draws as shares instead of weights: the closed-lid / closed-lip frames' weight is
+    # whatever makes them this share of the image draws (0 where the speaker's own share is higher),
+    # so one setting carries across speakers who blink or close the lips more or less often
+    # (docs/training.md "Closed lids"); 0: the weight above applies. Give a share or a weight, not both.
+    blink_frame_share: float = 0.0
+    closed_lip_frame_share: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("blink_frame", "closed_lip_frame"):
+            weight, share = getattr(self, f"{name}_weight"), getattr(self, f"{name}_share")
+            if weight < 0:
+                raise ValueError(f"loss.{name}_weight must be >= 0, got {weight}")
+            if not 0.0 <= share < 1.0:
+                raise ValueError(f"loss.{name}_share must lie in [0, 1), got {share}")
+            if share > 0 and weight > 0:
+                raise ValueError(f"loss.{name}_share and loss.{name}_weight are both set: give one of them")
 
 
 @dataclass(frozen=True)

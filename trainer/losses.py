@@ -179,29 +179,85 @@ def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: floa
 
 
 def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float = BLINK_CLOSED,
-                             lip_gap=None, lip_weight: float = 0.0, lips_closed: float = LIPS_CLOSED):
+                             lip_gap=None, lip_weight: float = 0.0, lips_closed: float = LIPS_CLOSED,
+                             blink_share: float = 0.0, lip_share: float = 0.0):
     """The probability [len(frames)] (numpy float64, summing to 1) of drawing each of the training
     `frames` for an image step: each counts 1, plus `blink_weight` where the blink track [T] is at
-    least `closed` (closed lids: 25 of the 684 training frames of the Obama clip, and the worst
+    least `closed` (closed lids: 46 of the 684 training frames of the Obama clip, and the worst
     rendered, 28.4 dB in the eye band of the test split's against 30.3 with the eyes open), plus
     `lip_weight` where the tracked lip gap [T] (gap over mouth width, trainer/prepare/rest.py
     lip_gap) is below `lips_closed` (closed lips: 97 of those 684 frames; the render of the tracked
-    deformation closed 6 of 14 /p b m/ where the tracked mesh closed 10). None when both weights are
-    0: the uniform draw, on the random stream of before."""
+    deformation closed 6 of 14 /p b m/ where the tracked mesh closed 10). A share in (0, 1) instead
+    of a weight: that group's weight is whatever makes its frames that share of the draws, and 0
+    where they hold more already (`share_weights`; a speaker's own share of closed lids ranges 7-18 %
+    over the shipped clips). None when every weight is 0: the uniform draw, on the random stream of
+    before."""
     import numpy as np
 
-    if blink_weight == 0 and lip_weight == 0:
-        return None
     for name, value in (("blink_frame_weight", blink_weight), ("closed_lip_frame_weight", lip_weight)):
         if value < 0:
             raise ValueError(f"{name} must be >= 0, got {value}")
+    for name, value, weight in (("blink_frame_share", blink_share, blink_weight),
+                                ("closed_lip_frame_share", lip_share, lip_weight)):
+        if not 0.0 <= value < 1.0:
+            raise ValueError(f"{name} must lie in [0, 1), got {value}")
+        if value > 0 and weight > 0:
+            raise ValueError(f"{name} and its weight are both set: give one of them")
+    if (lip_weight > 0 or lip_share > 0) and lip_gap is None:
+        raise ValueError("closed_lip_frame_weight needs the tracked lip gap")
     frames = np.asarray(frames)
-    w = 1.0 + blink_weight * (np.asarray(blink, np.float64)[frames] >= closed)
-    if lip_weight > 0:
-        if lip_gap is None:
-            raise ValueError("closed_lip_frame_weight needs the tracked lip gap")
-        w = w + lip_weight * (np.asarray(lip_gap, np.float64)[frames] < lips_closed)
+    lids = np.asarray(blink, np.float64)[frames] >= closed
+    lips = (np.asarray(lip_gap, np.float64)[frames] < lips_closed if lip_gap is not None
+            else np.zeros(len(frames), bool))
+    if blink_share > 0 or lip_share > 0:
+        blink_weight, lip_weight = share_weights(lids, lips, blink_share, lip_share, blink_weight, lip_weight)
+    if blink_weight == 0 and lip_weight == 0:
+        return None
+    w = 1.0 + blink_weight * lids + lip_weight * lips
     return w / w.sum()
+
+
+def share_weights(lids, lips, lid_share: float, lip_share: float, lid_weight: float = 0.0,
+                  lip_weight: float = 0.0, rounds: int = 200) -> tuple[float, float]:
+    """The extra draw weights (lid, lip) under which the frames of the masks lids [N] and lips [N]
+    (bool; they may overlap) take lid_share and lip_share of the draws (a share of 0 keeps that
+    group's given weight). Each round solves one group's weight with the other's fixed (its frames
+    weigh n (1 + w) + overlap against the rest); a group already above its share gets 0. A mask
+    with no frame gets 0."""
+    import numpy as np
+
+    lids, lips = np.asarray(lids, bool), np.asarray(lips, bool)
+    w = {"lid": float(lid_weight), "lip": float(lip_weight)}
+    groups = [(k, m, o, s) for k, m, o, s in (("lid", lids, lips, lid_share), ("lip", lips, lids, lip_share)) if s > 0]
+    other_key = {"lid": "lip", "lip": "lid"}
+    for _ in range(rounds):
+        before = dict(w)
+        for key, mask, other, share in groups:
+            if not mask.any():
+                w[key] = 0.0
+                continue
+            base = 1.0 + w[other_key[key]] * other  # each frame's weight without this group's extra
+            inside, outside = base[mask].sum(), base[~mask].sum()
+            # share = (inside + w n) / (inside + w n + outside), solved for w
+            w[key] = max(0.0, (share * (inside + outside) - inside) / (mask.sum() * (1.0 - share)))
+        if all(abs(w[k] - before[k]) < 1e-9 for k in w):
+            break
+    return w["lid"], w["lip"]
+
+
+def draw_shares(probabilities, blink, frames, closed: float = BLINK_CLOSED, lip_gap=None,
+                lips_closed: float = LIPS_CLOSED) -> dict:
+    """What the image steps see: {"lids": (frames, share of the draws), "lips": (...)} of the training
+    frames with closed lids / closed lips under `probabilities` (None: uniform); "lips" only with the
+    lip gap. For pdgs-train's log line."""
+    import numpy as np
+
+    frames = np.asarray(frames)
+    p = np.full(len(frames), 1.0 / len(frames)) if probabilities is None else np.asarray(probabilities)
+    masks = {"lids": np.asarray(blink, np.float64)[frames] >= closed}
+    if lip_gap is not None:
+        masks["lips"] = np.asarray(lip_gap, np.float64)[frames] < lips_closed
+    return {k: (int(m.sum()), float(p[m].sum())) for k, m in masks.items()}
 
 
 def weighted_mean(per_frame: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:

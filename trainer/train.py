@@ -27,6 +27,7 @@ from pdgs.trainer.head_track import centre_shift, corrected_poses, head_mask
 from pdgs.trainer.losses import (
     Lpips,
     closure_frame_weights,
+    draw_shares,
     dssim,
     frame_draw_probabilities,
     l1,
@@ -115,10 +116,17 @@ class Trainer:
         self.closure_weights = torch.as_tensor(closure_frame_weights(  # [T] per-frame motion-loss weights
             np.asarray(self.ds.phone_tokens), [phone_to_id(p) for p in BILABIALS], [phone_to_id(SIL), phone_to_id(SP)],
             lc.closure_bilabial_weight, lc.closure_pause_weight), device=self.device)
+        gaps = lip_gap(np.asarray(self.ds.landmarks))  # [T] the tracked lip gap over the mouth width
+        lips = lc.closed_lip_frame_weight > 0 or lc.closed_lip_frame_share > 0
         self.frame_draw = frame_draw_probabilities(  # [train frames] or None (uniform)
             np.asarray(self.ds.blink), self.data.train_ids, lc.blink_frame_weight,
-            lip_gap=lip_gap(np.asarray(self.ds.landmarks)) if lc.closed_lip_frame_weight > 0 else None,
-            lip_weight=lc.closed_lip_frame_weight)
+            lip_gap=gaps if lips else None, lip_weight=lc.closed_lip_frame_weight,
+            blink_share=lc.blink_frame_share, lip_share=lc.closed_lip_frame_share)
+        if self.frame_draw is not None:
+            shares = draw_shares(self.frame_draw, np.asarray(self.ds.blink), self.data.train_ids, lip_gap=gaps)
+            print("pdgs-train: image draws: " + "; ".join(
+                f"closed {k} {n} of {len(self.data.train_ids)} frames, {s:.2f} of the draws"
+                for k, (n, s) in shares.items()), file=sys.stderr)
         self.perceptual = "lpips" if self.lpips is not None else "d-ssim"
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)

@@ -211,6 +211,39 @@ def test_closed_eye_frames_are_drawn_more_often_by_the_blink_weight():
 
 
 
+def test_a_share_sets_the_weight_that_gives_its_frames_that_share_of_the_draws():
+    """frame_draw_probabilities with blink_share / lip_share: the closed-lid (closed-lip) frames take
+    exactly that share of the draws, the two groups overlapping or not; a group that holds more
+    than its share already keeps weight 0 (never drawn less than the rest); a share and a weight
+    for one group, or a share outside [0, 1), is an error."""
+    from pdgs.trainer.losses import draw_shares, frame_draw_probabilities, share_weights
+
+    blink = np.array([0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6], np.float32)
+    gap = np.array([0.01, 0.02, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3], np.float32)
+    frames = np.arange(9)  # frame 9 is a test frame
+    lids, lips = blink[frames] >= 0.5, gap[frames] < 0.06  # 1 of 9 and 2 of 9, frame 0 in both
+    p = frame_draw_probabilities(blink, frames, 0.0, blink_share=0.25)
+    assert p[lids].sum() == pytest.approx(0.25)
+    np.testing.assert_allclose(p[~lids], p[1])  # the others stay alike
+    p = frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, blink_share=0.3, lip_share=0.5)
+    assert p[lids].sum() == pytest.approx(0.3) and p[lips].sum() == pytest.approx(0.5)
+    shares = draw_shares(p, blink, frames, lip_gap=gap)
+    assert shares["lids"][0] == 1 and shares["lips"][0] == 2
+    assert shares["lids"][1] == pytest.approx(0.3) and shares["lips"][1] == pytest.approx(0.5)
+    # closed lids are 1/9 of the frames: a share of 0.05 asks for fewer draws, which it does not get
+    assert share_weights(lids, lips, 0.05, 0.0) == (0.0, 0.0)
+    assert frame_draw_probabilities(blink, frames, 0.0, blink_share=0.05) is None
+    # a share with the weight fixed for the other group
+    w_lid, w_lip = share_weights(lids, lips, 0.0, 0.5, lid_weight=3.0)
+    assert w_lid == 3.0 and w_lip > 0
+    with pytest.raises(ValueError, match="give one of them"):
+        frame_draw_probabilities(blink, frames, 2.0, blink_share=0.2)
+    with pytest.raises(ValueError, match=r"blink_frame_share must lie in \[0, 1\)"):
+        frame_draw_probabilities(blink, frames, 0.0, blink_share=1.0)
+    with pytest.raises(ValueError, match="lip gap"):
+        frame_draw_probabilities(blink, frames, 0.0, lip_share=0.3)
+
+
 def test_closed_lip_frames_are_drawn_more_often_by_the_lip_weight():
     """frame_draw_probabilities: a training frame whose tracked lip gap is below 0.06 of the mouth
     width (as pdgs-eval counts a closure) counts 1 + the lip weight, on top of the blink weight; a lip

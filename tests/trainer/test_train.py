@@ -306,10 +306,15 @@ def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, cap
     cfg = with_overrides(PRESETS["quick"], **dict(map(parse_setting, ["loss.mouth_weight=1.5", "seed=3",
                                                                       "motion.expression_on_lips=false"])))
     assert cfg.loss.mouth_weight == 1.5 and cfg.seed == 3 and cfg.motion.expression_on_lips is False
-    for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2", "optim.wd_motion=-1"):
+    for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2", "optim.wd_motion=-1",
+                "loss.blink_frame_share=1", "loss.closed_lip_frame_weight=-1"):
         assert main([str(obama), "--out", str(tmp_path / "r"), "--set", bad, "--quiet"]) != 0
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pdgs-train: error: --set"), err
+    both = ["--set", "loss.blink_frame_share=0.2", "--set", "loss.blink_frame_weight=3"]  # a share or a weight
+    assert main([str(obama), "--out", str(tmp_path / "r"), *both, "--quiet"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "give one of them" in err[0], err
     assert not (tmp_path / "r" / "checkpoint.pt").exists()
 
 
