@@ -74,14 +74,10 @@ class LossConfig:
     closed_lip_frame_share: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("blink_frame", "closed_lip_frame"):
-            weight, share = getattr(self, f"{name}_weight"), getattr(self, f"{name}_share")
-            if weight < 0:
-                raise ValueError(f"loss.{name}_weight must be >= 0, got {weight}")
-            if not 0.0 <= share < 1.0:
-                raise ValueError(f"loss.{name}_share must lie in [0, 1), got {share}")
-            if share > 0 and weight > 0:
-                raise ValueError(f"loss.{name}_share and loss.{name}_weight are both set: give one of them")
+        from pdgs.trainer.losses import check_draw_settings
+
+        check_draw_settings(self.blink_frame_weight, self.closed_lip_frame_weight, self.blink_frame_share,
+                            self.closed_lip_frame_share)
 
 
 @dataclass(frozen=True)

@@ -194,27 +194,43 @@ def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float =
     before."""
     import numpy as np
 
-    for name, value in (("blink_frame_weight", blink_weight), ("closed_lip_frame_weight", lip_weight)):
-        if value < 0:
-            raise ValueError(f"{name} must be >= 0, got {value}")
-    for name, value, weight in (("blink_frame_share", blink_share, blink_weight),
-                                ("closed_lip_frame_share", lip_share, lip_weight)):
-        if not 0.0 <= value < 1.0:
-            raise ValueError(f"{name} must lie in [0, 1), got {value}")
-        if value > 0 and weight > 0:
-            raise ValueError(f"{name} and its weight are both set: give one of them")
+    check_draw_settings(blink_weight, lip_weight, blink_share, lip_share)
     if (lip_weight > 0 or lip_share > 0) and lip_gap is None:
         raise ValueError("closed_lip_frame_weight needs the tracked lip gap")
-    frames = np.asarray(frames)
-    lids = np.asarray(blink, np.float64)[frames] >= closed
-    lips = (np.asarray(lip_gap, np.float64)[frames] < lips_closed if lip_gap is not None
-            else np.zeros(len(frames), bool))
+    lids, lips = closed_masks(blink, frames, closed, lip_gap, lips_closed)
+    if lips is None:
+        lips = np.zeros(len(lids), bool)
     if blink_share > 0 or lip_share > 0:
         blink_weight, lip_weight = share_weights(lids, lips, blink_share, lip_share, blink_weight, lip_weight)
     if blink_weight == 0 and lip_weight == 0:
         return None
     w = 1.0 + blink_weight * lids + lip_weight * lips
     return w / w.sum()
+
+
+def check_draw_settings(blink_weight: float, lip_weight: float, blink_share: float = 0.0,
+                        lip_share: float = 0.0) -> None:
+    """The frame draws' settings (LossConfig's and frame_draw_probabilities' arguments), or a
+    ValueError naming the `loss.` setting: weights >= 0, shares in [0, 1), a share or a weight per group."""
+    for name, weight, share in (("blink_frame", blink_weight, blink_share),
+                                ("closed_lip_frame", lip_weight, lip_share)):
+        if weight < 0:
+            raise ValueError(f"loss.{name}_weight must be >= 0, got {weight}")
+        if not 0.0 <= share < 1.0:
+            raise ValueError(f"loss.{name}_share must lie in [0, 1), got {share}")
+        if share > 0 and weight > 0:
+            raise ValueError(f"loss.{name}_share and loss.{name}_weight are both set: give one of them")
+
+
+def closed_masks(blink, frames, closed: float = BLINK_CLOSED, lip_gap=None, lips_closed: float = LIPS_CLOSED):
+    """(closed lids [len(frames)] bool: the blink track [T] at least `closed`, closed lips [len(frames)]
+    bool: the tracked lip gap [T] below `lips_closed`, or None without the gap) of the training frames."""
+    import numpy as np
+
+    frames = np.asarray(frames)
+    lids = np.asarray(blink, np.float64)[frames] >= closed
+    lips = None if lip_gap is None else np.asarray(lip_gap, np.float64)[frames] < lips_closed
+    return lids, lips
 
 
 def share_weights(lids, lips, lid_share: float, lip_share: float, lid_weight: float = 0.0,
@@ -252,11 +268,9 @@ def draw_shares(probabilities, blink, frames, closed: float = BLINK_CLOSED, lip_
     lip gap. For pdgs-train's log line."""
     import numpy as np
 
-    frames = np.asarray(frames)
-    p = np.full(len(frames), 1.0 / len(frames)) if probabilities is None else np.asarray(probabilities)
-    masks = {"lids": np.asarray(blink, np.float64)[frames] >= closed}
-    if lip_gap is not None:
-        masks["lips"] = np.asarray(lip_gap, np.float64)[frames] < lips_closed
+    lids, lips = closed_masks(blink, frames, closed, lip_gap, lips_closed)
+    p = np.full(len(lids), 1.0 / len(lids)) if probabilities is None else np.asarray(probabilities)
+    masks = {"lids": lids} if lips is None else {"lids": lids, "lips": lips}
     return {k: (int(m.sum()), float(p[m].sum())) for k, m in masks.items()}
 
 
