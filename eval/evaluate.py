@@ -21,7 +21,7 @@ import numpy as np
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.eval import ablation
 from pdgs.eval.ladder import SHEETS, LadderRow, closure_ladder, ladder_summary, mouth_sheets, speech_pairs
-from pdgs.eval.metrics import articulation, closure, image, landmarks, lmd_track, quality, regions
+from pdgs.eval.metrics import articulation, closure, image, landmarks, lmd_track, psnr_track, quality, regions
 from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
@@ -139,6 +139,9 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     start = ids[0] / fps
     intervals = closure.window_intervals(ds.phone_intervals, start, start + len(ids) / fps)
     lmd_track.write_lmd_track(out_dir, ids, per_frame, intervals, fps)
+    psnr_track.write_psnr_track(out_dir, ids, psnr_track.face_psnr_frames(rendered.frames, real, box),
+                                None if rendered.tracked is None else
+                                psnr_track.face_psnr_frames(rendered.tracked, real, box), intervals, fps)
     if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
         m["gate_mean"], m["gate_std"] = float(np.mean(rendered.gate)), float(np.std(rendered.gate))
         plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
@@ -167,7 +170,7 @@ def _image_scores(frames, real, box, masks, blink) -> dict:
     pairs = list(zip(frames, real, strict=True))
     m = {"psnr_full": float(np.mean([image.psnr(a, b) for a, b in pairs])),
          "ssim_full": float(np.mean([image.ssim(a, b) for a, b in pairs])),
-         "psnr_face": float(np.mean([image.psnr(image.crop(a, box), image.crop(b, box)) for a, b in pairs])),
+         "psnr_face": float(np.mean(psnr_track.face_psnr_frames(frames, real, box))),
          "ssim_face": float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box)) for a, b in pairs]))}
     for name, value in regions.region_psnr(frames, real, masks).items():
         m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")
@@ -316,7 +319,8 @@ def _run(args: argparse.Namespace) -> int:
     else:
         name = next(iter(results))
         write_report(out, results[name], title=f"PD-GS evaluation: {name}", ladder=ladders[name],
-                     extra_lines=lmd_track.report_lines(out) + sheet_lines(out, ladders[name]))
+                     extra_lines=lmd_track.report_lines(out) + psnr_track.report_lines(out)
+                     + sheet_lines(out, ladders[name]))
     print(out / "report.md")
     return 0
 

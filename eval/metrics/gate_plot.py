@@ -1,6 +1,6 @@
 """Tracks over time with the phoneme intervals labelled beneath them, bilabials (/p/ /b/ /m/)
 highlighted: the gate figure (the Linguistic Fusion Module's mean gate activation, as in the PD-GS
-paper) and the test split's landmark distance per frame (`plot_over_phones`)."""
+paper), the test split's landmark distance and face PSNR per frame (`plot_over_phones`)."""
 
 from __future__ import annotations
 
@@ -27,11 +27,12 @@ def plot_gate(times: np.ndarray, gate: np.ndarray, intervals: list[tuple[float, 
 
 
 def plot_over_phones(times: np.ndarray, series: dict[str, np.ndarray], intervals: list[tuple[float, float, str]],
-                     out_png: str | os.PathLike, title: str, ylabel: str, unit_range: bool = False) -> None:
+                     out_png: str | os.PathLike, title: str, ylabel: str, unit_range: bool = False,
+                     from_zero: bool = True) -> None:
     """times [T] seconds, series: legend label -> values [T] (NaN: no value at that frame; one
     unlabelled series shows no legend), intervals as `plot_gate`'s -> a PNG at out_png, written
     atomically. The value axis stays within [0, 1] where `unit_range`, else starts at 0 for values
-    that are all non-negative."""
+    that are all non-negative where `from_zero` (else it spans the values: dB)."""
     import matplotlib
 
     matplotlib.use("Agg")  # no display on the servers; must precede pyplot
@@ -64,7 +65,7 @@ def plot_over_phones(times: np.ndarray, series: dict[str, np.ndarray], intervals
         if unit_range:
             ax.set_ylim(max(0.0, lo - pad) if lo >= 0 else lo - pad, min(1.0, hi + pad) if hi <= 1 else hi + pad)
         else:
-            ax.set_ylim(0.0 if lo >= 0 else lo - pad, hi + pad)
+            ax.set_ylim(0.0 if lo >= 0 and from_zero else lo - pad, hi + pad)
         if any(values):
             ax.legend(loc="upper left", fontsize=8)
         ax.set_ylabel(ylabel)

@@ -31,20 +31,21 @@ def window_phones(intervals: list[tuple[float, float, str]], start_s: float, end
 
 
 def worst_note(per_frame: np.ndarray, intervals: list[tuple[float, float, str]], fps: float,
-               first_frame: int = 0) -> str | NotComputed:
+               first_frame: int = 0, unit: str = "px") -> str | NotComputed:
     """'frames A-B (S-E s: PHONES): X px, the other frames Y px' for the worst WINDOW_SECONDS of
-    per_frame [T] (NaN: no landmarks). Frames are numbered from `first_frame` (the dataset's index of
-    per_frame[0]); times and `intervals` are seconds from per_frame[0]'s start."""
+    per_frame [T] (the highest mean; NaN: no value). Frames are numbered from `first_frame` (the
+    dataset's index of per_frame[0]); times and `intervals` are seconds from per_frame[0]'s start;
+    `unit` follows each value."""
     d = np.asarray(per_frame, np.float64).reshape(-1)
     win = worst_window(d, int(round(WINDOW_SECONDS * fps)))
     if win is None:
-        return NotComputed("no frame with mouth landmarks in both videos")
+        return NotComputed("no frame with a value")
     a, b = win
     inside, rest = d[a:b], np.concatenate([d[:a], d[b:]])
-    other = f"{np.nanmean(rest):.2f} px" if np.isfinite(rest).any() else "none"
+    other = f"{np.nanmean(rest):.2f} {unit}" if np.isfinite(rest).any() else "none"
     phones = " ".join(window_phones(intervals, a / fps, b / fps)) or "-"
     return (f"frames {first_frame + a}-{first_frame + b - 1} ({a / fps:.2f}-{b / fps:.2f} s: {phones}): "
-            f"{np.nanmean(inside):.2f} px, the other frames {other}")
+            f"{np.nanmean(inside):.2f} {unit}, the other frames {other}")
 
 
 def write_lmd_track(out_dir: str | os.PathLike, frame_ids: np.ndarray, tracks: dict[str, np.ndarray],

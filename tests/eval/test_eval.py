@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pdgs.eval.evaluate import main
-from pdgs.eval.metrics import lmd_track
+from pdgs.eval.metrics import lmd_track, psnr_track
 from pdgs.eval.metrics.report import read_metrics
 from pdgs.trainer.train import Trainer
 
@@ -28,7 +28,8 @@ def two_runs(obama, tmp_path_factory):
 def test_report_files(two_runs, obama, tmp_path):
     out = tmp_path / "report"
     assert main([str(two_runs / "gated"), str(obama), "--out", str(out)]) == 0
-    for name in ("metrics.json", "report.md", "side_by_side.mp4", "gate.png", "lmd.png", "lmd_frames.json"):
+    for name in ("metrics.json", "report.md", "side_by_side.mp4", "gate.png", "lmd.png", "lmd_frames.json",
+                 "psnr.png", "psnr_frames.json"):
         assert (out / name).is_file(), name
     frames, per_frame = lmd_track.read_lmd_track(out / "lmd_frames.json")
     assert len(frames) == 7 and "mediapipe lips" in per_frame and np.isfinite(per_frame["mediapipe lips"]).any()
@@ -41,6 +42,11 @@ def test_report_files(two_runs, obama, tmp_path):
     assert "not_computed" in json.loads((out / "metrics.json").read_text())["metrics"]["sync_conf"]
     assert "PSNR full frame" in (out / "report.md").read_text()
     assert "## LMD per frame" in (out / "report.md").read_text()
+    frames, face = psnr_track.read_psnr_track(out / "psnr_frames.json")
+    assert len(frames) == 7 and set(face) == {psnr_track.MODEL, psnr_track.TRACKED}
+    assert face[psnr_track.MODEL].mean() == pytest.approx(metrics["psnr_face"], abs=1e-3)  # the mean of the track
+    assert face[psnr_track.TRACKED].mean() == pytest.approx(metrics["tracked_psnr_face"], abs=1e-3)
+    assert "## Face PSNR per frame" in (out / "report.md").read_text()
 
 
 def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, obama, tmp_path, monkeypatch):
@@ -72,6 +78,10 @@ def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, oba
     same, _ = read_metrics(out / "metrics.json")
     for key in ("psnr_full", "psnr_face", "psnr_mouth", "psnr_eyes", "ssim_full", "error_share_torso"):
         assert same[f"tracked_{key}"] == pytest.approx(same[key], abs=1e-9), key
+    _, face = psnr_track.read_psnr_track(out / "psnr_frames.json")  # frame by frame too: the model loses 0 dB
+    np.testing.assert_allclose(face[psnr_track.MODEL], face[psnr_track.TRACKED], atol=1e-3)
+    note = json.loads((out / "psnr_frames.json").read_text())["motion_loss_worst_window"]
+    assert ": 0.00 dB, the other frames" in note  # a 7-frame split is its own window: no other frames
 
 
 def test_compare_table(two_runs, obama, tmp_path):
