@@ -101,11 +101,15 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
         masks.append(regions.region_masks(person, face, np.asarray(ds.lip_landmarks[t]) * scale + (scale - 1) / 2,
                                           lm[i, UPPER_FACE_IDS]))
     blink = np.asarray(ds.blink)[ids]
-    m.update(_image_scores(rendered.frames, real, box, masks, blink))
+    face_db = psnr_track.face_psnr_frames(rendered.frames, real, box)
+    m.update(_image_scores(rendered.frames, real, box, face_db, masks, blink))
     # The same frames with the tracked deformation: how much of the error the Gaussians make, and
     # how much the motion model's prediction adds (docs/metrics.md).
-    tracked = (_image_scores(rendered.tracked, real, box, masks, blink) if rendered.tracked is not None
-               else dict.fromkeys(TRACKED_SCORES, NotComputed("the dataset's mesh is not the bundle's")))
+    tracked_face_db = (None if rendered.tracked is None
+                       else psnr_track.face_psnr_frames(rendered.tracked, real, box))
+    tracked = (dict.fromkeys(TRACKED_SCORES, NotComputed("the dataset's mesh is not the bundle's"))
+               if tracked_face_db is None
+               else _image_scores(rendered.tracked, real, box, tracked_face_db, masks, blink))
     m.update({f"tracked_{k}": tracked[k] for k in TRACKED_SCORES})
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
@@ -139,9 +143,7 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     start = ids[0] / fps
     intervals = closure.window_intervals(ds.phone_intervals, start, start + len(ids) / fps)
     lmd_track.write_lmd_track(out_dir, ids, per_frame, intervals, fps)
-    psnr_track.write_psnr_track(out_dir, ids, psnr_track.face_psnr_frames(rendered.frames, real, box),
-                                None if rendered.tracked is None else
-                                psnr_track.face_psnr_frames(rendered.tracked, real, box), intervals, fps)
+    psnr_track.write_psnr_track(out_dir, ids, face_db, tracked_face_db, intervals, fps)
     if rendered.fusion == "gated":  # the concat and audio-only variants have no gate to plot
         m["gate_mean"], m["gate_std"] = float(np.mean(rendered.gate)), float(np.std(rendered.gate))
         plot_gate((np.arange(len(ids)) + 0.5) / fps, rendered.gate, intervals, out_dir / "gate.png",
@@ -163,14 +165,15 @@ TRACKED_SCORES = ("psnr_full", "psnr_face", "psnr_mouth", "psnr_eyes", "psnr_eye
                   *(f"error_share_{name}" for name in regions.REGIONS))
 
 
-def _image_scores(frames, real, box, masks, blink) -> dict:
+def _image_scores(frames, real, box, face_db, masks, blink) -> dict:
     """PSNR and SSIM of frames against real ([T, R, R, 3] uint8): the full frame, the face crop
-    `box`, and the regions of `masks` (regions.region_masks per frame): their PSNR and their share
-    of the frames' squared error; the eyes box on the frames whose blink [T] closes the lids."""
+    `box` (its PSNR the mean of face_db [T], psnr_track.face_psnr_frames), and the regions of `masks`
+    (regions.region_masks per frame): their PSNR and their share of the frames' squared error; the
+    eyes box on the frames whose blink [T] closes the lids."""
     pairs = list(zip(frames, real, strict=True))
     m = {"psnr_full": float(np.mean([image.psnr(a, b) for a, b in pairs])),
          "ssim_full": float(np.mean([image.ssim(a, b) for a, b in pairs])),
-         "psnr_face": float(np.mean(psnr_track.face_psnr_frames(frames, real, box))),
+         "psnr_face": float(np.mean(face_db)),
          "ssim_face": float(np.mean([image.ssim(image.crop(a, box), image.crop(b, box)) for a, b in pairs]))}
     for name, value in regions.region_psnr(frames, real, masks).items():
         m[f"psnr_{name}"] = value if value is not None else NotComputed(f"no {name} pixels in the test frames")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -75,13 +76,22 @@ def read_lmd_track(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, np.nd
             {k: np.array([np.nan if x is None else x for x in v], np.float64) for k, v in doc["lmd_px"].items()})
 
 
+def track_section(out_dir: str | os.PathLike, json_name: str, png_name: str, heading: str, intro: str,
+                  bullets: Callable[[dict], list[str]]) -> list[str]:
+    """report.md's section on one per-frame track (this one, psnr_track's): "## heading", `intro`,
+    the lines `bullets` makes of out_dir/json_name's document (each followed by a blank line when
+    there are any) and the plot out_dir/png_name; no lines when either file is missing."""
+    path = Path(out_dir) / json_name
+    if not path.is_file() or not (Path(out_dir) / png_name).is_file():
+        return []
+    items = bullets(json.loads(path.read_text()))
+    return ["", f"## {heading}", "", intro, "", *items, *([""] if items else []), f"![{png_name}]({png_name})"]
+
+
 def report_lines(out_dir: str | os.PathLike) -> list[str]:
     """report.md's section on the LMD per frame from out_dir's lmd_frames.json (none there: no lines)."""
-    path = Path(out_dir) / JSON
-    if not path.is_file() or not (Path(out_dir) / PNG).is_file():
-        return []
-    worst = json.loads(path.read_text()).get("worst_window", {})
-    lines = ["", "## LMD per frame", "", f"The mouth landmark distance of each test frame ({JSON}); the worst "
-             f"{WINDOW_SECONDS:g} s of each (docs/metrics.md \"LMD per frame\"):", ""]
-    lines += [f"- {name}: {note}" for name, note in worst.items() if note]
-    return lines + ["", f"![{PNG}]({PNG})"]
+    return track_section(out_dir, JSON, PNG, "LMD per frame",
+                         f"The mouth landmark distance of each test frame ({JSON}); the worst "
+                         f"{WINDOW_SECONDS:g} s of each (docs/metrics.md \"LMD per frame\"):",
+                         lambda doc: [f"- {name}: {note}" for name, note in doc.get("worst_window", {}).items()
+                                      if note])

@@ -18,7 +18,7 @@ import numpy as np
 from pdgs.atomic import atomic_write_text
 from pdgs.eval.metrics import image
 from pdgs.eval.metrics.gate_plot import plot_over_phones
-from pdgs.eval.metrics.lmd_track import WINDOW_SECONDS, worst_note
+from pdgs.eval.metrics.lmd_track import WINDOW_SECONDS, track_section, worst_note
 
 PNG, JSON = "psnr.png", "psnr_frames.json"
 FORMAT_VERSION = 1
@@ -80,13 +80,11 @@ def read_psnr_track(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, np.n
 
 def report_lines(out_dir: str | os.PathLike) -> list[str]:
     """report.md's section on the face PSNR per frame from out_dir's psnr_frames.json (none: no lines)."""
-    path = Path(out_dir) / JSON
-    if not path.is_file() or not (Path(out_dir) / PNG).is_file():
-        return []
-    note = json.loads(path.read_text()).get("motion_loss_worst_window")
-    lines = ["", "## Face PSNR per frame", "", f"The face crop's PSNR on each test frame ({JSON}), the motion "
-             "model's render and the tracked deformation's (docs/metrics.md \"Face PSNR per frame\").", ""]
-    if note:
-        lines += [f"- the {WINDOW_SECONDS:g} s where the motion model loses most against the tracked "
-                  f"deformation: {note}", ""]
-    return lines + [f"![{PNG}]({PNG})"]
+    def bullets(doc: dict) -> list[str]:
+        note = doc.get("motion_loss_worst_window")
+        return ([f"- the {WINDOW_SECONDS:g} s where the motion model loses most against the tracked "
+                 f"deformation: {note}"] if note else [])
+
+    return track_section(out_dir, JSON, PNG, "Face PSNR per frame",
+                         f"The face crop's PSNR on each test frame ({JSON}), the motion model's render and the "
+                         "tracked deformation's (docs/metrics.md \"Face PSNR per frame\").", bullets)
