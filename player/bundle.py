@@ -45,6 +45,7 @@ class Bundle:
     reference_pose: np.ndarray     # [4, 4] float64
     background: np.ndarray         # [H, W, 3] float32 in [0, 1]
     camera: Camera                 # identity extrinsics, black background
+    silence_face: np.ndarray | None = None  # [V, 3] float32: the face of the speaker's silences of 1 s+ (pdgs.pauses)
 
     @property
     def fps(self) -> float:
@@ -142,6 +143,18 @@ def _face_extras(path: Path, v: int) -> tuple[np.ndarray, ...]:
     return face, mask, blink, float(mean), gain, centre
 
 
+def _silence_face(path: Path, v: int) -> np.ndarray | None:
+    """tracks.npz's optional `silence_face` [V, 3] (the speaker's face in silences of a second or
+    more, pdgs.pauses); None where the training video had none: the pause face is held there too."""
+    with np.load(path, allow_pickle=False) as z:
+        if "silence_face" not in z:
+            return None
+        face = z["silence_face"].astype(np.float32)
+    if face.shape != (v, 3) or not np.all(np.isfinite(face)):
+        raise FormatError(f"{path}: silence_face must be [{v}, 3] finite values, got shape {face.shape}")
+    return face
+
+
 def _torso_motion(path: Path, t: int) -> np.ndarray:
     """tracks.npz's optional `torso_motion` [T_track, 3, 4] (a bundle of before: its `torso_shift`
     [T_track, 3], a translation; neither: the identity, the torso holds still)."""
@@ -231,4 +244,5 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
                   torso_motion=torso_motion,
                   train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,
                   blink_mean=blink_mean, motion_gain=motion_gain, motion_mean=motion_mean,
-                  reference_pose=reference, background=background, camera=camera)
+                  reference_pose=reference, background=background, camera=camera,
+                  silence_face=_silence_face(root / "tracks.npz", v))

@@ -34,6 +34,7 @@ from pdgs.errors import PdgsError
 from pdgs.pauses import (  # as offline
     LONG_PAUSE_FRAMES,
     QUIET_FRAMES,
+    SILENCE_FRAMES,
     ease_step,
     frame_levels_db,
     quiet_below,
@@ -189,9 +190,11 @@ class LiveLoop:
         self.latency_s = array("f")  # from the last sample it depends on to written
         self.behind_s = array("f")  # from its own audio (its last sample) to written
         self.rest = array("f")  # 1 motion, 0 rest face ...
-        self.hold = array("f")  # ... 1 the pause face, 0 the closed neutral (pdgs.pauses)
+        self.hold = array("f")  # ... 1 the pause face, 0 the closed neutral (pdgs.pauses) ...
+        self.silence = array("f")  # ... 1 the silence face in place of the pause face
         self._weight = 1.0  # pdgs.pauses' move weight ...
         self._hold = 1.0  # ... and hold weight (0: the closed neutral of a long pause)
+        self._silence = 0.0  # ... and silence weight (1: the silence face of a pause of a second or more)
         self._quiet = 0  # quiet frames in a row
         self._levels: deque = deque(maxlen=30 * FPS)  # the last 30 s of frame levels (dBFS): the speech level
 
@@ -240,15 +243,18 @@ class LiveLoop:
             target = 0.0 if f.index in self.silent_frames or pause else 1.0
             self._weight = ease_step(self._weight, target)
             self._hold = ease_step(self._hold, 0.0 if self._quiet >= LONG_PAUSE_FRAMES else 1.0)
+            self._silence = ease_step(self._silence, 1.0 if self._quiet >= SILENCE_FRAMES else 0.0)
             self.silent_frames.discard(f.index)
             own = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + 1)) - 1)
             need = self._arrival_of(min(self.fed, SAMPLES_PER_FRAME * (f.index + la) + 760) - 1)
-            write(f.index, self.live.model.rest(f.deform, self._weight, self._hold), f.pose, samples, f.torso)
+            write(f.index, self.live.model.rest(f.deform, self._weight, self._hold, self._silence), f.pose, samples,
+                  f.torso)
             done = time.perf_counter()
             self.latency_s.append(done - need)
             self.behind_s.append(done - own)
             self.rest.append(self._weight)
             self.hold.append(self._hold)
+            self.silence.append(self._silence)
             self._forget_before(SAMPLES_PER_FRAME * (f.index + 1))
 
     def _text(self, text: str, at_sample: int) -> None:

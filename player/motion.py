@@ -21,17 +21,19 @@ class MotionModel:
                  history: int | None = None, lookahead: int | None = None,
                  rest_face: np.ndarray | None = None, rest_mask: np.ndarray | None = None,
                  blink_shape: np.ndarray | None = None, blink_mean: float = 0.0,
-                 motion_gain: np.ndarray | None = None, motion_mean: np.ndarray | None = None):
+                 motion_gain: np.ndarray | None = None, motion_mean: np.ndarray | None = None,
+                 silence_face: np.ndarray | None = None):
         """receptive_field: frames of context of the model, from the bundle's manifest (the export
         reads it off the model); never assumed here. history / lookahead: the past / future frames
         one output depends on (bundle.history / bundle.lookahead; default receptive_field // 2).
         rest_face [V, 3] / rest_mask [V]: how the face rests in pauses (pdgs.pauses; the bundle's
-        tracks); None: the closed-lip neutral on every vertex. blink_shape [V, 3]: the deformation per
+        tracks); None: the closed-lip neutral on every vertex. silence_face [V, 3]: the face held in
+        pauses of a second or more (None: the rest face there too). blink_shape [V, 3]: the deformation per
         unit of blink, added to the model's times (blink_t - blink_mean) (None: the model's blinks alone).
         motion_gain [V] / motion_mean [V, 3]: the model's deformation D is shown as
         mean + gain x (D - mean), before the blink shape is added (the bundle's tracks: less of the
         upper face's motion than the model says, about the speaking mean; None: D whole)."""
-        self.rest_face, self.rest_mask = rest_face, rest_mask
+        self.rest_face, self.rest_mask, self.silence_face = rest_face, rest_mask, silence_face
         self.motion_gain = None if motion_gain is None else np.asarray(motion_gain, np.float32)
         self.motion_mean = None if motion_mean is None else np.asarray(motion_mean, np.float32)
         self.blink_shape, self.blink_mean = blink_shape, np.float32(blink_mean)
@@ -63,7 +65,7 @@ class MotionModel:
         """The motion model of a loaded bundle (player.bundle.Bundle), with its context sizes."""
         return cls(bundle.motion_path, bundle.receptive_field, threads, bundle.history, bundle.lookahead,
                    bundle.rest_face, bundle.rest_mask, bundle.blink_shape, bundle.blink_mean, bundle.motion_gain,
-                   bundle.motion_mean)
+                   bundle.motion_mean, bundle.silence_face)
 
     def run(self, features: np.ndarray, tokens: np.ndarray, blink: np.ndarray,
             block: int = BLOCK_FRAMES, audio: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -103,13 +105,13 @@ class MotionModel:
             deform = self.rest(deform, *rest_weights(audio, t, tokens))
         return deform, np.concatenate(gates).astype(np.float32)
 
-    def rest(self, deform: np.ndarray, move, hold) -> np.ndarray:
-        """deform [T, V, 3] (or [V, 3] with scalar weights) resting by the weights move / hold
-        (pdgs.pauses.rest_weights, or the live loop's) towards this model's rest face."""
+    def rest(self, deform: np.ndarray, move, hold, silence=0.0) -> np.ndarray:
+        """deform [T, V, 3] (or [V, 3] with scalar weights) resting by the weights move / hold /
+        silence (pdgs.pauses.rest_weights, or the live loop's) towards this model's rest face."""
         v = deform.shape[-2]
         face = np.zeros((v, 3), np.float32) if self.rest_face is None else self.rest_face
         mask = np.ones(v, np.float32) if self.rest_mask is None else self.rest_mask
-        return rest_blend(deform, move, hold, face, mask)
+        return rest_blend(deform, move, hold, face, mask, silence, self.silence_face)
 
 
 def loop_index(k, first: int, end: int):

@@ -41,9 +41,11 @@ class LossConfig:
     mesh_weight: float = 1.0  # tracked-mesh loss: mean |D_total - tracked residual| in cm
     alpha_weight: float = 0.05  # L1 of rendered opacity against the person mask (no floaters)
     # Closures (docs/training.md "Keeping closures"): the motion losses weigh each frame by
-    # 1 + closure_bilabial_weight on /p b m/ frames (+-1 frame) + closure_pause_weight on SIL / SP.
+    # 1 + closure_bilabial_weight on /p b m/ frames (+-1 frame) + closure_pause_weight on SIL / SP
+    # + closure_vowel_weight on open-vowel frames (pdgs.phonemes.OPEN_VOWELS, not beside a /p b m/).
     closure_bilabial_weight: float = 4.0  # extra weight of /p b m/ frames in the motion losses
     closure_pause_weight: float = 1.0  # extra weight of pause (SIL / SP) frames in the motion losses
+    closure_vowel_weight: float = 0.0  # extra weight of open-vowel frames in the motion losses (0: off)
     lip_gap_weight: float = 2.0  # inner-lip gap term: upper-minus-lower lip offsets vs tracked, cm
     phoneme_branch_weight: float = 0.5  # the phoneme branch alone (gated LFM) vs the tracked lips, cm
     # The mean LFM gate in the motion losses (gated fusion): the phoneme stream's share then has to

@@ -161,11 +161,12 @@ INNER_LIP_PAIRS = ((191, 95), (80, 88), (81, 178), (82, 87), (13, 14), (312, 317
 
 
 def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: float, pause_weight: float,
-                          widen: int = 1):
+                          widen: int = 1, vowel_ids=(), vowel_weight: float = 0.0):
     """Per-frame weights [T] (numpy float32) of the motion losses: 1, plus `bilabial_weight` on the
     frames of a /p b m/ token and `widen` frames on each side of them (a closure lasts 1-3 frames and
-    the aligner is off by a frame or two), plus `pause_weight` on SIL / SP frames. Regression to the
-    mean fills in exactly these frames; the weights keep them."""
+    the aligner is off by a frame or two), plus `pause_weight` on SIL / SP frames, plus `vowel_weight`
+    on the frames of an open-vowel token (`vowel_ids`) that are not beside a /p b m/. Regression to the
+    mean fills in exactly these frames (closed lips open, open vowels shut); the weights keep them."""
     import numpy as np
 
     tok = np.asarray(tokens).reshape(-1)
@@ -174,7 +175,9 @@ def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: floa
     for k in range(1, widen + 1):
         near[k:] |= bil[:-k]
         near[:-k] |= bil[k:]
-    w = 1.0 + bilabial_weight * near + pause_weight * (np.isin(tok, np.asarray(pause_ids)) & ~near)
+    vowel = np.isin(tok, np.asarray(vowel_ids, np.int64)) & ~near
+    w = (1.0 + bilabial_weight * near + pause_weight * (np.isin(tok, np.asarray(pause_ids)) & ~near)
+         + vowel_weight * vowel)
     return w.astype(np.float32)
 
 

@@ -1,17 +1,18 @@
 """The speaker's pause face, shipped in the bundle for the player's rest in pauses (pdgs.pauses):
-the mean tracked motion over the training video's short pauses, and the per-vertex mask of what
-rests (the mouth and lower face; the eyes and brows go on with the motion model, blinks included).
+the mean tracked motion over the training video's short pauses; the silence face, the mean over its
+silences of a second or more; and the per-vertex mask of what rests (the mouth and lower face; the
+eyes and brows go on with the motion model, blinks included).
 
 Shapes: residuals [T, V, 3] (tracked mesh motion, metres, head coordinates), audio [S] (16 kHz),
-frames [N] int (the training frames), neutral [V, 3] -> rest_face [V, 3], rest_mask [V] float32.
-Torch-free.
+intervals [(start s, end s, label)] (the dataset's phone track), frames [N] int (the training
+frames), neutral [V, 3] -> rest_face [V, 3], silence_face [V, 3], rest_mask [V] float32. Torch-free.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pdgs.pauses import LONG_PAUSE_FRAMES, pause_runs
+from pdgs.pauses import LONG_PAUSE_FRAMES, pause_runs, rest_frames
 from pdgs.trainer.prepare.topology import N_MESH, SUBNASALE, eye_distance
 
 EDGE_FRAMES = 3  # frames left out at each end of a pause (the lips still closing or already opening)
@@ -38,6 +39,24 @@ def pause_face_of(residuals: np.ndarray, audio: np.ndarray, frames: np.ndarray) 
     sel = pause_frames(audio, len(residuals), frames)
     if len(sel) < MIN_FRAMES:
         return np.zeros(residuals.shape[1:], np.float32), {"frames": 0}
+    return np.asarray(residuals[sel], np.float64).mean(0).astype(np.float32), {"frames": int(len(sel))}
+
+
+def silence_face_of(residuals: np.ndarray, intervals, fps: float, frames: np.ndarray) -> tuple[np.ndarray | None, dict]:
+    """-> (silence_face [V, 3] float32 or None, {"frames": how many made it}): the mean tracked motion
+    over the frames of `frames` inside the phone track's silences of a second or more, their ends left
+    out (pdgs.pauses.rest_frames: where pdgs-eval measures the speaker's rest gap); None with fewer
+    than MIN_FRAMES of them (the player then holds the pause face in such silences too). A speaker
+    may breathe through parted lips between phrases and close them when silent for longer
+    (docs/training.md "The silence face")."""
+    residuals = np.asarray(residuals)
+    frames = np.asarray(frames, np.int64)
+    inside = np.zeros(len(residuals), bool)
+    for f in rest_frames(intervals, fps, len(residuals)):
+        inside[f] = True
+    sel = frames[inside[frames]]
+    if len(sel) < MIN_FRAMES:
+        return None, {"frames": 0}
     return np.asarray(residuals[sel], np.float64).mean(0).astype(np.float32), {"frames": int(len(sel))}
 
 

@@ -15,7 +15,7 @@ import torch
 
 from pdgs.atomic import atomic_write_text, remove_leftovers
 from pdgs.errors import PdgsError
-from pdgs.phonemes import BILABIALS, SIL, SP, VOCAB_SIZE, phone_to_id
+from pdgs.phonemes import BILABIALS, OPEN_VOWELS, SIL, SP, VOCAB_SIZE, phone_to_id
 from pdgs.png import write_png
 from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.avatar import Avatar
@@ -115,7 +115,8 @@ class Trainer:
         lc = cfg.loss
         self.closure_weights = torch.as_tensor(closure_frame_weights(  # [T] per-frame motion-loss weights
             np.asarray(self.ds.phone_tokens), [phone_to_id(p) for p in BILABIALS], [phone_to_id(SIL), phone_to_id(SP)],
-            lc.closure_bilabial_weight, lc.closure_pause_weight), device=self.device)
+            lc.closure_bilabial_weight, lc.closure_pause_weight,
+            vowel_ids=[phone_to_id(p) for p in OPEN_VOWELS], vowel_weight=lc.closure_vowel_weight), device=self.device)
         gaps = lip_gap(np.asarray(self.ds.landmarks))  # [T] the tracked lip gap over the mouth width
         lips = lc.closed_lip_frame_weight > 0 or lc.closed_lip_frame_share > 0
         self.frame_draw = frame_draw_probabilities(  # [train frames] or None (uniform)

@@ -26,7 +26,9 @@ import math
 import numpy as np
 
 from pdgs.eval.metrics.result import NotComputed
-from pdgs.phonemes import id_to_phone, phone_to_id
+from pdgs.pauses import frames_centred_in as _centred
+from pdgs.pauses import rest_frames as _rest_frames
+from pdgs.phonemes import OPEN_VOWELS, id_to_phone, phone_to_id
 from pdgs.timebase import FPS
 
 UPPER_INNER, LOWER_INNER = 13, 14  # mediapipe mesh: mid inner lip, upper and lower
@@ -36,9 +38,6 @@ EYE_OUTER = (33, 263)  # mediapipe mesh: outer eye corners (rigid face scale for
 CLOSED_BELOW = 0.06  # a bilabial segment is closed when its minimum gap is below this
 BILABIAL = ("P", "B", "M")
 SILENCE = ("SIL", "SP")
-REST_MIN_SECONDS = 1.0  # silences shorter than this do not count for the rest gap
-REST_TRIM_SECONDS = 0.2  # left out at each end of a silence (the lips are still moving there)
-OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY", "EH", "ER", "EY", "OW", "OY")
 ROUNDED = ("UW", "OW", "W")
 SPREAD = ("IY", "IH", "EH")
 STAT_KEYS = ("closure_rate", "n_segments", "median_segment_min", "rest_gap", "open_vowel_gap",
@@ -123,13 +122,6 @@ def _overlapping(start: float, end: float, fps: float, n: int, widen: int = 0) -
     return np.arange(max(0, first - widen), min(n, last + widen + 1))
 
 
-def _centred(start: float, end: float, fps: float, n: int) -> np.ndarray:
-    """Frames whose centre (t + 0.5) / fps lies in [start, end)."""
-    first = max(0, math.ceil(start * fps - 0.5 - 1e-9))
-    last = min(n - 1, math.ceil(end * fps - 0.5 - 1e-9) - 1)
-    return np.arange(first, last + 1) if last >= first else np.zeros(0, int)
-
-
 def _centre_frame(start: float, end: float, fps: float, n: int) -> int | None:
     """The frame showing the interval's midpoint, or None when that is outside the track."""
     t = math.floor((start + end) / 2 * fps)
@@ -178,9 +170,9 @@ def centre_frames(intervals, labels, fps: float, n: int) -> list[tuple[str, int]
 
 def rest_frames(intervals, fps: float, n: int) -> list[np.ndarray]:
     """Per SIL / SP interval of at least REST_MIN_SECONDS, in order: the frames [k] centred in it
-    with REST_TRIM_SECONDS left out at each end (where `rest_gap` measures), clipped to [0, n)."""
-    return [_centred(a + REST_TRIM_SECONDS, b - REST_TRIM_SECONDS, fps, n)
-            for a, b, lab in _normalised(intervals) if lab in SILENCE and b - a >= REST_MIN_SECONDS - 1e-9]
+    with REST_TRIM_SECONDS left out at each end (where `rest_gap` measures), clipped to [0, n)
+    (pdgs.pauses.rest_frames, on intervals in either order)."""
+    return _rest_frames(_normalised(intervals), fps, n)
 
 
 def lip_jitter(gap, intervals, fps: float = FPS) -> float | NotComputed:

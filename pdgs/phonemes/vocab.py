@@ -17,6 +17,8 @@ VOCAB_SIZE = len(PHONES)  # 41
 VOCAB_VERSION = 1
 _ID = {p: i for i, p in enumerate(PHONES)}
 BILABIALS = ("P", "B", "M")
+# the vowels the mouth opens for (pdgs-eval's open-vowel gap; the motion losses' open-vowel weight)
+OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY", "EH", "ER", "EY", "OW", "OY")
 
 # labels other tools write for silence / pauses / noise
 _SILENCE = {"", "SIL", "SILENCE", "<SIL>", "SIL0", "<S>", "</S>", "SPN", "NSN", "+NSN+", "+SPN+", "NOISE",

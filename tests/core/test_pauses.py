@@ -5,7 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES, eased, pause_runs, rest_blend, rest_weights
+from pdgs.pauses import (
+    LONG_PAUSE_FRAMES,
+    QUIET_FRAMES,
+    SILENCE_FRAMES,
+    eased,
+    pause_runs,
+    rest_blend,
+    rest_frames,
+    rest_weights,
+)
 from pdgs.timebase import SAMPLES_PER_FRAME
 
 
@@ -29,16 +38,31 @@ def test_pauses_are_quiet_runs_of_at_least_quiet_frames():
     assert len(pause_runs(noisy, len(audio) // SAMPLES_PER_FRAME)) == 2
 
 
-def test_short_pauses_hold_the_pause_face_long_ones_close():
-    audio = _speech_and_silences(("tone", 30), ("silence", 25), ("tone", 30), ("silence", LONG_PAUSE_FRAMES + 10),
-                                 ("tone", 30))
-    move, hold = rest_weights(audio, len(audio) // SAMPLES_PER_FRAME)
-    assert move.dtype == hold.dtype == np.float32
-    assert np.all(move[:28] == 1) and np.all(move[36:49] == 0) and 0 < move[30] < 1 and 0 < move[54] < 1
-    assert np.all(hold[:85] == 1)  # the 1 s pause keeps the pause face
-    long_ = slice(85 + 6, 85 + LONG_PAUSE_FRAMES + 10 - 6)  # six frames of ease at each end
+def test_short_pauses_hold_the_pause_face_a_second_the_silence_face_long_ones_close():
+    assert QUIET_FRAMES < SILENCE_FRAMES == 25 < LONG_PAUSE_FRAMES
+    # frames: tone 0-29, pause 30-49, tone 50-79, a second's pause 80-104, tone, long pause 135-182, tone
+    audio = _speech_and_silences(("tone", 30), ("silence", 20), ("tone", 30), ("silence", SILENCE_FRAMES),
+                                 ("tone", 30), ("silence", LONG_PAUSE_FRAMES + 10), ("tone", 30))
+    move, hold, silence = rest_weights(audio, len(audio) // SAMPLES_PER_FRAME)
+    assert move.dtype == hold.dtype == silence.dtype == np.float32
+    assert np.all(move[:28] == 1) and np.all(move[36:44] == 0) and 0 < move[30] < 1 and 0 < move[49] < 1
+    assert np.all(hold[:135] == 1)  # the short pauses keep a face of the speaker's ...
+    assert np.all(silence[:80] == 0)  # ... the pause face under a second
+    second = slice(80 + 6, 105 - 6)  # six frames of ease at each end
+    assert np.all(move[second] == 0) and np.all(silence[second] == 1) and 0 < silence[80] < 1
+    long_ = slice(135 + 6, 183 - 6)
     assert np.all(move[long_] == 0) and np.all(hold[long_] == 0)
-    assert np.all(move[-25:] == 1) and np.all(hold[-25:] == 1)
+    assert np.all(move[-25:] == 1) and np.all(hold[-25:] == 1) and np.all(silence[-25:] == 0)
+
+
+def test_rest_frames_are_the_trimmed_silences_of_a_second_or_more():
+    intervals = [(0.0, 0.5, "SIL"), (0.5, 1.0, "AA"), (1.0, 2.2, "SIL"), (2.2, 2.5, "AA"), (2.5, 3.6, "sp"),
+                 (3.6, 4.55, "SIL")]
+    got = rest_frames(intervals, 25, 200)
+    assert len(got) == 2  # the 0.5 s and the 0.95 s silences are not rests
+    np.testing.assert_array_equal(got[0], np.arange(30, 50))  # centres in [1.2, 2.0) s
+    np.testing.assert_array_equal(got[1], np.arange(67, 85))  # [2.7, 3.4) s; "sp" is a pause too
+    np.testing.assert_array_equal(rest_frames(intervals, 25, 40)[0], np.arange(30, 40))  # clipped
 
 
 def test_with_tokens_only_the_silent_frames_of_a_pause_rest():
@@ -48,9 +72,9 @@ def test_with_tokens_only_the_silent_frames_of_a_pause_rest():
     n = len(audio) // SAMPLES_PER_FRAME
     tokens = np.full(n, phone_to_id("AA"))
     tokens[30:45], tokens[45:50], tokens[50:55] = phone_to_id(SIL), phone_to_id(SP), phone_to_id("B")
-    move, _ = rest_weights(audio, n, tokens)
+    move, _, _ = rest_weights(audio, n, tokens)
     assert np.all(move[36:44] == 0) and np.all(move[51:55] == 1)  # the /b/ ending the pause moves
-    untokened, _ = rest_weights(audio, n)
+    untokened, _, _ = rest_weights(audio, n)
     assert np.all(untokened[36:49] == 0)
 
 
@@ -75,6 +99,18 @@ def test_rest_blend_known_answers():
     np.testing.assert_allclose(out[3, 0], (d[3, 0] + face[0]) / 2, rtol=1e-5)
     for t in range(4):  # one frame with scalar weights (the live loop) = the batch
         np.testing.assert_array_equal(rest_blend(d[t], move[t], hold[t], face, mask), out[t])
+    # the silence face takes the pause face's place by the silence weight; no silence face: as before
+    quiet = rng.normal(size=(5, 3)).astype(np.float32)
+    silence = np.array([1, 1, 1, 0.5], np.float32)
+    out = rest_blend(d, move, hold, face, mask, silence, quiet)
+    np.testing.assert_array_equal(out[0], d[0])  # speaking: the model's motion, whatever the weight
+    np.testing.assert_allclose(out[1, :2], quiet[:2], rtol=1e-6)
+    assert np.all(out[2, :2] == 0)  # a long pause: the closed neutral still
+    np.testing.assert_allclose(out[3, 0], (d[3, 0] + (face[0] + quiet[0]) / 2) / 2, atol=1e-6)
+    np.testing.assert_array_equal(rest_blend(d, move, hold, face, mask, silence, None),
+                                  rest_blend(d, move, hold, face, mask))
+    for t in range(4):
+        np.testing.assert_array_equal(rest_blend(d[t], move[t], hold[t], face, mask, silence[t], quiet), out[t])
 
 
 def test_pauses_of_a_noisy_recording_are_found_at_its_floor():

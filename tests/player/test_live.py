@@ -220,6 +220,33 @@ def test_live_loop_rests_in_a_stall_and_keeps_sound_and_frames_in_sync(tiny_bund
     assert len(loop.latency_s) == len(got) and max(loop.latency_s) < 5.0
 
 
+def test_live_loop_holds_the_silence_face_once_a_stall_lasts_a_second(tiny_bundle):
+    """With a silence face in the bundle (pdgs.pauses), a 1.75 s stall's rested vertices go from the
+    pause face to it once SILENCE_FRAMES quiet frames have come, as offline in a pause of a second."""
+    import dataclasses
+
+    from pdgs.pauses import SILENCE_FRAMES
+    from pdgs.player.live_play import LiveLoop
+
+    b = load_bundle(tiny_bundle[1])
+    quiet = np.full((b.num_vertices, 3), 3e-3, np.float32)
+    b = dataclasses.replace(b, silence_face=quiet)
+    audio = load_audio(SPEECH / "peter.flac")[:16000 * 2]
+    loop = LiveLoop(LiveMotion(b, phones=GivenTokens(np.full(200, 5, np.int16))), stall_s=0.25)
+    got = []
+    rests = b.rest_mask == 1
+    loop.run(_PacedSource([audio[:16000], audio[16000:]], pause_s=2.0),
+             lambda i, d, p, s, torso: got.append(d[rests]))
+    rest, hold, silence = np.array(loop.rest), np.array(loop.hold), np.array(loop.silence)
+    assert len(silence) == len(got) and silence[:20].max() == 0
+    held = (rest == 0) & (silence == 1)
+    assert held.sum() >= 5, (rest, silence)  # the stall lasts past a second of quiet frames
+    first = int(np.argmax(silence > 0))
+    assert first >= SILENCE_FRAMES  # not before a second of quiet has come
+    off = np.array([np.abs(g - h * quiet[rests]).max() for g, h in zip(got, hold, strict=True)])
+    assert off[held].max() < 1e-7  # the silence face where it holds
+
+
 def test_a_loop_running_behind_still_puts_the_whole_stall_on_the_timeline(tiny_bundle):
     """A write that blocks across the end of a 1.5 s stall (a loaded machine: CI once wrote 0.8 s of
     it): the silence still lasts from the stall's start to the speech's arrival less the 0.25 s

@@ -219,6 +219,22 @@ def test_rest_face_mask_and_blink_shape_are_optional_and_checked(bundle_copy):
                      motion_gain=None, motion_mean=None)
 
 
+def test_the_silence_face_is_optional_and_checked(bundle_copy):
+    """tracks.npz's `silence_face` [V, 3] (pdgs.pauses): read as written; None when absent (a bundle
+    of before, or a speaker without silences of a second in the training video); a bad one refused."""
+    b = load_bundle(bundle_copy)
+    v = b.num_vertices
+    face = np.random.default_rng(3).normal(0, 1e-3, (v, 3)).astype(np.float32)
+    _rewrite_npz(bundle_copy, "tracks.npz", silence_face=face)
+    np.testing.assert_array_equal(load_bundle(bundle_copy).silence_face, face)
+    for bad in (face[:-1], np.full((v, 3), np.inf, np.float32)):
+        _rewrite_npz(bundle_copy, "tracks.npz", silence_face=bad)
+        with pytest.raises(FormatError, match="silence_face must be"):
+            load_bundle(bundle_copy)
+    _rewrite_npz(bundle_copy, "tracks.npz", silence_face=None)
+    assert load_bundle(bundle_copy).silence_face is None
+
+
 def test_not_a_bundle(tmp_path):
     with pytest.raises(FormatError, match="no bundle.json"):
         load_bundle(tmp_path)

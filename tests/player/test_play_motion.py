@@ -47,7 +47,7 @@ def test_silent_audio_is_idle_speech_and_empty_audio_is_refused(tmp_path):
 def test_the_face_rests_in_pauses_of_the_speech(tiny_bundle):
     """MotionModel.run(audio=...) rests in the speech's pauses (pdgs.pauses, as pdgs-play does): a
     short pause holds the bundle's pause face on the masked vertices, the unmasked ones keep the
-    model's motion; a 2 s pause closes to the neutral."""
+    model's motion; a 2 s pause closes to the neutral; with a silence face, a pause of a second holds it."""
     import dataclasses
 
     from pdgs.pauses import LONG_PAUSE_FRAMES
@@ -85,6 +85,13 @@ def test_the_face_rests_in_pauses_of_the_speech(tiny_bundle):
     np.testing.assert_array_equal(rested[30:45, 0::2], raw[30:45, 0::2])  # unmasked: the model's motion
     assert np.abs(rested[70:105, 1::2]).max() == 0  # the long pause: the closed neutral
     np.testing.assert_array_equal(rested[:20], raw[:20])
+    quiet = np.full((v, 3), -2e-3, np.float32)
+    model = MotionModel.of(dataclasses.replace(b, rest_face=face, rest_mask=mask, silence_face=quiet))
+    silent, _ = model.run(feats, tokens, blink, audio=audio)
+    np.testing.assert_allclose(silent[30:45, 1::2], -2e-3, rtol=0, atol=1e-7)  # a second's pause: the silence face
+    np.testing.assert_array_equal(silent[30:45, 0::2], raw[30:45, 0::2])
+    assert np.abs(silent[70:105, 1::2]).max() == 0  # the long pause: the closed neutral still
+    np.testing.assert_array_equal(silent[:20], raw[:20])
 
 
 def test_the_motion_gain_scales_the_model_and_not_the_blink(tiny_bundle):

@@ -122,6 +122,13 @@ def test_closure_weights_widen_bilabials_and_weigh_pauses():
     assert np.all(closure_frame_weights(tok, [26], [0, 40], 0.0, 0.0) == 1)
 
 
+def test_closure_weights_weigh_open_vowels_away_from_a_closure():
+    tok = np.array([0, 5, 5, 26, 5, 5, 5, 40, 9])  # SIL, vowel, vowel, P, vowels, SP, another phone
+    w = closure_frame_weights(tok, [26], [0, 40], 4.0, 1.0, widen=1, vowel_ids=[5], vowel_weight=3.0)
+    # the vowel beside the P keeps the closure's weight; the others gain 3; SP and phone 9 do not
+    np.testing.assert_allclose(w, [2, 4, 5, 5, 5, 4, 4, 2, 1])
+
+
 def test_lip_gap_loss_compares_the_offsets_and_has_a_gradient_at_a_closure():
     v = 478
     tracked = torch.zeros(2, v, 3)

@@ -28,6 +28,7 @@ from pdgs.trainer.rest_face import (
     pause_face_of,
     pause_frames,
     rest_mask_of,
+    silence_face_of,
 )
 
 from media import REPO
@@ -68,6 +69,25 @@ def test_pause_face_is_the_mean_motion_inside_short_pauses_of_the_training_frame
     assert info["frames"] == 0 and np.all(face == 0)
 
 
+def test_silence_face_is_the_mean_motion_in_the_training_frames_silences_of_a_second():
+    n, v = 200, 4
+    res = np.zeros((n, v, 3), np.float32)
+    # a 1.2 s silence at 1.0-2.2 s (rested frames 30-49), a 0.6 s one, one in the test frames
+    intervals = [(0.0, 1.0, "AA"), (1.0, 2.2, "SIL"), (2.2, 3.0, "M"), (3.0, 3.6, "SIL"), (3.6, 6.0, "AA"),
+                 (6.0, 7.4, "SP"), (7.4, 8.0, "AA")]
+    res[30:50] = 3.0
+    res[28:30] = res[50:52] = 8.0  # the ends of the silence: left out
+    res[76:89] = -4.0  # the short silence: the pause face's, not this
+    res[155:180] = 6.0  # a silence in the test frames
+    face, info = silence_face_of(res, intervals, 25, np.arange(0, 140))
+    assert face.dtype == np.float32 and face.shape == (v, 3) and info["frames"] == 20
+    np.testing.assert_array_equal(face, 3.0)
+    face, info = silence_face_of(res, intervals, 25, np.arange(40, 140))  # 10 frames of it: still enough
+    assert info["frames"] == 10 and MIN_FRAMES <= 10
+    face, info = silence_face_of(res, intervals[:2] + intervals[3:], 25, np.arange(45, 140))  # 5: too few
+    assert face is None and info["frames"] == 0
+
+
 def test_rest_mask_covers_the_lower_face_and_spares_the_eyes(obama):
     ds = load_dataset(obama)
     mask = rest_mask_of(ds.neutral)
@@ -95,7 +115,8 @@ def test_motion_gain_is_whole_where_the_face_rests_and_the_gain_above():
     np.testing.assert_allclose(motion_mean_of(res, np.array([1, 2, 3])), [[0, 2, 0], [0, 0, 0]])
 
 
-def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(tiny_bundle, obama, tmp_path, capsys):
+def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(tiny_bundle, obama, tmp_path, capsys,
+                                                                               monkeypatch):
     run, bundle = tiny_bundle
     ds = load_dataset(obama)
     with np.load(bundle / "tracks.npz") as z:
@@ -106,6 +127,8 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     np.testing.assert_array_equal(tracks["motion_gain"], motion_gain_of(rest_mask_of(ds.neutral)))
     assert tracks["motion_gain"].min() == UPPER_FACE_GAIN and tracks["motion_gain"].max() == 1
     np.testing.assert_allclose(tracks["motion_mean"], np.asarray(ds.residuals)[ds.train_ids].mean(0), atol=1e-7)
+    silence, _ = silence_face_of(ds.residuals, ds.phone_intervals, ds.fps, ds.train_ids)
+    assert silence is None and "silence_face" not in tracks  # this clip has no training silence of a second
 
     old = tmp_path / "old"
     shutil.copytree(bundle, old)
@@ -126,6 +149,13 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]  # no .partial / .old left
     for name in ("avatar.ply", "motion.onnx", "binding.npz"):
         assert (old / name).read_bytes() == (bundle / name).read_bytes()
+    assert b.silence_face is None
+    # a clip with silences of a second: the export writes their face, the player reads it
+    quiet = np.full((b.num_vertices, 3), 2e-3, np.float32)
+    monkeypatch.setattr(export, "silence_face_of", lambda *a: (quiet, {"frames": 20}))
+    assert refresh_tracks.main([str(old), str(obama)]) == 0
+    assert '"silence_frames": 20' in capsys.readouterr().out
+    np.testing.assert_array_equal(load_bundle(old).silence_face, quiet)
 
 
 def test_refresh_refuses_another_dataset_in_one_line(tiny_bundle, obama, tmp_path, capsys):
