@@ -169,7 +169,7 @@ def centre_frames(intervals, labels, fps: float, n: int) -> list[tuple[str, int]
 
 
 def rest_frames(intervals, fps: float, n: int) -> list[np.ndarray]:
-    """Per SIL / SP interval of at least REST_MIN_SECONDS, in order: the frames [k] centred in it
+    """Per SIL / SP interval of at least pdgs.pauses.REST_MIN_SECONDS, in order: the frames [k] centred in it
     with REST_TRIM_SECONDS left out at each end (where `rest_gap` measures), clipped to [0, n)
     (pdgs.pauses.rest_frames, on intervals in either order)."""
     return _rest_frames(_normalised(intervals), fps, n)

@@ -1,7 +1,7 @@
 """Mouth crops where articulation shows, for looking at what the closure statistics count
 (`pdgs-eval` writes them beside the closure ladder: mouths.png, mouths_speech.png; docs/metrics.md):
 per /p b m/ segment the frame whose lip gap is that segment's minimum (the frame `segment_minima`
-counts), and per silence of closure.REST_MIN_SECONDS or more its centre frame (the middle of what `rest_gap`
+counts), and per silence of pdgs.pauses.REST_MIN_SECONDS or more its centre frame (the middle of what `rest_gap`
 measures). Each tile is the box around that frame's own lips, captioned with the phone and the gap.
 
 Shapes: gap [T] float (NaN: no face), intervals [(start s, end s, label)], frames [T, H, W, 3] uint8
