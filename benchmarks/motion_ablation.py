@@ -22,6 +22,8 @@ motion (eval.metrics.upper_face: mm of the eye and brow points, median over fram
   new_adapted  the same with the features' speech mean matched to the training speech's
             (pdgs.features.adapt; an experiment: pdgs-play does not do it)
   new NAME  with --per-file: each --speech on its own
+and the LFM gate (gated fusion; 0 elsewhere) on the training speech and pooled over new speech: its
+mean and spread over frames and its mean per phone class (`gate_by_class`).
 A variant is NAME=key=value,...: dotted TrainConfig keys (loss.lip_gap_weight=0, motion.fusion=none).
 "base" (the preset as it is) runs first (unless --no-base), after any --checkpoint (a trained run, measured the
 same way: the joint training's motion generator against the motion-only one). Times on a shared CPU are inflated.
@@ -93,6 +95,25 @@ def _segment(tr, ds, d, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, list]
         deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
     ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
     return deform, np.asarray(ds.head_pose, np.float64)[lo:hi], ivs
+
+
+GATE_CLASSES = {"bilabial": ("P", "B", "M"), "labiodental": ("F", "V"), "rounded": ("UW", "OW", "W"),
+                "open_vowel": None, "silence": ("SIL", "SP")}  # None: pdgs.phonemes.OPEN_VOWELS
+
+
+def gate_by_class(gate: np.ndarray, tokens: np.ndarray) -> dict:
+    """The LFM's mean gate per frame [T] and the frames' tokens [T] -> {"mean", "std" over frames,
+    and the mean over each GATE_CLASSES class's frames (None without such frames)}: whether the gate
+    goes with the phonemes (the paper's figure), not only how open it is on average."""
+    from pdgs.phonemes import OPEN_VOWELS, phone_to_id
+
+    g = np.asarray(gate, np.float64).reshape(-1)
+    tok = np.asarray(tokens).reshape(-1)
+    out = {"mean": float(g.mean()), "std": float(g.std())}
+    for name, phones in GATE_CLASSES.items():
+        on = np.isin(tok, [phone_to_id(p) for p in (OPEN_VOWELS if phones is None else phones)])
+        out[name] = float(g[on].mean()) if on.any() else None
+    return out
 
 
 def _measured(ds, deform: np.ndarray, poses: np.ndarray, ivs: list) -> dict:
@@ -173,7 +194,14 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
                 rows[f"new {name}"] = _floats(new[-1])
         rows[row] = _pooled(new) if new else None
     final = {k: round(statistics.mean(t[k] for t in last[-50:]), 4) for k in last[-1]} if last else {}
-    return {"rows": rows, "train_seconds": round(seconds, 1), "final_terms": final}
+    with torch.no_grad():
+        _, gate = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])
+        pooled = [tr.motion(torch.as_tensor(f.reshape(len(f), -1))[None], torch.as_tensor(tok)[None],
+                            torch.zeros(1, len(f)))[1][0].numpy() for _, f, _, tok in speech]
+    gates = {"train": gate_by_class(gate[0].numpy(), d.phonemes[lo:hi].cpu().numpy())}
+    if speech:
+        gates["new"] = gate_by_class(np.concatenate(pooled), np.concatenate([tok for *_, tok in speech]))
+    return {"rows": rows, "train_seconds": round(seconds, 1), "final_terms": final, "gate": gates}
 
 
 def _fmt(v) -> str:
@@ -216,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
             cells = "  ".join(f"{row}: " + " ".join(_fmt((rows[row] or {}).get(k)) for k in KEYS)
                               for row in (*ROWS, *(r for r in rows if r not in ROWS)))
             print(f"{name:>18} seed {seed}  {cells}  ({r['train_seconds']} s) {r['final_terms']}", flush=True)
+            print(f"{'':>18} gate  " + "  ".join(f"{row}: " + " ".join(f"{k} {_fmt(v)}" for k, v in g.items())
+                                                for row, g in r["gate"].items()), flush=True)
             if args.out:
                 args.out.write_text(json.dumps(results, indent=1))
     print("columns per row: " + ", ".join(KEYS))

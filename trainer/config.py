@@ -48,6 +48,7 @@ class LossConfig:
     closure_vowel_weight: float = 0.0  # extra weight of open-vowel frames in the motion losses (0: off)
     lip_gap_weight: float = 2.0  # inner-lip gap term: upper-minus-lower lip offsets vs tracked, cm
     phoneme_branch_weight: float = 0.5  # the phoneme branch alone (gated LFM) vs the tracked lips, cm
+    audio_branch_weight: float = 0.0  # the audio branch alone (gated LFM, g = 0) vs the tracked lips, cm; 0: off
     # The mean LFM gate in the motion losses (gated fusion): the phoneme stream's share then has to
     # lower the geometric terms by more than it costs, so the gate opens where the phonemes tell what
     # the audio context does not (docs/training.md "The gate"); 0: off

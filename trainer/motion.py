@@ -357,6 +357,17 @@ class MotionGenerator(nn.Module):
             d = d + self.visemes(phonemes)
         return d.reshape(b, t, -1, 3)
 
+    def audio_branch(self, audio: torch.Tensor) -> torch.Tensor | None:
+        """D_lip [B, T, L, 3] of the audio branch alone, the decoder on h_t (what the LFM gives at
+        g_t = 0): trained towards the tracked lips (`loss.audio_branch_weight`) so that both of the
+        gate's inputs are lips the decoder can show, and the gate chooses between two (without it
+        only the phoneme branch is, and the gate stays near 1). None unless the fusion is gated."""
+        if self.cfg.fusion != "gated":
+            return None
+        b, t, _ = audio.shape
+        h = self.audio_encoder((audio - self.feature_mean) / self.feature_std)
+        return self.lip_decoder(h).reshape(b, t, -1, 3)
+
     def closure_weights(self, phonemes: torch.Tensor) -> torch.Tensor:
         """[B, T] in [0, 1]: 1 on /p b m/ frames, 1/2 on the frames beside them (a closure that
         lands between two frame centres still shows), 0 elsewhere."""

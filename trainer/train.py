@@ -374,13 +374,15 @@ class Trainer:
         gap = lip_gap_loss(deform_b, tracked, wts)
         total = lc.landmark_weight * lm + lc.mesh_weight * mesh + lc.lip_gap_weight * gap
         terms = {"landmark": lm.item(), "mesh": mesh.item(), "lip_gap": gap.item()}
-        if lc.phoneme_branch_weight > 0:
-            d_ph = self.motion.phoneme_branch(ph)
-            if d_ph is not None:
-                art = d.articulation_ids
-                ph_term = weighted_mean((d_ph[:, w] - tracked[:, art]).norm(dim=-1).mean(1), wts) * 100.0
-                total = total + lc.phoneme_branch_weight * ph_term
-                terms["phoneme_branch"] = ph_term.item()
+        # each branch of the gated LFM alone (the decoder at g = 1 / g = 0) against the tracked lips
+        branches = (("phoneme_branch", lc.phoneme_branch_weight, lambda: self.motion.phoneme_branch(ph)),
+                    ("audio_branch", lc.audio_branch_weight, lambda: self.motion.audio_branch(audio)))
+        for name, weight, branch in branches:
+            alone = branch() if weight > 0 else None
+            if alone is not None:
+                term = weighted_mean((alone[:, w] - tracked[:, d.articulation_ids]).norm(dim=-1).mean(1), wts) * 100.0
+                total = total + weight * term
+                terms[name] = term.item()
         if lc.gate_weight > 0 and self.cfg.motion.fusion == "gated":
             gate = gate_all[:, w].mean()  # the phoneme stream's share: it must pay for itself
             total = total + lc.gate_weight * gate

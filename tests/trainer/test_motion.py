@@ -221,6 +221,27 @@ def test_viseme_table_moves_the_lips_of_its_phoneme_in_any_context():
     assert not any(k.startswith("visemes") for k in plain.state_dict())  # older checkpoints load unchanged
 
 
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_audio_branch_is_the_decoder_on_the_audio_context_alone(fusion):
+    """audio_branch: the lips the LFM gives at g = 0 (the decoder on h), [B, T, L, 3]; the phonemes
+    do not reach it; None without a gate."""
+    m = _model(fusion)
+    _nonzero_heads(m)
+    audio, ph, blink = _inputs()
+    got = m.audio_branch(audio)
+    if fusion != "gated":
+        assert got is None
+        return
+    h = m.streams(audio, ph, blink)["h"]
+    torch.testing.assert_close(got, m.lip_decoder(h).reshape(2, 13, 6, 3))
+    m.eval()
+    torch.testing.assert_close(m.audio_branch(audio), got)
+    m.zero_grad()
+    m.audio_branch(audio).square().sum().backward()  # it trains the audio encoder and the decoder alone
+    assert m.audio_encoder.inp.weight.grad.abs().sum() > 0 and m.lip_decoder[-1].weight.grad.abs().sum() > 0
+    assert m.phoneme_embedding.weight.grad is None and m.fusion.gate[0].weight.grad is None
+
+
 def test_phoneme_noise_is_training_only():
     m = _model()
     _nonzero_heads(m)

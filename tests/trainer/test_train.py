@@ -129,6 +129,23 @@ def test_the_gate_term_lowers_the_gate(obama, tmp_path):
     assert float(bias.grad.sum()) > 0
 
 
+def test_the_audio_branch_term_trains_the_decoder_on_the_audio_alone(obama, tmp_path):
+    """loss.audio_branch_weight adds its weight times the audio branch's distance to the tracked lips
+    (the decoder on h alone, g = 0; logged as `audio_branch`); 0 leaves the losses as they were."""
+    def losses(weight):
+        tr = Trainer(obama, tmp_path / f"audio{weight}", tiny(canonical=0, joint=1,
+                                                             **{"loss.audio_branch_weight": weight}), progress=False)
+        with torch.no_grad():
+            tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
+        _, total, terms = tr.motion_losses(tr.data.train_ids[:4])
+        return tr, total, terms
+
+    off, total_off, terms_off = losses(0.0)
+    on, total_on, terms_on = losses(0.5)
+    assert "audio_branch" not in terms_off and terms_on["audio_branch"] > 0
+    torch.testing.assert_close(total_on - total_off, torch.tensor(0.5 * terms_on["audio_branch"]), atol=1e-5, rtol=0)
+
+
 def test_end_to_end_cli_writes_checkpoint_previews_and_logs(obama, tmp_path, capsys):
     out = tmp_path / "cli"
     assert main([str(obama), "--out", str(out), "--canonical-steps", "3", "--joint-steps", "3",
