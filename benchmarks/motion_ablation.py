@@ -97,25 +97,6 @@ def _segment(tr, ds, d, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, list]
     return deform, np.asarray(ds.head_pose, np.float64)[lo:hi], ivs
 
 
-GATE_CLASSES = {"bilabial": ("P", "B", "M"), "labiodental": ("F", "V"), "rounded": ("UW", "OW", "W"),
-                "open_vowel": None, "silence": ("SIL", "SP")}  # None: pdgs.phonemes.OPEN_VOWELS
-
-
-def gate_by_class(gate: np.ndarray, tokens: np.ndarray) -> dict:
-    """The LFM's mean gate per frame [T] and the frames' tokens [T] -> {"mean", "std" over frames,
-    and the mean over each GATE_CLASSES class's frames (None without such frames)}: whether the gate
-    goes with the phonemes (the paper's figure), not only how open it is on average."""
-    from pdgs.phonemes import OPEN_VOWELS, phone_to_id
-
-    g = np.asarray(gate, np.float64).reshape(-1)
-    tok = np.asarray(tokens).reshape(-1)
-    out = {"mean": float(g.mean()), "std": float(g.std())}
-    for name, phones in GATE_CLASSES.items():
-        on = np.isin(tok, [phone_to_id(p) for p in (OPEN_VOWELS if phones is None else phones)])
-        out[name] = float(g[on].mean()) if on.any() else None
-    return out
-
-
 def _measured(ds, deform: np.ndarray, poses: np.ndarray, ivs: list) -> dict:
     """A row's lip measures (eval.metrics.closure) and upper-face motion of the mesh neutral + deform."""
     from pdgs.eval.metrics import closure
@@ -198,6 +179,8 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
         _, gate = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])
         pooled = [tr.motion(torch.as_tensor(f.reshape(len(f), -1))[None], torch.as_tensor(tok)[None],
                             torch.zeros(1, len(f)))[1][0].numpy() for _, f, _, tok in speech]
+    from pdgs.eval.metrics.gate_classes import gate_by_class
+
     gates = {"train": gate_by_class(gate[0].numpy(), d.phonemes[lo:hi].cpu().numpy())}
     if speech:
         gates["new"] = gate_by_class(np.concatenate(pooled), np.concatenate([tok for *_, tok in speech]))

@@ -233,7 +233,26 @@ def evaluate(target: Path, ds_path: Path, out_dir: Path, lpips_weights=None, niq
                 for (sp, _), g in zip(speech, gates, strict=True):
                     plot_gate(g["times"], g["gate"], g["intervals"], out_dir / f"gate_speech_{Path(sp).stem}.png",
                               title=f"Mean LFM gate activation on {Path(sp).name}")
+            if speech:
+                m.update(new_speech_gate(gates, rendered.fusion))
     return m, rows
+
+
+def new_speech_gate(gates: list[dict], fusion: str) -> dict:
+    """The LFM gate pooled over the new-speech rows ({"gate" [T], "intervals"} each, the ladder's),
+    per phone class (eval/metrics/gate_classes.py: the frames' tokens by the frame-centre rule) ->
+    {"new_speech_gate_std": ..., "new_speech_gate_CLASS": ...}; NotComputed without a gate."""
+    from pdgs.eval.metrics.gate_classes import GATE_CLASSES, gate_by_class
+    from pdgs.phonemes import tokens_for_frames
+
+    keys = ["std", *GATE_CLASSES]
+    if fusion != "gated":
+        return {f"new_speech_gate_{k}": NotComputed(f"the {fusion} fusion has no gate") for k in keys}
+    gate = np.concatenate([np.asarray(g["gate"], np.float64) for g in gates])
+    tokens = np.concatenate([tokens_for_frames(g["intervals"], len(g["gate"])) for g in gates])
+    by = gate_by_class(gate, tokens)
+    return {f"new_speech_gate_{k}": (NotComputed(f"no {k} frame in the new speech") if by[k] is None else by[k])
+            for k in keys}
 
 
 def main(argv=None) -> int:

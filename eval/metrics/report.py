@@ -85,7 +85,14 @@ DESCRIPTIONS = {
     "gate_mean": ("LFM gate mean, test split", "", "mean over frames of the mean gate activation"),
     "gate_std": ("LFM gate variation, test split", "higher", "std over frames of the mean gate activation"),
     "model_bytes": ("Model size (bytes)", "lower", "the player bundle: PLY, ONNX, binding, tracks, plate"),
+    "new_speech_gate_std": ("LFM gate variation, new speech", "higher",
+                            "std over the --speech rows' frames of the mean gate activation"),
 }
+# the gate's mean per phone class on new speech (eval/metrics/gate_classes.py): does it go with the phonemes?
+DESCRIPTIONS.update({f"new_speech_gate_{c}": (f"LFM gate on {name}, new speech", "",
+                                               f"mean gate over the --speech rows' {name} frames")
+                     for c, name in (("bilabial", "/p b m/"), ("labiodental", "/f v/"), ("rounded", "/uw ow w/"),
+                                     ("open_vowel", "open vowels"), ("silence", "silence"))})
 
 # The error shares of the frames with the tracked deformation: the same regions, named after them.
 DESCRIPTIONS.update({f"tracked_{key}": (f"{name}, tracked motion", "",

@@ -205,6 +205,9 @@ def test_new_speech_rows_use_the_transcript_beside_it(tiny_bundle, obama, tmp_pa
     assert "![mouths_speech.png](mouths_speech.png)" in (out / "report.md").read_text()
     assert sp["real"] == rows[0]["real"]  # beside the real speaker's own values over the clip
     assert (out / "gate_speech_peter.png").is_file()
+    m = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert 0 <= m["new_speech_gate_bilabial"] <= 1 and m["new_speech_gate_std"] >= 0  # "Peter Piper picked"
+    assert "LFM gate on /p b m/, new speech" in (out / "report.md").read_text()
 
 
 def test_speech_arguments_are_checked(obama, tmp_path, capsys):
