@@ -84,17 +84,18 @@ def _floats(stats: dict) -> dict:
             for k, v in stats.items() if k in (*KEYS, "n_segments")}
 
 
-def _segment(tr, ds, d, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, list]:
+def _segment(tr, ds, d, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, list, np.ndarray]:
     """The model on frames [lo, hi) of the dataset (their features, phonemes and blinks) ->
-    (deform [T, V, 3], the frames' head poses [T, 4, 4], the phone intervals in the segment's time)."""
+    (deform [T, V, 3], the frames' head poses [T, 4, 4], the phone intervals in the segment's time,
+    the mean LFM gate [T])."""
     import torch
 
     from pdgs.timebase import FPS
 
     with torch.no_grad():
-        deform = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])[0][0].numpy()
+        deform, gate = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])
     ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
-    return deform, np.asarray(ds.head_pose, np.float64)[lo:hi], ivs
+    return deform[0].numpy(), np.asarray(ds.head_pose, np.float64)[lo:hi], ivs, gate[0].numpy()
 
 
 def _measured(ds, deform: np.ndarray, poses: np.ndarray, ivs: list) -> dict:
@@ -113,7 +114,7 @@ def _held_out(tr, ds, d) -> dict:
     from pdgs.trainer.rest_face import rest_mask_of
 
     lo, hi = int(d.test_ids[0]), int(d.test_ids[-1]) + 1
-    deform, poses, ivs = _segment(tr, ds, d, lo, hi)
+    deform, poses, ivs, _ = _segment(tr, ds, d, lo, hi)
     err = np.linalg.norm(deform - np.asarray(ds.residuals, np.float64)[lo:hi], axis=-1).mean(0) * 1000.0  # [V] mm
     lower = rest_mask_of(ds.neutral) > 0.5
     return {**_measured(ds, deform, poses, ivs),
@@ -154,7 +155,7 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     seconds = time.perf_counter() - start
     tr.motion.eval()
     lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
-    deform, poses, ivs = _segment(tr, ds, d, lo, hi)
+    deform, poses, ivs, gate = _segment(tr, ds, d, lo, hi)
     rows = {row: _measured(ds, dfm, poses, ivs)
             for row, dfm in (("tracked", np.asarray(ds.residuals)[lo:hi]), ("train", deform))}
     from pdgs.features.adapt import match_speech_mean, speech_mean
@@ -163,27 +164,26 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     pose = poses[0]
     rows["test"] = _held_out(tr, ds, d)
     rows = {k: _floats(v) for k, v in rows.items()}
+    new_gates = []  # the gate on each new speech as it is
     for row, ref in (("new", None), ("new_adapted", reference)):
         new = []
         for name, features, intervals, tokens in speech:
             t = len(features)
             a = torch.as_tensor(match_speech_mean(features, ref).reshape(t, -1))[None]
             with torch.no_grad():
-                dn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))[0][0].numpy()
-            new.append(_measured(ds, dn, np.repeat(pose[None], t, 0), intervals))
+                dn, gn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))
+            if ref is None:
+                new_gates.append(gn[0].numpy())
+            new.append(_measured(ds, dn[0].numpy(), np.repeat(pose[None], t, 0), intervals))
             if per_file and ref is None:
                 rows[f"new {name}"] = _floats(new[-1])
         rows[row] = _pooled(new) if new else None
     final = {k: round(statistics.mean(t[k] for t in last[-50:]), 4) for k in last[-1]} if last else {}
-    with torch.no_grad():
-        _, gate = tr.motion(d.audio[None, lo:hi], d.phonemes[None, lo:hi], d.blink[None, lo:hi])
-        pooled = [tr.motion(torch.as_tensor(f.reshape(len(f), -1))[None], torch.as_tensor(tok)[None],
-                            torch.zeros(1, len(f)))[1][0].numpy() for _, f, _, tok in speech]
     from pdgs.eval.metrics.gate_classes import gate_by_class
 
-    gates = {"train": gate_by_class(gate[0].numpy(), d.phonemes[lo:hi].cpu().numpy())}
+    gates = {"train": gate_by_class(gate, d.phonemes[lo:hi].cpu().numpy())}
     if speech:
-        gates["new"] = gate_by_class(np.concatenate(pooled), np.concatenate([tok for *_, tok in speech]))
+        gates["new"] = gate_by_class(np.concatenate(new_gates), np.concatenate([tok for *_, tok in speech]))
     return {"rows": rows, "train_seconds": round(seconds, 1), "final_terms": final, "gate": gates}
 
 
