@@ -13,7 +13,7 @@ import argparse
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,7 @@ from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import UPPER_FACE_IDS
-from pdgs.eval.tracks import real_poses
+from pdgs.eval.tracks import real_poses, with_tracked_part
 from pdgs.pixels import to_rgb8
 from pdgs.png import write_png
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
@@ -37,9 +37,10 @@ from pdgs.trainer.prepare.dataset import load_dataset
 @dataclass
 class Rendered:
     """A test split rendered: frames [T, R, R, 3] uint8 with motion and without (static), the mean
-    gate per frame [T], the render resolution, the deformation shown [T, V, 3], and the frames
+    gate per frame [T], the render resolution, the deformation shown [T, V, 3], the frames
     rendered with the dataset's tracked deformation instead [T, R, R, 3] (None when the dataset's
-    mesh is not the bundle's)."""
+    mesh is not the bundle's), and `half_tracked`: {"upper" | "lower": the frames of the model's
+    deformation with that half of the face tracked (eval.tracks.with_tracked_part)} (empty then)."""
 
     frames: np.ndarray
     static: np.ndarray
@@ -49,6 +50,7 @@ class Rendered:
     fusion: str = "gated"
     deform: np.ndarray | None = None
     tracked: np.ndarray | None = None
+    half_tracked: dict = field(default_factory=dict)
 
 
 def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
@@ -72,10 +74,17 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     seconds = time.perf_counter() - start
     static = [to_rgb8(player.frame(None, p, s)) for p, s in zip(poses, torso, strict=True)]
     residuals = np.asarray(ds.residuals, np.float32)[ids]
-    tracked = (np.stack([to_rgb8(player.frame(d, p, s)) for d, p, s in zip(residuals, poses, torso, strict=True)])
-               if residuals.shape[1] == bundle.num_vertices else None)
+
+    def render(d):
+        return np.stack([to_rgb8(player.frame(x, p, s)) for x, p, s in zip(d, poses, torso, strict=True)])
+
+    tracked, half = None, {}
+    if residuals.shape[1] == bundle.num_vertices:
+        tracked = render(residuals)
+        half = {part: render(with_tracked_part(deform, residuals, bundle.rest_mask, part))
+                for part in ("upper", "lower")}
     return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
-                    bundle.manifest["motion"]["fusion"], deform, tracked)
+                    bundle.manifest["motion"]["fusion"], deform, tracked, half)
 
 
 def _mean(values) -> float | NotComputed:
@@ -111,10 +120,20 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
                if tracked_face_db is None
                else _image_scores(rendered.tracked, real, box, tracked_face_db, masks, blink))
     m.update({f"tracked_{k}": tracked[k] for k in TRACKED_SCORES})
+    # The model's motion with one half of the face tracked: which half holds the motion's cost.
+    for part in ("upper", "lower"):
+        frames = rendered.half_tracked.get(part)
+        m[f"psnr_face_tracked_{part}"] = (NotComputed("the dataset's mesh is not the bundle's") if frames is None
+                                          else float(np.mean(psnr_track.face_psnr_frames(frames, real, box))))
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
     per_frame = {"mediapipe lips": landmarks.lmd_frames(ren_lips.points, real_lips.points)}
     m["lmd_mediapipe"] = landmarks.mean_lmd(per_frame["mediapipe lips"])
+    no_tracked = NotComputed("the dataset's mesh is not the bundle's")
+    m["tracked_lmd_mediapipe"] = no_tracked
+    if rendered.tracked is not None:  # the LMD the Gaussians leave with the real motion: the rest is the model's
+        with landmarks.MediapipeLips() as t4:
+            m["tracked_lmd_mediapipe"] = landmarks.lmd(t4.track(rendered.tracked).points, real_lips.points)
     tokens = np.asarray(ds.phone_tokens)[ids]
     real_open = articulation.mouth_opening(real_lips.points)
     for name, track in (("", ren_lips), ("static_", sta_lips)):
@@ -128,8 +147,12 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
             dlib_pred, dlib_real = d2.track(rendered.frames).points, d1.track(real).points
         per_frame = {"dlib 48-67": landmarks.lmd_frames(dlib_pred, dlib_real), **per_frame}
         m["lmd_dlib"] = landmarks.mean_lmd(per_frame["dlib 48-67"])
+        m["tracked_lmd_dlib"] = no_tracked
+        if rendered.tracked is not None:
+            with landmarks.DlibMouth() as d3:
+                m["tracked_lmd_dlib"] = landmarks.lmd(d3.track(rendered.tracked).points, dlib_real)
     else:
-        m["lmd_dlib"] = landmarks.dlib_unavailable()
+        m["lmd_dlib"] = m["tracked_lmd_dlib"] = landmarks.dlib_unavailable()
     step = max(1, len(ids) // 10)  # BRISQUE and NIQE on 10 frames: they are slow and stable
     m["brisque"] = _mean([quality.brisque(f) for f in rendered.frames[::step]])
     m["brisque_real"] = _mean([quality.brisque(f) for f in real[::step]])

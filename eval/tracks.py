@@ -13,3 +13,18 @@ def real_poses(bundle, ds) -> np.ndarray:
     if len(bundle.head_pose) == ds.n_frames:
         return np.asarray(bundle.head_pose, np.float32)
     return np.asarray(ds.head_pose, np.float32)
+
+
+def with_tracked_part(model: np.ndarray, tracked: np.ndarray, lower: np.ndarray, part: str) -> np.ndarray:
+    """The model's deformation model [T, V, 3] with one half of the face taken from the tracked one
+    tracked [T, V, 3], by lower [V] in [0, 1] (the bundle's `rest_mask`: 1 on the lips, jaw and chin,
+    0 on the eyes, brows and forehead, linear between, the split the player's upper-face gain uses):
+    part "upper" -> model x lower + tracked x (1 - lower); part "lower" -> the other way round. How
+    much of the motion model's cost on the test split each half holds (pdgs-eval's
+    `psnr_face_tracked_upper` / `_lower`)."""
+    w = np.asarray(lower, np.float32)[None, :, None]
+    if part == "upper":
+        w = 1.0 - w
+    elif part != "lower":
+        raise ValueError(f"part must be 'upper' or 'lower', got {part!r}")
+    return (np.asarray(model, np.float32) * (1.0 - w) + np.asarray(tracked, np.float32) * w).astype(np.float32)

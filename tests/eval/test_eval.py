@@ -62,9 +62,12 @@ def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, oba
     own, _ = read_metrics(out / "metrics.json")
     for key in ("tracked_psnr_full", "tracked_psnr_face", "tracked_psnr_mouth", "tracked_ssim_full",
                 "tracked_error_share_torso", "error_share_mouth", "error_share_edge", "psnr_eyes",
-                "tracked_psnr_eyes", "error_share_eyes"):
+                "tracked_psnr_eyes", "error_share_eyes", "tracked_lmd_mediapipe", "psnr_face_tracked_upper",
+                "psnr_face_tracked_lower"):
         assert isinstance(own[key], float), key
     assert own["tracked_psnr_mouth"] != own["psnr_mouth"]
+    # Each half tracked moves the face crop off the model's; both halves differ from each other.
+    assert len({own["psnr_face"], own["psnr_face_tracked_upper"], own["psnr_face_tracked_lower"]}) == 3
     assert all(0.0 < own[f"{p}error_share_{r}"] < 1.0 for p in ("", "tracked_")
                for r in ("mouth", "torso", "edge", "eyes"))
 
@@ -76,8 +79,12 @@ def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, oba
     out = tmp_path / "tracked"
     assert main([str(two_runs / "gated"), str(obama), "--out", str(out), "--no-video", "--no-ladder"]) == 0
     same, _ = read_metrics(out / "metrics.json")
-    for key in ("psnr_full", "psnr_face", "psnr_mouth", "psnr_eyes", "ssim_full", "error_share_torso"):
+    dlib = ("lmd_dlib",) if isinstance(same["lmd_dlib"], float) else ()
+    for key in ("psnr_full", "psnr_face", "psnr_mouth", "psnr_eyes", "ssim_full", "error_share_torso", "lmd_mediapipe",
+                *dlib):
         assert same[f"tracked_{key}"] == pytest.approx(same[key], abs=1e-9), key
+    for part in ("upper", "lower"):  # a half of the tracked motion in place of the same motion: no change
+        assert same[f"psnr_face_tracked_{part}"] == pytest.approx(same["psnr_face"], abs=1e-9), part
     _, face = psnr_track.read_psnr_track(out / "psnr_frames.json")  # frame by frame too: the model loses 0 dB
     np.testing.assert_allclose(face[psnr_track.MODEL], face[psnr_track.TRACKED], atol=1e-3)
     note = json.loads((out / "psnr_frames.json").read_text())["motion_loss_worst_window"]
