@@ -69,21 +69,20 @@ def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     torso = bundle.torso_motion[ids]  # the real frames' torso, as their real head poses
     player.frame(deform[0], poses[0], torso[0])  # compiles the pipelines: not part of the frame rate
 
-    start = time.perf_counter()
-    frames = [to_rgb8(player.frame(d, p, s)) for d, p, s in zip(deform, poses, torso, strict=True)]
-    seconds = time.perf_counter() - start
-    static = [to_rgb8(player.frame(None, p, s)) for p, s in zip(poses, torso, strict=True)]
-    residuals = np.asarray(ds.residuals, np.float32)[ids]
-
-    def render(d):
+    def render(d):  # d [T, V, 3], or [None] * T for no motion -> [T, R, R, 3] uint8
         return np.stack([to_rgb8(player.frame(x, p, s)) for x, p, s in zip(d, poses, torso, strict=True)])
 
+    start = time.perf_counter()
+    frames = render(deform)
+    seconds = time.perf_counter() - start
+    static = render([None] * len(ids))
+    residuals = np.asarray(ds.residuals, np.float32)[ids]
     tracked, half = None, {}
     if residuals.shape[1] == bundle.num_vertices:
         tracked = render(residuals)
         half = {part: render(with_tracked_part(deform, residuals, bundle.rest_mask, part))
                 for part in ("upper", "lower")}
-    return Rendered(np.stack(frames), np.stack(static), gate, bundle.camera.width, seconds,
+    return Rendered(frames, static, gate, bundle.camera.width, seconds,
                     bundle.manifest["motion"]["fusion"], deform, tracked, half)
 
 
@@ -116,20 +115,20 @@ def measure(ds, ids: np.ndarray, rendered: Rendered, out_dir: Path, lpips_weight
     # how much the motion model's prediction adds (docs/metrics.md).
     tracked_face_db = (None if rendered.tracked is None
                        else psnr_track.face_psnr_frames(rendered.tracked, real, box))
-    tracked = (dict.fromkeys(TRACKED_SCORES, NotComputed("the dataset's mesh is not the bundle's"))
+    no_tracked = NotComputed("the dataset's mesh is not the bundle's")
+    tracked = (dict.fromkeys(TRACKED_SCORES, no_tracked)
                if tracked_face_db is None
                else _image_scores(rendered.tracked, real, box, tracked_face_db, masks, blink))
     m.update({f"tracked_{k}": tracked[k] for k in TRACKED_SCORES})
     # The model's motion with one half of the face tracked: which half holds the motion's cost.
     for part in ("upper", "lower"):
         frames = rendered.half_tracked.get(part)
-        m[f"psnr_face_tracked_{part}"] = (NotComputed("the dataset's mesh is not the bundle's") if frames is None
+        m[f"psnr_face_tracked_{part}"] = (no_tracked if frames is None
                                           else float(np.mean(psnr_track.face_psnr_frames(frames, real, box))))
     with landmarks.MediapipeLips() as t1, landmarks.MediapipeLips() as t2, landmarks.MediapipeLips() as t3:
         real_lips, ren_lips, sta_lips = t1.track(real), t2.track(rendered.frames), t3.track(rendered.static)
     per_frame = {"mediapipe lips": landmarks.lmd_frames(ren_lips.points, real_lips.points)}
     m["lmd_mediapipe"] = landmarks.mean_lmd(per_frame["mediapipe lips"])
-    no_tracked = NotComputed("the dataset's mesh is not the bundle's")
     m["tracked_lmd_mediapipe"] = no_tracked
     if rendered.tracked is not None:  # the LMD the Gaussians leave with the real motion: the rest is the model's
         with landmarks.MediapipeLips() as t4:
