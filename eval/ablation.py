@@ -83,8 +83,14 @@ def verdicts(summary: dict[str, dict[str, dict]]) -> list[dict]:
             diff = s["mean"] - r["mean"]
             spread = max(r["max"] - r["min"], s["max"] - s["min"])
             out.append({"variant": variant, "key": k, "difference": diff, "spread": spread,
-                        "verdict": EXCEEDS if abs(diff) > spread else WITHIN})
+                        "verdict": EXCEEDS if exceeds(diff, spread) else WITHIN})
     return out
+
+
+def exceeds(difference: float, spread: float) -> bool:
+    """|difference| > spread, a tie within float rounding counted as within: rates over one segment
+    count (4 of 14 closed segments more, against seeds 4 of 14 apart) tie exactly but round apart."""
+    return abs(difference) > spread and not np.isclose(abs(difference), spread, rtol=1e-9, atol=1e-12)
 
 
 def markdown(summary: dict[str, dict[str, dict]], found: list[dict]) -> list[str]:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from pdgs.errors import PdgsError
-from pdgs.eval.ablation import EXCEEDS, WITHIN, markdown, parse_compare, summarize, verdicts
+from pdgs.eval.ablation import EXCEEDS, WITHIN, exceeds, markdown, parse_compare, summarize, verdicts
 from pdgs.eval.metrics.report import label
 from pdgs.eval.metrics.result import NotComputed
 
@@ -48,3 +48,15 @@ def test_summary_and_verdicts_known_answers():
     lines = "\n".join(markdown(s, list(found.values())))
     assert "| gated | 0.850 [0.800, 0.900] (2) |" in lines
     assert f"concat, {label('new_speech_pooled_closure')}: -0.325 ({EXCEEDS}, spread 0.100)" in lines
+
+
+def test_a_tie_with_the_spread_is_within():
+    # closure rates over 14 segments: the variant's seeds close 12 and 8 (spread 4/14), its mean 10/14
+    # is 4/14 below gated's 14/14; in floats |difference| comes out 1 ulp above the spread
+    results = {"g0": {"train_speech_closure_rate": 1.0}, "g1": {"train_speech_closure_rate": 1.0},
+               "a0": {"train_speech_closure_rate": 12 / 14}, "a1": {"train_speech_closure_rate": 8 / 14}}
+    s = summarize(results, {"gated": ["g0", "g1"], "audio-only": ["a0", "a1"]})
+    (found,) = verdicts(s)
+    assert abs(found["difference"]) > found["spread"]  # the rounding this guards against
+    assert found["verdict"] == WITHIN
+    assert exceeds(-5 / 14, 4 / 14) and not exceeds(0.05, 0.1)
