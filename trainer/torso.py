@@ -323,22 +323,56 @@ def refine_mask(person: np.ndarray, face: np.ndarray, y0: int) -> np.ndarray:
     return m.astype(np.uint8) * 255
 
 
+def ecc_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The part of an [S, S] frame that ECC reads for a mask: its pixels' bounding box widened by
+    MAX_RESIDUAL x S (about the furthest an accepted warp moves them) plus twice ECC_BLUR (the
+    smoothing and the gradients read that far), clipped to the frame -> (x0, y0, x1, y1) half-open;
+    None for an empty mask."""
+    ys, xs = np.nonzero(mask > 0)
+    if ys.size == 0:
+        return None
+    h, w = mask.shape
+    m = int(np.ceil(MAX_RESIDUAL * max(h, w))) + 2 * ECC_BLUR
+    return (max(0, int(xs.min()) - m), max(0, int(ys.min()) - m),
+            min(w, int(xs.max()) + 1 + m), min(h, int(ys.max()) + 1 + m))
+
+
 def residual_warp(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Grey images [S, S] float32 in [0, 1] and a uint8 mask [S, S] -> W [2, 3] float64 with
-    real(x) = rendered(W x) over the mask (ECC, affine, from the identity): the rendered content at
-    W x belongs at x. The identity when ECC fails, or W leaves it by more than MAX_LINEAR in its
-    linear part or by more than MAX_RESIDUAL x S in its translation (W's last column: the motion of
-    the frame's top-left corner, so a warp that scales or shears much about the band is refused
-    too; a bound on the motion of the mask's pixels instead is untried in training)."""
+    """Grey images [S, S] float32 in [0, 1] and a uint8 mask [S, S] of the real frame -> W [2, 3]
+    float64 with real(x) = rendered(W x) over the mask (ECC, affine, from the identity): the
+    rendered content at W x belongs at x. The identity when ECC fails, or W leaves it by more than
+    MAX_LINEAR in its linear part or by more than MAX_RESIDUAL x S in its translation (W's last
+    column: the motion of the frame's top-left corner, so a warp that scales or shears much about
+    the band is refused too; a bound on the motion of the mask's pixels instead is untried in
+    training).
+
+    The mask selects the real frame's pixels (ECC's template mask; the render is valid everywhere).
+    Given as the render's mask instead (as before 2026-12-24), ECC warps it with each iterate, the
+    pixels it sums over jump as the warp moves, and the iterates wander: on the synthetic band of
+    tests/trainer/test_torso.py 0.13-0.5 px off the true warp by the crop and the iteration count
+    (now 0.003 px), on the Obama clip's renders 0.18 px (median) from this estimate and no nearer
+    the real frame than no warp. ECC runs on the mask's `ecc_box` only, its warp taken back to
+    frame coordinates (the same warp to 0.03 px; the torso band and the head are each about a
+    quarter of the frame)."""
     eye = np.eye(2, 3)
-    if not (mask > 0).any():
+    box = ecc_box(mask)
+    if box is None:
         return eye
+    x0, y0, x1, y1 = box
+    cut = np.s_[y0:y1, x0:x1]
+    valid = np.full((y1 - y0, x1 - x0), 255, np.uint8)
     try:
-        _, warp = cv2.findTransformECC(real.astype(np.float32), rendered.astype(np.float32),
-                                       eye.astype(np.float32), cv2.MOTION_AFFINE, ECC_CRITERIA, mask, ECC_BLUR)
+        _, warp = cv2.findTransformECCWithMask(
+            np.ascontiguousarray(real[cut], np.float32), np.ascontiguousarray(rendered[cut], np.float32),
+            np.ascontiguousarray(mask[cut], np.uint8), valid, eye.astype(np.float32), cv2.MOTION_AFFINE,
+            ECC_CRITERIA, ECC_BLUR)
     except cv2.error:
         return eye
     warp = warp.astype(np.float64)
+    # back to frame coordinates: x = c + o (o the box's corner), rendered(W_c c + o) = rendered(W x)
+    # for W = [A | b_c + o - A o]
+    o = np.array([x0, y0], np.float64)
+    warp[:, 2] += o - warp[:, :2] @ o
     if (not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR
             or np.abs(warp[:, 2]).max() > MAX_RESIDUAL * real.shape[0]):
         return eye

@@ -211,7 +211,24 @@ def test_the_residual_warp_from_a_render_to_the_real_frame_is_recovered_below_th
     assert not mask[:48].any() and not mask[48:56, 36:60].any() and mask[60:, 20:76].all()
     got = torso.residual_warp(_grey(real), _grey(rendered), mask)
     assert 0.8 < _displacement(true, mask).mean() and _displacement(true, mask).max() < torso.MAX_RESIDUAL * S
-    assert _displacement(np.eye(2, 3) + got - true, mask).mean() < 0.3  # |got x - true x|, px
+    # |got x - true x|, px: 0.003 with the mask on the real frame; 0.13-0.5 with it on the render,
+    # where the iterates wander (torso.residual_warp)
+    assert _displacement(np.eye(2, 3) + got - true, mask).mean() < 0.02
+    # ECC read the mask's box, whose corner is not the frame's: a warp not taken back to frame
+    # coordinates would be off by (A - I) o, 0.4 px here
+    x0, y0, _, _ = torso.ecc_box(mask)
+    assert y0 > 20 and np.abs((true[:, :2] - np.eye(2)) @ [x0, y0]).max() > 0.3
+
+
+def test_ecc_reads_the_mask_box_widened_by_the_largest_accepted_motion_and_the_smoothing():
+    mask = np.zeros((S, S), np.uint8)
+    mask[40:50, 30:60] = 255
+    m = int(np.ceil(torso.MAX_RESIDUAL * S)) + 2 * torso.ECC_BLUR  # 3 + 10 px at 96
+    assert torso.ecc_box(mask) == (30 - m, 40 - m, 60 + m, 50 + m)
+    mask[:] = 0
+    mask[90:, 0:5] = 255  # at the frame's corner: clipped to it
+    assert torso.ecc_box(mask) == (0, 90 - m, 5 + m, S)
+    assert torso.ecc_box(np.zeros((S, S), np.uint8)) is None
 
 
 def test_a_failed_or_implausible_alignment_leaves_the_track_as_it_is():
