@@ -350,10 +350,10 @@ def residual_warp(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> n
     Given as the render's mask instead (as before 2026-12-24), ECC warps it with each iterate, the
     pixels it sums over jump as the warp moves, and the iterates wander: on the synthetic band of
     tests/trainer/test_torso.py 0.13-0.5 px off the true warp by the crop and the iteration count
-    (now 0.003 px), on the Obama clip's renders 0.18 px (median) from this estimate and no nearer
-    the real frame than no warp. ECC runs on the mask's `ecc_box` only, its warp taken back to
-    frame coordinates (the same warp to 0.03 px; the torso band and the head are each about a
-    quarter of the frame)."""
+    (now 0.003 px), on the Obama clip's renders 0.18 px (median) from this estimate at a lower
+    correlation over the mask. ECC runs on the mask's `ecc_box` only, its warp taken back to frame
+    coordinates (the same warp as on the whole frame to 0.035 px; the torso band and the head are
+    each about a quarter of the frame; docs/training.md "The track passes' mask")."""
     eye = np.eye(2, 3)
     box = ecc_box(mask)
     if box is None:
