@@ -35,9 +35,8 @@ from pdgs.trainer.torso import (
     CHIN,
     ECC_BLUR,
     ECC_CRITERIA,
-    MAX_LINEAR,
-    MAX_RESIDUAL,
     band_start,
+    plausible_residual,
     refine_mask,
     residual_warp,
 )
@@ -54,10 +53,7 @@ def ecc_before(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> np.n
     except cv2.error:
         return eye
     warp = warp.astype(np.float64)
-    if (not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR
-            or np.abs(warp[:, 2]).max() > MAX_RESIDUAL * real.shape[0]):
-        return eye
-    return warp
+    return warp if plausible_residual(warp, real.shape[0]) else eye
 
 
 def mean_error(est: np.ndarray, true: np.ndarray, mask: np.ndarray) -> float:

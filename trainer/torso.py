@@ -373,10 +373,15 @@ def residual_warp(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> n
     # for W = [A | b_c + o - A o]
     o = np.array([x0, y0], np.float64)
     warp[:, 2] += o - warp[:, :2] @ o
-    if (not np.all(np.isfinite(warp)) or np.abs(warp[:, :2] - np.eye(2)).max() > MAX_LINEAR
-            or np.abs(warp[:, 2]).max() > MAX_RESIDUAL * real.shape[0]):
-        return eye
-    return warp
+    return warp if plausible_residual(warp, real.shape[0]) else eye
+
+
+def plausible_residual(warp: np.ndarray, size: int) -> bool:
+    """Whether a residual warp W [2, 3] of an [size, size] frame is used: finite, its linear part
+    within MAX_LINEAR of the identity per entry, its last column (the motion of the frame's top-left
+    corner) within MAX_RESIDUAL x size."""
+    return bool(np.all(np.isfinite(warp)) and np.abs(warp[:, :2] - np.eye(2)).max() <= MAX_LINEAR
+                and np.abs(warp[:, 2]).max() <= MAX_RESIDUAL * size)
 
 
 def corrected_track(track: np.ndarray, residuals: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
