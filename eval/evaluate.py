@@ -26,7 +26,7 @@ from pdgs.eval.metrics.gate_plot import plot_gate
 from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_report
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import UPPER_FACE_IDS
-from pdgs.eval.tracks import real_poses, with_tracked_part
+from pdgs.eval.tracks import model_on_clip, real_poses, with_tracked_part
 from pdgs.pixels import to_rgb8
 from pdgs.png import write_png
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
@@ -55,16 +55,15 @@ class Rendered:
 
 def render_bundle(bundle_path: Path, ds, ids: np.ndarray) -> Rendered:
     """Frames of `ids` (one contiguous segment) through the player (torch-free): the motion model on
-    the segment's features, phonemes and blinks, the segment's real head poses and torso motion."""
+    the segment's features, phonemes and blinks with the clip's around it as context
+    (eval.tracks.model_on_clip), the segment's real head poses and torso motion."""
     from pdgs.player.bundle import load_bundle
     from pdgs.player.motion import MotionModel
     from pdgs.player.play import BundlePlayer
 
     bundle = load_bundle(bundle_path)
     player = BundlePlayer(bundle)
-    audio = ds.audio()[int(ids[0]) * SAMPLES_PER_FRAME:(int(ids[-1]) + 1) * SAMPLES_PER_FRAME]
-    deform, gate = MotionModel.of(bundle).run(  # the face rests in the speech's pauses, as pdgs-play shows it
-        np.asarray(ds.features)[ids], np.asarray(ds.phone_tokens)[ids], np.asarray(ds.blink)[ids], audio=audio)
+    deform, gate = model_on_clip(MotionModel.of(bundle), ds, int(ids[0]), int(ids[-1]) + 1)
     poses = real_poses(bundle, ds)[ids]
     torso = bundle.torso_motion[ids]  # the real frames' torso, as their real head poses
     player.frame(deform[0], poses[0], torso[0])  # compiles the pipelines: not part of the frame rate

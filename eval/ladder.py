@@ -27,9 +27,9 @@ from pdgs.eval.metrics import closure, mouth_crops
 from pdgs.eval.metrics.closure import window_intervals
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import upper_face_motion
-from pdgs.eval.tracks import real_poses
+from pdgs.eval.tracks import model_on_clip, real_poses
 from pdgs.pixels import to_rgb8
-from pdgs.timebase import FPS, SAMPLES_PER_FRAME, frame_times
+from pdgs.timebase import FPS, frame_times
 
 # docs/metrics.md: the targets, stated with the statistics they apply to
 THRESHOLDS = {
@@ -293,15 +293,13 @@ def closure_ladder(bundle_path: Path, ds, speech: list[tuple[Path, Path | None]]
         rows.append(LadderRow("render, tracked deformation", scope(clip, "dataset residuals, real poses"),
                               clip[1] - clip[0], stats_on(gap, width, ivs, clip[0], deform=residuals[sl]), clip_real,
                               crops=crops_on(frames, meshes, gap, ivs, clip[0])))
-    feats, toks, blink = (np.asarray(ds.features), np.asarray(ds.phone_tokens), np.asarray(ds.blink))
     for name, w, frames, deform in (("model, test split", test, test_frames, test_deform),
                                     ("model, training speech", train, None, None)):
         if w is None:
             continue
         sl = slice(*w)
-        if deform is None:  # the face rests in the speech's pauses, as pdgs-play shows it
-            audio = ds.audio()[w[0] * SAMPLES_PER_FRAME:w[1] * SAMPLES_PER_FRAME]
-            deform, _ = r.motion.run(feats[sl], toks[sl].astype(np.int64), blink[sl], audio=audio)
+        if deform is None:
+            deform = model_on_clip(r.motion, ds, *w)[0]
         if frames is None:
             gap, width, frames, meshes = r.seen(deform, poses[sl], torso[sl])
         else:

@@ -1,9 +1,12 @@
-"""The real frames' tracks a bundle is evaluated with: one rule for pdgs-eval's test split and its
-closure ladder. Shapes: [T, 4, 4] head -> camera poses, T the dataset's frames."""
+"""The real frames' tracks a bundle is evaluated with, and its motion model on a window of the clip:
+one rule for pdgs-eval's test split and its closure ladder. Shapes: [T, 4, 4] head -> camera poses,
+T the dataset's frames."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from pdgs.timebase import SAMPLES_PER_FRAME
 
 
 def real_poses(bundle, ds) -> np.ndarray:
@@ -28,3 +31,19 @@ def with_tracked_part(model: np.ndarray, tracked: np.ndarray, lower: np.ndarray,
     elif part != "lower":
         raise ValueError(f"part must be 'upper' or 'lower', got {part!r}")
     return (np.asarray(model, np.float32) * (1.0 - w) + np.asarray(tracked, np.float32) * w).astype(np.float32)
+
+
+def model_on_clip(model, ds, first: int, end: int) -> tuple[np.ndarray, np.ndarray]:
+    """The motion model (player.motion.MotionModel) on the dataset's frames [first, end) ->
+    (deform [end - first, V, 3], gate [end - first]) float32, with the clip's audio, phones and blinks
+    around the window as its context: the model runs on up to `model.history` frames before and
+    `model.lookahead` after (clamped to the clip) and the window is kept. A held-out window of a clip
+    is evaluated as the field does (features of the whole audio track, windowed per frame) and as a
+    user hears it (the speech goes on across the split): its first and last frames are not cut off
+    from the speech around them. Only audio-derived inputs and the blink track cross the window's edge,
+    never a frame's image. The face rests in the speech's pauses, as pdgs-play shows it."""
+    lo, hi = max(0, first - model.history), min(ds.n_frames, end + model.lookahead)
+    audio = ds.audio()[lo * SAMPLES_PER_FRAME:hi * SAMPLES_PER_FRAME]
+    deform, gate = model.run(np.asarray(ds.features)[lo:hi], np.asarray(ds.phone_tokens)[lo:hi].astype(np.int64),
+                             np.asarray(ds.blink)[lo:hi], audio=audio)
+    return deform[first - lo:end - lo], gate[first - lo:end - lo]

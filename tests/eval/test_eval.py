@@ -71,9 +71,11 @@ def test_the_tracked_motion_scores_render_the_datasets_deformation(two_runs, oba
     assert all(0.0 < own[f"{p}error_share_{r}"] < 1.0 for p in ("", "tracked_")
                for r in ("mouth", "torso", "edge", "eyes"))
 
-    def tracked_run(self, features, *args, **kwargs):
-        assert len(features) == len(ids)
-        return np.asarray(ds.residuals, np.float32)[ids], np.full(len(ids), 0.5, np.float32)
+    def tracked_run(self, features, *args, **kwargs):  # the split with the model's context around it
+        lo, hi = max(0, int(ids[0]) - self.history), min(ds.n_frames, int(ids[-1]) + 1 + self.lookahead)
+        assert len(features) == hi - lo > len(ids)
+        np.testing.assert_array_equal(features, np.asarray(ds.features)[lo:hi])
+        return np.asarray(ds.residuals, np.float32)[lo:hi], np.full(hi - lo, 0.5, np.float32)
 
     monkeypatch.setattr(MotionModel, "run", tracked_run)
     out = tmp_path / "tracked"
