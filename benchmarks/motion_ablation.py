@@ -22,6 +22,10 @@ motion (eval.metrics.upper_face: mm of the eye and brow points, median over fram
   new_adapted  the same with the features' speech mean matched to the training speech's
             (pdgs.features.adapt; an experiment: pdgs-play does not do it)
   new NAME  with --per-file: each --speech on its own
+  new_lip_stream  with --streams: `new` with D_exp's share at and below the subnasale taken out
+            (trainer/rest_face.py's mask; the closure blend as it was): what the articulation stream
+            alone gives the lips where the expression stream reaches them too
+            (motion.expression_on_lips); with --per-file also per file ("lip_stream NAME")
 and the LFM gate (gated fusion; 0 elsewhere) on the training speech and pooled over new speech: its
 mean and spread over frames and its mean per phone class (`gate_by_class`).
 A variant is NAME=key=value,...: dotted TrainConfig keys (loss.lip_gap_weight=0, motion.fusion=none).
@@ -122,11 +126,12 @@ def _held_out(tr, ds, d) -> dict:
 
 
 def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, speech: list, work: Path,
-                checkpoint: Path | None = None, per_file: bool = False) -> dict:
+                checkpoint: Path | None = None, per_file: bool = False, streams: bool = False) -> dict:
     """speech: [(name, features, intervals, tokens)]."""
     import torch
 
     from pdgs.trainer.config import PRESETS, with_overrides
+    from pdgs.trainer.rest_face import rest_mask_of
     from pdgs.trainer.train import Trainer
 
     cfg = with_overrides(PRESETS["quick"], seed=seed, compile=False, **changes)
@@ -165,19 +170,30 @@ def run_variant(dataset: Path, changes: dict, seed: int, steps: int | None, spee
     rows["test"] = _held_out(tr, ds, d)
     rows = {k: _floats(v) for k, v in rows.items()}
     new_gates = []  # the gate on each new speech as it is
+    lower = torch.as_tensor(rest_mask_of(ds.neutral), dtype=torch.float32)[None, None, :, None]
+    lip_stream = []  # --streams: D_exp's lower-face share taken out
     for row, ref in (("new", None), ("new_adapted", reference)):
         new = []
         for name, features, intervals, tokens in speech:
             t = len(features)
             a = torch.as_tensor(match_speech_mean(features, ref).reshape(t, -1))[None]
+            inputs = (a, torch.as_tensor(tokens)[None], torch.zeros(1, t))
             with torch.no_grad():
-                dn, gn = tr.motion(a, torch.as_tensor(tokens)[None], torch.zeros(1, t))
+                dn, gn = tr.motion(*inputs)
+                d_exp = tr.motion.streams(*inputs)["d_exp"] if streams and ref is None else None
+            still = np.repeat(pose[None], t, 0)
             if ref is None:
                 new_gates.append(gn[0].numpy())
-            new.append(_measured(ds, dn[0].numpy(), np.repeat(pose[None], t, 0), intervals))
+            new.append(_measured(ds, dn[0].numpy(), still, intervals))
             if per_file and ref is None:
                 rows[f"new {name}"] = _floats(new[-1])
+            if d_exp is not None:
+                lip_stream.append(_measured(ds, (dn - d_exp * lower)[0].numpy(), still, intervals))
+                if per_file:
+                    rows[f"lip_stream {name}"] = _floats(lip_stream[-1])
         rows[row] = _pooled(new) if new else None
+    if lip_stream:
+        rows["new_lip_stream"] = _pooled(lip_stream)
     final = {k: round(statistics.mean(t[k] for t in last[-50:]), 4) for k in last[-1]} if last else {}
     from pdgs.eval.metrics.gate_classes import gate_by_class
 
@@ -201,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
     ap.add_argument("--no-base", action="store_true", help="leave out the base variant")
     ap.add_argument("--per-file", action="store_true", help="also a row per --speech (the new row pools them)")
+    ap.add_argument("--streams", action="store_true",
+                    help="also new speech with the expression stream's lower-face share taken out")
     ap.add_argument("--checkpoint", type=Path, action="append", default=[],
                     help="also measure this trained run's motion generator (a checkpoint.pt; repeatable)")
     args = ap.parse_args(argv)
@@ -221,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, changes, ckpt in variants:
         for seed in args.seeds[:1] if ckpt else args.seeds:
             with tempfile.TemporaryDirectory() as work:
-                r = run_variant(args.dataset, changes, seed, args.steps, speech, Path(work), ckpt, args.per_file)
+                r = run_variant(args.dataset, changes, seed, args.steps, speech, Path(work), ckpt, args.per_file,
+                                args.streams)
             results.setdefault(name, {"changes": changes, "seeds": {}})["seeds"][seed] = r
             rows = r["rows"]
             cells = "  ".join(f"{row}: " + " ".join(_fmt((rows[row] or {}).get(k)) for k in KEYS)
