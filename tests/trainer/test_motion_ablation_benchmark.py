@@ -27,9 +27,8 @@ def _tracked_stats(ds):
 
     lo, hi = int(ds.train_ids[0]), int(ds.train_ids[-1]) + 1
     pts = np.stack([ds.project(t) for t in range(lo, hi)])  # frame t's tracked mesh through its camera
-    ivs = [(a - lo / FPS, b - lo / FPS, lab) for a, b, lab in ds.phone_intervals if b > lo / FPS and a < hi / FPS]
     gap, width = closure.lip_measures(pts)
-    return closure.closure_stats(gap, ivs, FPS, width)
+    return closure.closure_stats(gap, closure.window_intervals(ds.phone_intervals, lo / FPS, hi / FPS), FPS, width)
 
 
 def test_rows_of_a_short_run(ablation, obama, tmp_path, capsys):
