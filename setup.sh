@@ -44,6 +44,11 @@ fi
 PIP="$VENV/bin/python -m pip --disable-pip-version-check -q"
 # torch first and pinned: the CPU build lies on local disk; an unpinned torch pulls a CUDA build.
 $PIP install "torch==2.13.0"
+# The commit that bundles and runs record (pdgs.provenance): a regular install has no git tree to ask.
+if command -v git >/dev/null 2>&1 && git rev-parse HEAD >/dev/null 2>&1; then
+  dirty=$(git status --porcelain --untracked-files=no)
+  echo "$(git rev-parse HEAD)${dirty:+-dirty}" > pdgs/build_commit.txt
+fi
 # A regular install, so the tests run against the installed package (shaders included);
 # PDGS_EDITABLE=1 installs in development mode instead.
 if [ "${PDGS_EDITABLE:-0}" = 1 ]; then

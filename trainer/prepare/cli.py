@@ -43,19 +43,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = argv
     return exit_code_of("pdgs-prepare", _run, args)
 
 
 def _run(args: argparse.Namespace) -> int:
     import json
 
+    from pdgs.provenance import record
     from pdgs.trainer.prepare.pipeline import prepare
 
     cfg = PrepareConfig(size=args.size, max_seconds=args.max_seconds, crop=args.crop, fov_deg=args.fov,
                         max_gap=args.max_gap, n_basis=args.basis, asr=args.asr, asr_model=args.asr_model)
     log = (lambda m: None) if args.quiet else None
     runner = prepare(args.video, args.out, cfg, audio=args.audio, transcript=args.transcript,
-                     textgrid=args.textgrid, force=args.force, progress=not args.quiet, log=log)
+                     textgrid=args.textgrid, force=args.force, progress=not args.quiet, log=log,
+                     made_by=record("pdgs-prepare", args.argv))
     manifest = json.loads((runner.out / "dataset.json").read_text())
     for w in manifest["warnings"]:
         print(f"pdgs-prepare: warning: {w}", file=sys.stderr)

@@ -9,7 +9,7 @@ from pdgs import timebase
 
 @dataclass(frozen=True)
 class PrepareConfig:
-    size: int = 512  # output frame side in pixels (square)
+    size: int = 256  # output frame side in pixels (square); the quick preset trains at 256
     max_seconds: float | None = None  # use only the first N seconds of the video
     crop: str = "auto"  # auto (face-framed, head and shoulders), full (largest square) or X,Y,SIZE
     fov_deg: float = 20.0  # horizontal = vertical field of view of the fixed pinhole camera

@@ -323,9 +323,10 @@ def _check_readable(path: Path | None, what: str) -> None:
 
 
 def prepare(video, out, cfg: PrepareConfig | None = None, audio=None, transcript=None, textgrid=None,
-            force=(), progress: bool = True, log=None) -> StageRunner:
+            force=(), progress: bool = True, log=None, made_by: dict | None = None) -> StageRunner:
     """Run every stage (skipping those up to date) and write `dataset.json`. Returns the runner, whose
-    `ran` / `skipped` lists name the stages."""
+    `ran` / `skipped` lists name the stages. made_by: the command's provenance (pdgs.provenance.record),
+    kept in the manifest so that a bundle can say how its dataset was made."""
     cfg = cfg or PrepareConfig()
     ctx = Context(Path(video), Path(out), cfg, Path(audio) if audio else None,
                   Path(transcript) if transcript else None, Path(textgrid) if textgrid else None, progress)
@@ -362,5 +363,7 @@ def prepare(video, out, cfg: PrepareConfig | None = None, audio=None, transcript
                    "transcript": str(ctx.transcript) if ctx.transcript else None,
                    "textgrid": str(ctx.textgrid) if ctx.textgrid else None},
     }
+    if made_by is not None:
+        manifest["made_by"] = made_by
     atomic_write_text(ctx.out / "dataset.json", json.dumps(manifest, indent=1, default=str) + "\n")
     return runner
