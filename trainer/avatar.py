@@ -21,11 +21,6 @@ smooth field over the reference camera's image plane (`follow_grid` [Gv, Gu] on 
 bilinear value where its mean projects: neighbours agree, so a collar cannot tear into Gaussians
 that follow the head scattered among ones that do not. Then `follow` only keeps the values as last
 sampled (the checkpoint's, and what the export writes).
-Torso pose field (issue 11: the collar and shoulders change shape as the neck turns, which neither
-following weight can give): static Gaussians also move by P r, r = 2 vec(q(M)) [3] the head's rotation
-since the reference (its rotation vector to second order; 0 at the reference) and P [3, 3] camera
-metres per radian, a smooth field over the same image plane (`pose_grid` [Gv, Gu, 9] on `pose_box`),
-bilinear where the mean projects, as the follow field is. The export writes each Gaussian's P.
 View-dependent colour (SH) is evaluated with camera-frame directions (the camera is fixed).
 """
 
@@ -105,8 +100,7 @@ class Avatar(nn.Module):
     PARAMS = ("means", "log_scales", "quats", "opacity_raw", "sh_dc", "sh_rest", "follow")
 
     def __init__(self, means, log_scales, quats, opacity_raw, sh, group, bind_vertices, bind_weights,
-                 follow=None, reference_pose=None, follow_grid=None, follow_box=None, pose_grid=None,
-                 pose_box=None):
+                 follow=None, reference_pose=None, follow_grid=None, follow_box=None):
         super().__init__()
         n = means.shape[0]
         assert sh.ndim == 3 and sh.shape[0] == n and group.shape == (n,)
@@ -129,11 +123,6 @@ class Avatar(nn.Module):
         if follow_grid is not None:
             self.follow_grid = nn.Parameter(torch.as_tensor(follow_grid).float().clone())
             self.follow_box = torch.as_tensor(follow_box).float().clone().to(self.follow_grid.device)
-        self.register_parameter("pose_grid", None)  # [Gv, Gu, 9] the torso pose field (row-major P), or None
-        self.register_buffer("pose_box", torch.zeros(4))  # [4] (u0, v0, u1, v1) its box
-        if pose_grid is not None:
-            self.pose_grid = nn.Parameter(torch.as_tensor(pose_grid).float().clone())
-            self.pose_box = torch.as_tensor(pose_box).float().clone().to(self.pose_grid.device)
 
     def use_follow_field(self, box: tuple[float, float, float, float], cell: float) -> None:
         """Follow weights from a field over `box` (u0, v0, u1, v1 of x / z, y / z), nodes `cell`
@@ -141,13 +130,6 @@ class Avatar(nn.Module):
         gu, gv = _grid_size(box, cell)
         self.follow_grid = nn.Parameter(torch.zeros(gv, gu, device=self.means.device))
         self.follow_box = torch.tensor(box, dtype=torch.float32, device=self.means.device)
-
-    def use_pose_field(self, box: tuple[float, float, float, float], cell: float) -> None:
-        """The torso pose field over `box` (u0, v0, u1, v1 of x / z, y / z), nodes `cell` apart,
-        starting from 0 (the torso as without it)."""
-        gu, gv = _grid_size(box, cell)
-        self.pose_grid = nn.Parameter(torch.zeros(gv, gu, 9, device=self.means.device))
-        self.pose_box = torch.tensor(box, dtype=torch.float32, device=self.means.device)
 
     def _sample_field(self, grid: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
         """grid [Gv, Gu, C] over box -> [N, C] its bilinear values where the means project (the
@@ -159,14 +141,6 @@ class Avatar(nn.Module):
         out = F.grid_sample(grid.permute(2, 0, 1)[None], at[None, :, None, :], mode="bilinear",
                             padding_mode="border", align_corners=True)  # [1, C, N, 1]
         return out[0, :, :, 0].T
-
-    def pose_offsets(self) -> torch.Tensor:
-        """[N, 3, 3] each Gaussian's P (camera metres per radian of the head's rotation): the pose
-        field's value for static Gaussians, 0 else and without a field."""
-        if self.pose_grid is None:
-            return torch.zeros(len(self), 3, 3, device=self.means.device)
-        p = self._sample_field(self.pose_grid, self.pose_box).reshape(-1, 3, 3)
-        return p * (self.group == STATIC)[:, None, None]
 
     def follow_weights(self) -> torch.Tensor:
         """[N] how far each Gaussian follows the head: clamp(follow, 0, 1) for static ones, 0 else;
@@ -187,8 +161,6 @@ class Avatar(nn.Module):
         if self.follow_grid is not None:
             out.update(follow=self.follow_weights().detach(), follow_grid=self.follow_grid.detach(),
                        follow_box=self.follow_box)
-        if self.pose_grid is not None:
-            out.update(pose_grid=self.pose_grid.detach(), pose_box=self.pose_box)
         return out
 
     def __len__(self) -> int:
@@ -215,9 +187,6 @@ class Avatar(nn.Module):
         static = means + f * (means @ rel[:3, :3].T + rel[:3, 3] - means)
         if torso is not None:  # what does not follow the head follows the torso
             static = static + (1.0 - f) * (torso_moved(means, torso.to(means.dtype)) - means)
-        if self.pose_grid is not None:  # and the torso pose field: P r
-            r = rotation_feature(rel[:3, :3])
-            static = static + self.pose_offsets() @ r
         means = torch.where(moving, means @ rot.T + trans, static)
         q_pose = rotmat_to_quat(rot).expand_as(self.quats)
         q_rel = nlerp_identity(rotmat_to_quat(rel[:3, :3]), f)

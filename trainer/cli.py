@@ -1,5 +1,6 @@
-"""`pdgs-train DATASET --out RUN [--preset quick|quick-fast|standard|paper] [--fusion gated|concat|none]`:
-train an avatar on a dataset from pdgs-prepare (docs/training.md)."""
+"""`pdgs-train DATASET --out RUN [--preset NAME] [--live] [--config RUN/config.json]`: train an avatar
+on a dataset from pdgs-prepare (docs/training.md). The defaults are the method the shipped avatars
+were made with; the run records its command, the code's commit and the resolved config."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import dataclasses
 
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.trainer.config import (
-    FOLLOW_LR,
     LIVE_LOOKAHEAD,
     LIVE_PHONEME_LOOKAHEAD,
     PRESETS,
     SpeedConfig,
+    TrainConfig,
+    from_dict,
     parse_setting,
     with_overrides,
 )
@@ -24,7 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("dataset", help="a dataset folder written by pdgs-prepare")
     ap.add_argument("--out", required=True, help="the run folder: checkpoint.pt, metrics.jsonl, preview/")
     ap.add_argument("--preset", choices=sorted(PRESETS), default="quick",
-                    help="quick: this CPU, reduced resolution and steps; paper: 512x512, 30k + 100k steps")
+                    help="quick (default): 256 px, 2000 + 2000 steps, a 30 s clip in about 25 min on 2 CPU cores;"
+                         " quick-fast: quick with approximate speed-ups (a little lower PSNR); standard: a GPU,"
+                         " 512 px (prepare with --size 512), 10k + 10k steps; paper: a GPU, 512 px, 30k + 100k steps")
+    ap.add_argument("--config", metavar="RUN/config.json",
+                    help="replay a run: its resolved settings instead of the preset's (other flags still apply)")
     ap.add_argument("--fusion", choices=FUSIONS, help="articulation-stream fusion (default gated, the LFM)")
     ap.add_argument("--lookahead", type=int, metavar="L",
                     help="a live bundle: the motion generator sees at most L future frames (40 ms each;"
@@ -35,13 +41,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--phoneme-lookahead", type=int, metavar="P",
                     help="with --lookahead: the phoneme stream sees at most P <= L future frames (the live "
                          "phones' delay then overlaps the audio lookahead; docs/live.md)")
-    ap.add_argument("--torso-follow", action="store_true",
-                    help="learn how far each torso Gaussian follows the head (neck and collar move with it; "
-                         "docs/training.md: +0.4 dB on the Obama clip, fewer rendered closures in two runs)")
     ap.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--init-from", metavar="CKPT",
-                    help="start Stage 2 from this Stage 1 checkpoint (RUN/checkpoint_stage1.pt): the ablation")
+                    help="start Stage 2 from this Stage 1 checkpoint (RUN/checkpoint_stage1.pt): ablations and"
+                         " seed spreads on one canonical avatar (benchmarks/, eval/ablation.py)")
     ap.add_argument("--lpips-weights", nargs="+", metavar="FILE",
                     help="AlexNet + LPIPS linear weights (torchvision / lpips files); default: D-SSIM")
     ap.add_argument("--canonical-steps", type=int, help="override the preset's Stage 1 steps")
@@ -61,13 +65,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = argv
     return exit_code_of("pdgs-train", _run, args, interrupted="interrupted; resume with --resume")
 
 
-def _run(args: argparse.Namespace) -> int:
-    import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
-
-    from pdgs.trainer.train import Trainer
+def resolve_config(args: argparse.Namespace) -> TrainConfig:
+    """The run's settings from the parsed command line: the preset (or --config's), then the flags,
+    then --set. What a bundle's recorded command resolves to (tests/trainer/test_provenance.py)."""
+    import json
+    from pathlib import Path
 
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise PdgsError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
@@ -79,13 +85,18 @@ def _run(args: argparse.Namespace) -> int:
     if args.phoneme_lookahead is not None and (args.lookahead is None or not 1 <= args.phoneme_lookahead
                                                <= args.lookahead):
         raise PdgsError("--phoneme-lookahead P needs --lookahead L and 1 <= P <= L")
-    cfg = with_overrides(PRESETS[args.preset], canonical_steps=args.canonical_steps,
+    base = PRESETS[args.preset]
+    if args.config:
+        try:
+            base = from_dict(json.loads(Path(args.config).read_text())["config"])
+        except (OSError, KeyError, TypeError, ValueError) as exc:
+            raise PdgsError(f"--config {args.config}: not a run's config.json ({exc})") from None
+    cfg = with_overrides(base, canonical_steps=args.canonical_steps,
                          joint_steps=args.joint_steps, resolution=args.resolution, seed=args.seed,
                          checkpoint_every=args.checkpoint_every,
                          compile=False if args.no_compile else None,
                          **{"motion.fusion": args.fusion, "motion.lookahead": args.lookahead,
-                            "motion.phoneme_lookahead": args.phoneme_lookahead,
-                            "optim.lr_follow": FOLLOW_LR if args.torso_follow else None})
+                            "motion.phoneme_lookahead": args.phoneme_lookahead})
     if args.lpips_weights:
         cfg = with_overrides(cfg, **{"loss.lpips_weight": cfg.loss.lpips_weight or 0.1})
     if args.original_schedule:
@@ -94,8 +105,19 @@ def _run(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, **dict(parse_setting(s) for s in args.settings))
     except (TypeError, ValueError) as exc:
         raise PdgsError(f"--set: {exc}") from None
+    return cfg
+
+
+def _run(args: argparse.Namespace) -> int:
+    import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
+
+    from pdgs.provenance import record
+    from pdgs.trainer.train import Trainer
+
+    cfg = resolve_config(args)
     trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
-                      resume=args.resume, progress=not args.quiet, init_from=args.init_from)
+                      resume=args.resume, progress=not args.quiet, init_from=args.init_from,
+                      made_by=record("pdgs-train", args.argv))
     last = trainer.run()
     print(f"pdgs-train: done: step {last.get('step')}, {last.get('gaussians')} Gaussians, "
           f"train PSNR {last.get('psnr', float('nan')):.2f} dB -> {args.out}")

@@ -14,23 +14,12 @@ from pdgs.trainer.motion import MotionConfig
 @dataclass(frozen=True)
 class SeedConfig:
     face_per_triangle: int = 6  # Gaussians sampled on each proxy-mesh triangle
-    mouth_points: int = 600  # Gaussians inside the mouth (teeth, tongue), bound to the lip ring
-    # what the mouth's Gaussians follow: "lips" (skinned to the inner-lip strip: they stretch across
-    # the opening) or "jaw" (teeth: the upper half rigid with the head, the lower half with the chin;
-    # docs/training.md "Teeth")
-    mouth_binding: str = "lips"
+    mouth_points: int = 600  # Gaussians inside the mouth (teeth, tongue), skinned to the inner-lip strip
     lip_per_triangle: int = 6  # extra Gaussians on each triangle touching a lip point (lips that meet)
     lip_edge_points: int = 4  # Gaussians along each of the 20 edges of the inner-lip ring (lip margins)
     rigid_points: int = 4000  # random Gaussians around the head (hair, ears), rigid with the head
     static_points: int = 3000  # random Gaussians over the torso and neck, fixed in camera space
     sh_degree: int = 1  # spherical harmonics degree of the colours
-
-    def __post_init__(self) -> None:
-        if self.mouth_binding not in MOUTH_BINDINGS:
-            raise ValueError(f"seeding.mouth_binding must be one of {MOUTH_BINDINGS}, got {self.mouth_binding!r}")
-
-
-MOUTH_BINDINGS = ("lips", "jaw")
 
 
 @dataclass(frozen=True)
@@ -42,45 +31,31 @@ class LossConfig:
     alpha_weight: float = 0.05  # L1 of rendered opacity against the person mask (no floaters)
     # Closures (docs/training.md "Keeping closures"): the motion losses weigh each frame by
     # 1 + closure_bilabial_weight on /p b m/ frames (+-1 frame) + closure_pause_weight on SIL / SP
-    # + closure_vowel_weight on open-vowel frames (pdgs.phonemes.OPEN_VOWELS, not beside a /p b m/).
     closure_bilabial_weight: float = 4.0  # extra weight of /p b m/ frames in the motion losses
     closure_pause_weight: float = 1.0  # extra weight of pause (SIL / SP) frames in the motion losses
-    closure_vowel_weight: float = 0.0  # extra weight of open-vowel frames in the motion losses (0: off)
     lip_gap_weight: float = 2.0  # inner-lip gap term: upper-minus-lower lip offsets vs tracked, cm
     phoneme_branch_weight: float = 0.5  # the phoneme branch alone (gated LFM) vs the tracked lips, cm
-    audio_branch_weight: float = 0.0  # the audio branch alone (gated LFM, g = 0) vs the tracked lips, cm; 0: off
-    # The mean LFM gate in the motion losses (gated fusion): the phoneme stream's share then has to
-    # lower the geometric terms by more than it costs, so the gate opens where the phonemes tell what
-    # the audio context does not (docs/training.md "The gate"); 0: off
-    gate_weight: float = 0.0
+    # the audio branch alone (gated LFM, g = 0) vs the tracked lips, cm: the audio context learns to
+    # give the lips by itself too, so that the gate chooses between two streams that both work
+    audio_branch_weight: float = 0.5
     motion_batch: int = 16  # frames per step for the landmark and mesh losses (no rendering)
-    # The image loss's gradient into the motion generator, relative (the Gaussians always learn from
-    # the rendered predicted motion). 1: the paper's joint training; 0: the motion generator learns
-    # only from the tracked geometry terms above, which keeps its closures on new speech.
-    image_to_motion: float = 1.0
     mouth_weight: float = 1.0  # extra L1 weight on the box around the frame's lip landmarks (sharp lips; 0: off)
     # The share of Stage 2 steps whose image loss renders the tracked deformation instead of the
     # predicted one (docs/training.md "Keeping closures"): 0 is the paper's joint training.
-    tracked_render_share: float = 0.0
+    tracked_render_share: float = 0.5
     mouth_margin: float = MOUTH_MARGIN  # that box's margin on each side, a fraction of the mouth width (pdgs.mouth_box)
-    # Extra draws of the closed-eye frames (blink >= pdgs.lids.BLINK_CLOSED) for the image loss: such a
-    # frame is drawn 1 + this times as often as another (docs/training.md "Closed lids"); 0: uniform.
-    blink_frame_weight: float = 0.0
-    # Extra draws of the closed-lip frames (the tracked lip gap below 0.06 of the mouth width, as pdgs-eval
-    # counts a closure) for the image loss, the same way (docs/training.md "Closed lips"); 0: off.
-    closed_lip_frame_weight: float = 0.0
-    # The same draws as shares instead of weights: the closed-lid / closed-lip frames' weight is
-    # whatever makes them this share of the image draws (0 where the speaker's own share is higher),
-    # so one setting carries across speakers who blink or close the lips more or less often
-    # (docs/training.md "Closed lids"); 0: the weight above applies. Give a share or a weight, not both.
-    blink_frame_share: float = 0.0
-    closed_lip_frame_share: float = 0.0
+    # The image loss's draws of the closed-eye frames (blink >= pdgs.lids.BLINK_CLOSED) and of the
+    # closed-lip frames (tracked lip gap under 0.06 of the mouth width, as pdgs-eval counts a closure):
+    # each group is drawn as often as makes it this share of the image steps, or as often as the rest
+    # where the speaker's own share is higher (trainer/losses.py share_weights), so that one setting
+    # serves speakers who blink or close the lips more or less often; 0: uniform draws.
+    blink_frame_share: float = 0.19
+    closed_lip_frame_share: float = 0.30
 
     def __post_init__(self) -> None:
         from pdgs.trainer.losses import check_draw_settings
 
-        check_draw_settings(self.blink_frame_weight, self.closed_lip_frame_weight, self.blink_frame_share,
-                            self.closed_lip_frame_share)
+        check_draw_settings(self.blink_frame_share, self.closed_lip_frame_share)
 
 
 @dataclass(frozen=True)
@@ -92,17 +67,13 @@ class OptimConfig:
     lr_sh: float = 2.5e-3  # degree 0; the higher degrees use a twentieth
     lr_motion: float = 1e-3  # AdamW on the motion generator
     wd_motion: float = 0.01  # ... its decoupled weight decay (0.01: AdamW's default)
-    # the static Gaussians' follow weights (how far the torso moves with the head): off unless
-    # `pdgs-train --torso-follow` (FOLLOW_LR); docs/training.md has what it gains and costs
-    lr_follow: float = 0.0
+    # the static Gaussians' follow weights (how far the neck and collar move with the head); 0: the
+    # torso does not follow the head (it still moves with its own measured track, torso_track)
+    lr_follow: float = 1e-2
     # ... learned as a smooth field over the image plane (trainer/avatar.py) with nodes this far apart,
     # a fraction of the frame's width (8 px at 256); 0: a weight per Gaussian, each on its own (the
     # collar then tears at large torso motion: Gaussians that follow the head scattered among ones that do not)
     follow_cell: float = 0.03
-    # the torso pose field (trainer/avatar.py: the collar and shoulders move by P r with the head's
-    # rotation r): off unless > 0; its nodes this far apart, a fraction of the frame's width
-    lr_torso_pose: float = 0.0
-    torso_pose_cell: float = 0.06
     joint_gaussian_lr_scale: float = 0.3  # Gaussian learning rates during Stage 2, relative
 
     def __post_init__(self) -> None:
@@ -139,9 +110,14 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     densify: DensifyConfig = field(default_factory=lambda: DensifyConfig(
         start=300, stop=1800, interval=100, opacity_reset_interval=0, budget=30_000))
-    # The speaker's closed lips on /p b m/ frames (motion.closure_blend), the expression stream hearing
-    # other voices in training (motion.expression_augment; docs/training.md).
-    motion: MotionConfig = field(default_factory=lambda: MotionConfig(closure_blend=1.0, expression_augment=1.0))
+    # The method's motion generator (docs/training.md "The method"): the speaker's closed lips on
+    # /p b m/ frames (closure_blend), the lips left to the articulation stream (expression_on_lips),
+    # the expression stream hearing other voices in training (expression_augment) and kept within
+    # the speaker's range (expression_radius), the audio context unheard in 30 % of the training
+    # windows (audio_dropout) so that the gate learns when to trust the phonemes.
+    motion: MotionConfig = field(default_factory=lambda: MotionConfig(
+        closure_blend=1.0, expression_augment=1.0, expression_on_lips=False, expression_radius=0.99,
+        audio_dropout=0.3))
     speed: SpeedConfig = field(default_factory=SpeedConfig)
     # The static Gaussians follow the torso's own motion, measured on the frames (trainer/torso.py),
     # each by 1 - its follow weight; the bundle's tracks.npz carries it to the player.
@@ -164,14 +140,13 @@ class TrainConfig:
         return self.canonical_steps + self.joint_steps
 
 
-FOLLOW_LR = 1e-2  # optim.lr_follow of `pdgs-train --torso-follow`
 # `pdgs-train --live`: the motion model of a live bundle. Chosen from docs/live.md's table (the Obama
 # clip, quick preset): lookahead 4 with the phoneme stream at 2 closed 12 of 13 /p b m/ of new
 # speech (symmetric 13, L8 11, L4 9, L2 7) at 209 ms p95 behind the speech (0.1 s phones).
 LIVE_LOOKAHEAD, LIVE_PHONEME_LOOKAHEAD = 4, 2
 
 PRESETS = {
-    # This 2-core CPU: a 30 s clip in well under an hour.
+    # The default: a 30 s clip at 256 px on a 2-core CPU in under half an hour (docs/training.md "Speed").
     # Exact speed-ups only (the same images and gradients up to summation order).
     "quick": TrainConfig(speed=SpeedConfig(shape_buckets=True)),
     # The quick preset with the approximate ones too: half size for the first 1000 Stage 1 steps,
@@ -201,32 +176,37 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
-# Settings added after checkpoints were first written, with the value that reproduces the training
-# of before: a checkpoint whose config lacks one resumes as it was trained, not with today's default.
-LEGACY = {"loss": {"mouth_weight": 0.0}, "motion": {"expression_augment": 0.0}, "optim": {"follow_cell": 0.0}}
-# the same for top-level settings
-LEGACY_TOP = {"torso_track": False, "torso_refine": 0, "torso_refine_joint": 0, "head_refine": False}
+SECTIONS = {"seeding": SeedConfig, "loss": LossConfig, "optim": OptimConfig, "densify": DensifyConfig,
+            "motion": MotionConfig, "speed": SpeedConfig}
 
 
-def from_dict(d: dict) -> TrainConfig:
-    """Inverse of to_dict; unknown keys are errors; keys missing from an older config take their
-    LEGACY value (else the default)."""
-    sub = {"seeding": SeedConfig, "loss": LossConfig, "optim": OptimConfig, "densify": DensifyConfig,
-           "motion": MotionConfig, "speed": SpeedConfig}
+def from_dict(d: dict, lenient: bool = False) -> TrainConfig:
+    """Inverse of to_dict. Unknown keys are errors (`--config`, `--resume`: a run is replayed as
+    written or not at all); keys missing take today's default. lenient: unknown keys are dropped
+    instead (`pdgs-export` of a run of an older version; `dropped_keys` names them)."""
     known = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = set(d) - known
-    if unknown:
-        raise ValueError(f"unknown training config keys: {', '.join(sorted(unknown))}")
-    kwargs = {k: v for k, v in LEGACY_TOP.items() if k not in d}
+    unknown = sorted(set(d) - known)
+    kwargs = {}
     for k, v in d.items():
-        if k in sub:
-            fields = {f.name for f in dataclasses.fields(sub[k])}
-            bad = set(v) - fields
-            if bad:
-                raise ValueError(f"unknown {k} config keys: {', '.join(sorted(bad))}")
-            v = sub[k](**{**{n: x for n, x in LEGACY.get(k, {}).items() if n not in v}, **v})
-        kwargs[k] = v
+        if k in SECTIONS:
+            fields = {f.name for f in dataclasses.fields(SECTIONS[k])}
+            unknown += [f"{k}.{n}" for n in sorted(set(v) - fields)]
+            v = SECTIONS[k](**{n: x for n, x in v.items() if n in fields})
+        if k in known:
+            kwargs[k] = v
+    if unknown and not lenient:
+        raise ValueError(f"unknown training config keys: {', '.join(unknown)}")
     return TrainConfig(**kwargs)
+
+
+def dropped_keys(d: dict) -> list[str]:
+    """The settings of a config dict that today's TrainConfig no longer has ("loss.gate_weight", ...)."""
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    out = sorted(set(d) - known)
+    for k, cls in SECTIONS.items():
+        fields = {f.name for f in dataclasses.fields(cls)}
+        out += [f"{k}.{n}" for n in sorted(set(d.get(k, {})) - fields)]
+    return out
 
 
 def with_overrides(cfg: TrainConfig, **changes) -> TrainConfig:

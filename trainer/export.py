@@ -5,7 +5,9 @@ ONNX, the binding, the playback tracks and the background plate, with checksums.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +21,13 @@ from pdgs.gaussians import GaussianCloud
 from pdgs.phonemes import PHONES, VOCAB_VERSION
 from pdgs.ply import write_ply
 from pdgs.png import write_png
+from pdgs.provenance import record
 from pdgs.timebase import FPS
 from pdgs.torso_motion import as_motion
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.blink_shape import blink_shape_of
 from pdgs.trainer.checkpoint import load_checkpoint
-from pdgs.trainer.config import from_dict
+from pdgs.trainer.config import dropped_keys, from_dict
 from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
@@ -59,7 +62,9 @@ class _OnnxMotion(torch.nn.Module):
 def load_run(ckpt_path) -> tuple[dict, Avatar, MotionGenerator]:
     state = load_checkpoint(ckpt_path)
     avatar = Avatar(**state["avatar"])
-    motion = MotionGenerator(MotionConfig(**state["motion_config"]), **state["motion_args"])
+    known = {f.name for f in dataclasses.fields(MotionConfig)}  # a run of before may hold settings since removed
+    motion = MotionGenerator(MotionConfig(**{k: v for k, v in state["motion_config"].items() if k in known}),
+                             **state["motion_args"])
     motion.load_state_dict(state["motion"])
     return state, avatar.eval(), motion.eval()
 
@@ -86,13 +91,6 @@ def static_follow(avatar: Avatar) -> np.ndarray:
     with a follow field, its values where the Gaussians are)."""
     with torch.no_grad():
         return avatar.follow_weights().cpu().numpy().astype(np.float32)
-
-
-def static_torso_pose(avatar: Avatar) -> np.ndarray:
-    """[N, 3, 3] float32: each static Gaussian's torso pose field P (metres per radian of the head's
-    rotation; zeros elsewhere and for a run without the field)."""
-    with torch.no_grad():
-        return avatar.pose_offsets().cpu().numpy().astype(np.float32)
 
 
 def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.ndarray | None = None,
@@ -132,11 +130,37 @@ def _torso_of(state: dict, cfg, ds, ref_frame: int) -> np.ndarray | None:
     return torso_track(ds, ref_frame) if cfg.torso_track else None
 
 
-def export_bundle(ckpt_path, out_dir, name: str | None = None, upper_face_gain: float = UPPER_FACE_GAIN) -> Path:
+def provenance_of(state: dict, made_by: dict | None) -> tuple[dict, list[str]]:
+    """(bundle.json's `provenance`, what the run lacks, a line each): the run's command, commit,
+    seconds and dataset as its checkpoint recorded them, and the export's own command. A run of an
+    older version is exported all the same; the lines say what its bundle cannot tell."""
+    run = state.get("provenance")
+    lacks = []
+    if run is None:
+        lacks.append("the run recorded no provenance (trained before runs did): the bundle cannot say which "
+                     "command, commit or dataset made it")
+        run = {}
+    else:
+        if not (run.get("dataset") or {}).get("made_by"):
+            lacks.append("the run's dataset recorded no pdgs-prepare command (prepared before datasets did)")
+        if str((run.get("run") or {}).get("commit", "")).endswith("-dirty"):
+            lacks.append("the run was trained from uncommitted code (its commit ends in -dirty)")
+    dropped = dropped_keys(state["config"])
+    if dropped:
+        lacks.append(f"the run's settings {', '.join(dropped)} no longer exist and are ignored")
+    return {**run, "export": made_by}, lacks
+
+
+def export_bundle(ckpt_path, out_dir, name: str | None = None, upper_face_gain: float = UPPER_FACE_GAIN,
+                  made_by: dict | None = None) -> Path:
     """Write the bundle folder; returns its path. upper_face_gain: the share of the motion model's
-    eye, brow and forehead deformation the player shows (trainer/rest_face.py motion_gain_of)."""
+    eye, brow and forehead deformation the player shows (trainer/rest_face.py motion_gain_of).
+    made_by: the export command's provenance (pdgs.provenance.record)."""
     state, avatar, motion = load_run(ckpt_path)
-    cfg = from_dict(state["config"])
+    cfg = from_dict(state["config"], lenient=True)
+    provenance, lacks = provenance_of(state, made_by)
+    for line in lacks:
+        print(f"pdgs-export: note: {line}", file=sys.stderr)
     out_dir = Path(out_dir)
     name = name or out_dir.name
     ds = load_dataset(state["dataset"]) if Path(state["dataset"]).is_dir() else None
@@ -155,9 +179,7 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None, upper_face_gain: 
         np.savez(tmp / "binding.npz", group=avatar.group.numpy().astype(np.uint8),
                  bind_vertices=avatar.bind_vertices.numpy().astype(np.int32),
                  bind_weights=avatar.bind_weights.numpy().astype(np.float32),
-                 follow=static_follow(avatar),
-                 # the torso pose field only where the run learned one (absent reads as zeros: 1 MB saved)
-                 **({"torso_pose": static_torso_pose(avatar)} if avatar.pose_grid is not None else {}))
+                 follow=static_follow(avatar))
         write_tracks(tmp / "tracks.npz", ds, _torso_of(state, cfg, ds, ref_frame), poses, upper_face_gain)
         write_png(tmp / "background.png", resize_square(ds.background(), res))
         export_onnx(motion, tmp / "motion.onnx")
@@ -178,7 +200,9 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None, upper_face_gain: 
                 "opset": OPSET},
             features=feature_info(), phonemes={"vocab_version": VOCAB_VERSION, "phones": list(PHONES)},
             training={"preset": cfg.preset, "steps": int(state["step"]), "perceptual": state["perceptual"],
-                      "fusion": cfg.motion.fusion, "resolution": res, "dataset_frames": ds.n_frames})
+                      "fusion": cfg.motion.fusion, "resolution": res, "dataset_frames": ds.n_frames,
+                      "seed": cfg.seed, "config": state["config"]},
+            provenance=provenance)
         write_manifest(tmp, manifest)  # last: a folder with a manifest is a finished bundle
     return out_dir
 
@@ -194,7 +218,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     def go() -> None:
-        print(export_bundle(args.checkpoint, args.out, args.name, check_upper_face_gain(args.upper_face_gain)))
+        made_by = record("pdgs-export", argv)
+        print(export_bundle(args.checkpoint, args.out, args.name, check_upper_face_gain(args.upper_face_gain),
+                            made_by))
 
     return exit_code_of("pdgs-export", go)
 

@@ -33,13 +33,6 @@ def mouth_l1(pred: torch.Tensor, target: torch.Tensor, lips: torch.Tensor, margi
     return l1(pred[y0:y1, x0:x1], target[y0:y1, x0:x1])
 
 
-def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
-    """x in the forward pass; its gradient times `scale` in the backward pass."""
-    if scale == 1.0:
-        return x
-    return x.detach() if scale == 0.0 else x * scale + x.detach() * (1.0 - scale)
-
-
 @functools.lru_cache(maxsize=4)
 def _gauss_window(size: int, sigma: float, device, dtype) -> torch.Tensor:
     x = torch.arange(size, dtype=torch.float64) - size // 2
@@ -161,12 +154,11 @@ INNER_LIP_PAIRS = ((191, 95), (80, 88), (81, 178), (82, 87), (13, 14), (312, 317
 
 
 def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: float, pause_weight: float,
-                          widen: int = 1, vowel_ids=(), vowel_weight: float = 0.0):
+                          widen: int = 1):
     """Per-frame weights [T] (numpy float32) of the motion losses: 1, plus `bilabial_weight` on the
     frames of a /p b m/ token and `widen` frames on each side of them (a closure lasts 1-3 frames and
-    the aligner is off by a frame or two), plus `pause_weight` on SIL / SP frames, plus `vowel_weight`
-    on the frames of an open-vowel token (`vowel_ids`) that are not beside a /p b m/. Regression to the
-    mean fills in exactly these frames (closed lips open, open vowels shut); the weights keep them."""
+    the aligner is off by a frame or two), plus `pause_weight` on SIL / SP frames. Regression to the
+    mean fills in exactly these frames (closed lips open, pauses ajar); the weights keep them."""
     import numpy as np
 
     tok = np.asarray(tokens).reshape(-1)
@@ -175,54 +167,40 @@ def closure_frame_weights(tokens, bilabial_ids, pause_ids, bilabial_weight: floa
     for k in range(1, widen + 1):
         near[k:] |= bil[:-k]
         near[:-k] |= bil[k:]
-    vowel = np.isin(tok, np.asarray(vowel_ids, np.int64)) & ~near
-    w = (1.0 + bilabial_weight * near + pause_weight * (np.isin(tok, np.asarray(pause_ids)) & ~near)
-         + vowel_weight * vowel)
+    w = 1.0 + bilabial_weight * near + pause_weight * (np.isin(tok, np.asarray(pause_ids)) & ~near)
     return w.astype(np.float32)
 
 
-def frame_draw_probabilities(blink, frames, blink_weight: float, closed: float = BLINK_CLOSED,
-                             lip_gap=None, lip_weight: float = 0.0, lips_closed: float = LIPS_CLOSED,
-                             blink_share: float = 0.0, lip_share: float = 0.0):
+def frame_draw_probabilities(blink, frames, blink_share: float, lip_gap=None, lip_share: float = 0.0,
+                             closed: float = BLINK_CLOSED, lips_closed: float = LIPS_CLOSED):
     """The probability [len(frames)] (numpy float64, summing to 1) of drawing each of the training
-    `frames` for an image step: each counts 1, plus `blink_weight` where the blink track [T] is at
-    least `closed` (closed lids: 46 of the 684 training frames of the Obama clip, and the worst
-    rendered, 28.4 dB in the eye band of the test split's against 30.3 with the eyes open), plus
-    `lip_weight` where the tracked lip gap [T] (gap over mouth width, trainer/prepare/rest.py
-    lip_gap) is below `lips_closed` (closed lips: 97 of those 684 frames; the render of the tracked
-    deformation closed 6 of 14 /p b m/ where the tracked mesh closed 10). A share in (0, 1) instead
-    of a weight: that group's weight is whatever makes its frames that share of the draws, and 0
-    where they hold more already (`share_weights`; a speaker's own share of closed lids ranges 7-18 %
-    over the shipped clips). None when every weight is 0: the uniform draw, on the random stream of
-    before."""
+    `frames` for an image step. The closed-lid frames (the blink track [T] at least `closed`: 46 of
+    the 684 training frames of the Obama clip, and the worst rendered) and the closed-lip frames (the
+    tracked lip gap [T], gap over mouth width, below `lips_closed`: 97 of those 684) are drawn as
+    often as makes each group `blink_share` / `lip_share` of the draws, never less often than the
+    other frames (`share_weights`: a speaker's own share of closed lids ranges 7-18 % over the
+    shipped clips, of closed lips 7-40 %). None when both shares are 0 or no weight is needed: the
+    uniform draw."""
     import numpy as np
 
-    check_draw_settings(blink_weight, lip_weight, blink_share, lip_share)
-    if (lip_weight > 0 or lip_share > 0) and lip_gap is None:
-        raise ValueError("closed_lip_frame_weight needs the tracked lip gap")
+    check_draw_settings(blink_share, lip_share)
+    if lip_share > 0 and lip_gap is None:
+        raise ValueError("closed_lip_frame_share needs the tracked lip gap")
     lids, lips = closed_masks(blink, frames, closed, lip_gap, lips_closed)
     if lips is None:
         lips = np.zeros(len(lids), bool)
-    if blink_share > 0 or lip_share > 0:
-        blink_weight, lip_weight = share_weights(lids, lips, blink_share, lip_share, blink_weight, lip_weight)
+    blink_weight, lip_weight = share_weights(lids, lips, blink_share, lip_share)
     if blink_weight == 0 and lip_weight == 0:
         return None
     w = 1.0 + blink_weight * lids + lip_weight * lips
     return w / w.sum()
 
 
-def check_draw_settings(blink_weight: float, lip_weight: float, blink_share: float = 0.0,
-                        lip_share: float = 0.0) -> None:
-    """The frame draws' settings (LossConfig's and frame_draw_probabilities' arguments), or a
-    ValueError naming the `loss.` setting: weights >= 0, shares in [0, 1), a share or a weight per group."""
-    for name, weight, share in (("blink_frame", blink_weight, blink_share),
-                                ("closed_lip_frame", lip_weight, lip_share)):
-        if weight < 0:
-            raise ValueError(f"loss.{name}_weight must be >= 0, got {weight}")
+def check_draw_settings(blink_share: float, lip_share: float) -> None:
+    """The frame draws' shares (LossConfig's), or a ValueError naming the `loss.` setting: in [0, 1)."""
+    for name, share in (("blink_frame_share", blink_share), ("closed_lip_frame_share", lip_share)):
         if not 0.0 <= share < 1.0:
-            raise ValueError(f"loss.{name}_share must lie in [0, 1), got {share}")
-        if share > 0 and weight > 0:
-            raise ValueError(f"loss.{name}_share and loss.{name}_weight are both set: give one of them")
+            raise ValueError(f"loss.{name} must lie in [0, 1), got {share}")
 
 
 def closed_masks(blink, frames, closed: float = BLINK_CLOSED, lip_gap=None, lips_closed: float = LIPS_CLOSED):
@@ -236,17 +214,16 @@ def closed_masks(blink, frames, closed: float = BLINK_CLOSED, lip_gap=None, lips
     return lids, lips
 
 
-def share_weights(lids, lips, lid_share: float, lip_share: float, lid_weight: float = 0.0,
-                  lip_weight: float = 0.0, rounds: int = 200) -> tuple[float, float]:
+def share_weights(lids, lips, lid_share: float, lip_share: float, rounds: int = 200) -> tuple[float, float]:
     """The extra draw weights (lid, lip) under which the frames of the masks lids [N] and lips [N]
-    (bool; they may overlap) take lid_share and lip_share of the draws (a share of 0 keeps that
-    group's given weight). Each round solves one group's weight with the other's fixed (its frames
+    (bool; they may overlap) take lid_share and lip_share of the draws (a share of 0: weight 0).
+    Each round solves one group's weight with the other's fixed (its frames
     weigh n (1 + w) + overlap against the rest); a group already above its share gets 0. A mask
     with no frame gets 0."""
     import numpy as np
 
     lids, lips = np.asarray(lids, bool), np.asarray(lips, bool)
-    w = {"lid": float(lid_weight), "lip": float(lip_weight)}
+    w = {"lid": 0.0, "lip": 0.0}
     groups = [(k, m, o, s) for k, m, o, s in (("lid", lids, lips, lid_share), ("lip", lips, lids, lip_share)) if s > 0]
     other_key = {"lid": "lip", "lip": "lid"}
     for _ in range(rounds):

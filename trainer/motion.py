@@ -19,8 +19,8 @@ alone, `phoneme_lookahead`):
   closure blend:   kernel 3 over the /p b m/ tokens -> 3 frames (+-1), inside the above
 
 The closure blend (cfg.closure_blend, docs/training.md "Keeping closures") pulls the lip/jaw vertices
-onto the speaker's closed lips on /p b m/ frames; the training-only options (dropouts, feature
-augmentation, phoneme noise, wrong phone spans) leave the exported graph as it is.
+onto the speaker's closed lips on /p b m/ frames; the training-only options (audio dropout, the
+expression stream's other voices) leave the exported graph as it is.
 """
 
 from __future__ import annotations
@@ -41,19 +41,11 @@ class MotionConfig:
     fusion: str = "gated"  # gated (the LFM) | concat | none (audio only)
     # Generalising to new speech (docs/training.md "Keeping closures"); training only, the export is the same:
     audio_dropout: float = 0.0  # share of training windows with the audio context h zeroed (phonemes alone)
-    feature_dropout: float = 0.0  # dropout on the normalised audio features of both streams
     expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
-    feature_augment: float = 0.0  # strength of the other-voice augmentation of the features (augment_features)
     expression_augment: float = 0.0  # strength of voice_offsets on the expression stream's features alone
     # > 0: the expression weights' radius (in the tracked weights' standard deviations) is capped at
     # this quantile of the tracked training frames' radii (no face further from rest than the speaker's)
     expression_radius: float = 0.0
-    viseme_table: bool = False  # D_lip += a learned offset per frame's phoneme (context-free visemes)
-    phoneme_noise: float = 0.0  # share of training tokens replaced by random ones (contexts never seen)
-    # share of training windows in which one span of PHONE_SPAN frames gets one wrong phone everywhere
-    # the tokens go (context, visemes, closure blend): a transcript's wrong or missing word, which the
-    # audio context must then override (docs/training.md "Wrong phones")
-    phoneme_span_noise: float = 0.0
     closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
     # Live playback: at most this many future frames seen by every stream (None: symmetric windows) ...
     lookahead: int | None = None
@@ -66,12 +58,10 @@ class MotionConfig:
             raise ValueError("closure_blend must be in [0, 1]")
         if not 0.0 <= self.expression_radius <= 1.0:
             raise ValueError("expression_radius must be a quantile in (0, 1], or 0 (off)")
-        if not (0.0 <= self.phoneme_noise < 1.0 and 0.0 <= self.phoneme_span_noise < 1.0):
-            raise ValueError("phoneme_noise and phoneme_span_noise must be in [0, 1)")
-        if self.feature_augment < 0 or self.expression_augment < 0:
-            raise ValueError("feature_augment and expression_augment must be >= 0")
-        if not (0.0 <= self.audio_dropout < 1.0 and 0.0 <= self.feature_dropout < 1.0):
-            raise ValueError("audio_dropout and feature_dropout must be in [0, 1)")
+        if self.expression_augment < 0:
+            raise ValueError("expression_augment must be >= 0")
+        if not 0.0 <= self.audio_dropout < 1.0:
+            raise ValueError("audio_dropout must be in [0, 1)")
         if self.lookahead is not None and self.lookahead < 1:
             raise ValueError("lookahead must be >= 1 frame (the closure blend looks one frame ahead)")
         if self.phoneme_lookahead is not None and (
@@ -120,55 +110,7 @@ class TemporalEncoder(nn.Module):
         return y.transpose(1, 2)
 
 
-PHONE_SPAN = (3, 12)  # frames of a wrong phone in `wrong_phone_spans`: one phone to a short word
-
-
-def wrong_phone_spans(phonemes: torch.Tensor, share: float, vocab: int, keep: torch.Tensor | None = None,
-                      span: tuple[int, int] = PHONE_SPAN) -> torch.Tensor:
-    """phonemes [B, T] tokens -> a copy where each window, with probability `share`, has one span of
-    span[0]..span[1] frames (uniform, clipped at the window's end) replaced by one random token of the
-    `vocab`, never one of `keep` (e.g. the /p b m/ tokens, whose closure blend no audio can undo)."""
-    b, t = phonemes.shape
-    dev = phonemes.device
-    allowed = torch.ones(vocab, dtype=torch.bool, device=dev)
-    if keep is not None:
-        allowed[keep.long()] = False
-    choices = allowed.nonzero()[:, 0]
-    token = choices[torch.randint(len(choices), (b,), device=dev)]  # [B]
-    length = torch.randint(span[0], span[1] + 1, (b,), device=dev)
-    start = (torch.rand(b, device=dev) * t).long()
-    pos = torch.arange(t, device=dev)[None]
-    hit = (pos >= start[:, None]) & (pos < (start + length)[:, None]) & (torch.rand(b, 1, device=dev) < share)
-    return torch.where(hit, token[:, None].to(phonemes.dtype), phonemes)
-
-
 FEATURE_CHANNELS = 81  # pdgs.features: 80 log-mel + log-energy per row
-MEL_SHIFT_BINS = 3.0  # the largest mel-axis shift at strength 1 (vocal tract length perturbation)
-
-
-def augment_features(audio: torch.Tensor, strength: float, rows: int = 4,
-                     channels: int = FEATURE_CHANNELS) -> torch.Tensor:
-    """Another voice and microphone for each training window, on raw features audio [B, T, rows *
-    channels] (pdgs.features: `channels - 1` log-mel channels, then log-energy): the mel axis shifted
-    by up to MEL_SHIFT_BINS x strength bins (a longer or shorter vocal tract, linear interpolation,
-    edges held), and a gain and spectral tilt of N(0, strength) in natural-log power units (about
-    4 dB at strength 1) added to the log-mel channels, the gain to the log-energy too."""
-    b, t, _ = audio.shape
-    x = audio.reshape(b, t, rows, channels)
-    mel, energy = x[..., :-1], x[..., -1:]
-    n = channels - 1
-    dev = audio.device
-    shift = (torch.rand(b, device=dev) * 2 - 1) * MEL_SHIFT_BINS * strength
-    pos = (torch.arange(n, device=dev, dtype=audio.dtype)[None] - shift[:, None]).clamp(0, n - 1)  # [B, n]
-    lo = pos.floor().long().clamp(max=n - 2)
-    w = (pos - lo.to(pos.dtype))[:, None, None, :]
-    idx = lo[:, None, None, :].expand(b, t, rows, n)
-    mel = torch.gather(mel, 3, idx) * (1 - w) + torch.gather(mel, 3, idx + 1) * w
-    gain, tilt = torch.randn(2, b, device=dev, dtype=audio.dtype) * strength
-    ramp = torch.linspace(-1, 1, n, device=dev, dtype=audio.dtype)
-    mel = mel + (gain[:, None] + tilt[:, None] * ramp[None])[:, None, None, :]
-    energy = energy + gain[:, None, None, None]
-    return torch.cat([mel, energy], -1).reshape(b, t, rows * channels)
 
 
 VOICE_OFFSET_TERMS = 8  # cosines over the mel axis: 77-95 % of a new voice's mean offset (docs/training.md)
@@ -254,11 +196,6 @@ class MotionGenerator(nn.Module):
         self.phoneme_context = TemporalEncoder(cfg.phoneme_dim, cfg.phoneme_dim, (1, 2), ph_ahead)
         self.fusion = LinguisticFusion(cfg.hidden, cfg.phoneme_dim, cfg.fusion)
         self.lip_decoder = _mlp(cfg.hidden, cfg.hidden, lip_vertices.numel() * 3)
-        # Visemes: one lip offset per phoneme, whatever its neighbours (a closure for every /p b m/,
-        # also in contexts the training clip never had); zero at the start like the heads.
-        self.visemes = nn.Embedding(vocab_size, lip_vertices.numel() * 3) if cfg.viseme_table else None
-        if self.visemes is not None:
-            nn.init.zeros_(self.visemes.weight)
         # Start from the canonical avatar: no motion until the losses ask for it.
         for head in (self.exp_head, self.lip_decoder[-1]):
             nn.init.zeros_(head.weight)
@@ -267,7 +204,6 @@ class MotionGenerator(nn.Module):
         if not cfg.expression_on_lips:
             keep[self.lip_vertices] = 0.0
         self.register_buffer("expression_mask", keep, persistent=False)  # from the config, not saved
-        self.feature_drop = nn.Dropout(cfg.feature_dropout)
         if cfg.closure_blend > 0:
             if closure_pose is None or closure_tokens is None:
                 raise ValueError("motion.closure_blend needs the closure pose and the /p b m/ tokens")
@@ -282,8 +218,8 @@ class MotionGenerator(nn.Module):
             radius = torch.quantile((w / scale).norm(dim=1), cfg.expression_radius)
             self.register_buffer("expression_scale", scale.float())  # [K]
             self.register_buffer("expression_cap", radius.float())  # []
-        if (cfg.feature_augment > 0 or cfg.expression_augment > 0) and audio_dim % FEATURE_CHANNELS:
-            raise ValueError(f"feature_augment and expression_augment need rows of {FEATURE_CHANNELS} channels, "
+        if cfg.expression_augment > 0 and audio_dim % FEATURE_CHANNELS:
+            raise ValueError(f"expression_augment needs rows of {FEATURE_CHANNELS} channels, "
                              f"got {audio_dim} features")
 
     @property
@@ -316,13 +252,11 @@ class MotionGenerator(nn.Module):
         """-> dict of every intermediate: h [B,T,H], e [B,T,P], g [B,T,H], f [B,T,H],
         exp_weights [B,T,K], d_lip [B,T,L,3], d_exp [B,T,V,3]."""
         b, t, _ = audio.shape
-        if self.training and self.cfg.feature_augment > 0:
-            audio = augment_features(audio, self.cfg.feature_augment, audio.shape[-1] // FEATURE_CHANNELS)
         heard = None  # what the expression stream hears, when not the same features
         if self.training and self.cfg.expression_augment > 0:
             heard = voice_offsets(audio, self.cfg.expression_augment, audio.shape[-1] // FEATURE_CHANNELS)
-            heard = self.feature_drop((heard - self.feature_mean) / self.feature_std)
-        audio = self.feature_drop((audio - self.feature_mean) / self.feature_std)
+            heard = (heard - self.feature_mean) / self.feature_std
+        audio = (audio - self.feature_mean) / self.feature_std
         exp_in = torch.cat([audio if heard is None else heard, blink[..., None].to(audio.dtype)], -1)
         exp_weights = self.exp_head(self.exp_encoder(exp_in))
         if self.cfg.expression_radius > 0:  # no further from rest than the speaker went
@@ -332,16 +266,9 @@ class MotionGenerator(nn.Module):
         h = self.audio_encoder(audio)
         if self.training and self.cfg.audio_dropout > 0:  # modality dropout: whole windows without audio
             h = h * (torch.rand(b, 1, 1, device=h.device) >= self.cfg.audio_dropout).to(h.dtype)
-        context = phonemes  # the neighbours the context encoder sees; the visemes keep each frame's own
-        if self.training and self.cfg.phoneme_noise > 0:
-            swap = torch.rand(phonemes.shape, device=phonemes.device) < self.cfg.phoneme_noise
-            context = torch.where(swap, torch.randint_like(phonemes, self.phoneme_embedding.num_embeddings), phonemes)
-        e = self.phoneme_context(self.phoneme_embedding(context))
+        e = self.phoneme_context(self.phoneme_embedding(phonemes))
         f, g = self.fusion(h, e)
-        d_lip = self.lip_decoder(f)
-        if self.visemes is not None:
-            d_lip = d_lip + self.visemes(phonemes)
-        d_lip = d_lip.reshape(b, t, -1, 3)
+        d_lip = self.lip_decoder(f).reshape(b, t, -1, 3)
         return {"h": h, "e": e, "g": g, "f": f, "exp_weights": exp_weights, "d_lip": d_lip, "d_exp": d_exp}
 
     def phoneme_branch(self, phonemes: torch.Tensor) -> torch.Tensor | None:
@@ -352,10 +279,7 @@ class MotionGenerator(nn.Module):
             return None
         b, t = phonemes.shape
         e = self.phoneme_context(self.phoneme_embedding(phonemes))
-        d = self.lip_decoder(self.fusion.phoneme(e))
-        if self.visemes is not None:
-            d = d + self.visemes(phonemes)
-        return d.reshape(b, t, -1, 3)
+        return self.lip_decoder(self.fusion.phoneme(e)).reshape(b, t, -1, 3)
 
     def audio_branch(self, audio: torch.Tensor) -> torch.Tensor | None:
         """D_lip [B, T, L, 3] of the audio branch alone, the decoder on h_t (what the LFM gives at
@@ -379,9 +303,6 @@ class MotionGenerator(nn.Module):
         """-> deform [B, T, V, 3] = D_lip (scattered to the lip vertices) + D_exp, gate [B, T].
         With closure_blend a: on the lip/jaw vertices (1 - a w_t) D_total + a w_t closure_pose, w_t
         the closure weights of the frame's phonemes."""
-        if self.training and self.cfg.phoneme_span_noise > 0:
-            phonemes = wrong_phone_spans(phonemes, self.cfg.phoneme_span_noise, self.phoneme_embedding.num_embeddings,
-                                         getattr(self, "closure_tokens", None))
         s = self.streams(audio, phonemes, blink)
         d_lip_full = torch.zeros_like(s["d_exp"]).index_add(2, self.lip_vertices, s["d_lip"])
         deform = d_lip_full + s["d_exp"]

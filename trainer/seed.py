@@ -22,7 +22,6 @@ LIP_POINTS = (0, 17, 37, 39, 40, 61, 84, 91, 146, 181, 185, 267, 269, 270, 291, 
 CHIN = 152
 UPPER_INNER_LIP = INNER_LIP[:11]  # 78 ... 308 along the upper lip (the corners are in both)
 LIP_CORNERS = (INNER_LIP[0], INNER_LIP[10])  # 78, 308
-JAW_VERTICES = (200, 199, 175)  # the chin below the lower lip: moves with the jaw
 
 
 def _project(points_cam: np.ndarray, fx, fy, cx, cy) -> np.ndarray:
@@ -56,26 +55,6 @@ def mouth_triangles() -> np.ndarray:
             if len(set(tri)) == 3:
                 tris.append(tri)
     return np.array(tris, np.int64)
-
-
-def teeth_binding(vids: np.ndarray, w: np.ndarray, neutral: np.ndarray,
-                  open_mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mouth points drawn on the inner-lip strip (vids [M, 3] of mouth_triangles, barycentric w [M, 3])
-    rebound as teeth: a point nearer the upper inner lip (its weights' upper share, a corner counting
-    half, at least 1/2) is rigid with the head (zero weights: the upper teeth sit in the skull); the
-    others follow the chin (JAW_VERTICES, equal weights: the lower teeth ride on the jaw). Both are
-    placed where the strip is on the open frame's mesh open_mesh [V, 3] (the lower ones less that
-    frame's chin motion, so that neutral + the chin's motion puts them there again).
-    -> (canonical positions [M, 3], vids [M, 3], w [M, 3])."""
-    upper = np.isin(vids, UPPER_INNER_LIP).astype(np.float64) - 0.5 * np.isin(vids, LIP_CORNERS)
-    on_upper = (w * upper).sum(1) >= 0.5
-    pts = np.einsum("pk,pkc->pc", w, open_mesh[vids])
-    jaw = np.array(JAW_VERTICES)
-    chin_motion = (open_mesh[jaw] - neutral[jaw]).mean(0)
-    pts[~on_upper] -= chin_motion
-    out_vids = np.where(on_upper[:, None], 0, jaw[None, :]).astype(np.int64)  # [M, 3]
-    out_w = np.where(on_upper[:, None], 0.0, np.full((1, len(jaw)), 1.0 / len(jaw)))  # [M, 3]
-    return pts, out_vids, out_w
 
 
 def _open_frame(ds) -> int:
@@ -148,10 +127,7 @@ def seed_avatar(ds, cfg: SeedConfig, rng: np.random.Generator, frame: int | None
     prob = marea / marea.sum() if marea.sum() > 0 else np.full(len(mtris), 1.0 / len(mtris))
     mouth_vids = mtris[rng.choice(len(mtris), m, p=prob)]
     mouth_w = _barycentric(rng, m)
-    if cfg.mouth_binding == "jaw":
-        mouth_pts, mouth_vids, mouth_w = teeth_binding(mouth_vids, mouth_w, neutral, open_mesh)
-    else:
-        mouth_pts = np.einsum("pk,pkc->pc", mouth_w, neutral[mouth_vids])
+    mouth_pts = np.einsum("pk,pkc->pc", mouth_w, neutral[mouth_vids])
     mouth_pts[:, 2] += rng.uniform(0.003, 0.015, m)
     mouth_col = np.tile(np.array([[0.35, 0.15, 0.15]], np.float32), (m, 1))
 

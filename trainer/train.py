@@ -14,8 +14,9 @@ import numpy as np
 import torch
 
 from pdgs.atomic import atomic_write_text, remove_leftovers
+from pdgs.checksum import sha256_file
 from pdgs.errors import PdgsError
-from pdgs.phonemes import BILABIALS, OPEN_VOWELS, SIL, SP, VOCAB_SIZE, phone_to_id
+from pdgs.phonemes import BILABIALS, SIL, SP, VOCAB_SIZE, phone_to_id
 from pdgs.png import write_png
 from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.avatar import Avatar
@@ -34,7 +35,6 @@ from pdgs.trainer.losses import (
     lip_gap_loss,
     lip_landmark_loss,
     mouth_l1,
-    scale_gradient,
     weighted_mean,
 )
 from pdgs.trainer.motion import MotionGenerator
@@ -51,8 +51,7 @@ from pdgs.trainer.visemes import closure_pose_of
 
 STAGE1_FILENAME = "checkpoint_stage1.pt"
 _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats", "opacity_raw": "lr_opacity",
-            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow", "follow_grid": "lr_follow",
-            "pose_grid": "lr_torso_pose"}
+            "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow", "follow_grid": "lr_follow"}
 
 
 def _with_new_groups(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
@@ -80,9 +79,10 @@ class Trainer:
 
     def __init__(self, dataset: str | Path, out_dir: str | Path, cfg: TrainConfig, device: str | None = None,
                  lpips_weights: list[str] | None = None, resume: bool = False, progress: bool = True,
-                 init_from: str | Path | None = None):
+                 init_from: str | Path | None = None, made_by: dict | None = None):
         """init_from: a Stage 1 checkpoint (e.g. RUN/checkpoint_stage1.pt) to start Stage 2 from,
-        with a fresh motion generator of this config's fusion: the ablation's shared canonical avatar."""
+        with a fresh motion generator of this config's fusion: the ablation's shared canonical avatar.
+        made_by: the command's provenance (pdgs.provenance.record), kept with the run (`provenance`)."""
         self.out = Path(out_dir)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.progress = progress
@@ -104,6 +104,7 @@ class Trainer:
             ckpt.pop("mopt")
         self.cfg = cfg
         self.ds = load_dataset(dataset)
+        self.provenance = self._provenance(ckpt, made_by, init_from)
         check_frames(self.ds)  # a missing or cut-short frame: one line now, not a crash hours in
         self.data = TrainingData(self.ds, min(cfg.resolution, self.ds.size), self.device)
         sp = cfg.speed  # the first Stage 1 steps at a coarse size (SpeedConfig)
@@ -115,14 +116,11 @@ class Trainer:
         lc = cfg.loss
         self.closure_weights = torch.as_tensor(closure_frame_weights(  # [T] per-frame motion-loss weights
             np.asarray(self.ds.phone_tokens), [phone_to_id(p) for p in BILABIALS], [phone_to_id(SIL), phone_to_id(SP)],
-            lc.closure_bilabial_weight, lc.closure_pause_weight,
-            vowel_ids=[phone_to_id(p) for p in OPEN_VOWELS], vowel_weight=lc.closure_vowel_weight), device=self.device)
+            lc.closure_bilabial_weight, lc.closure_pause_weight), device=self.device)
         gaps = lip_gap(np.asarray(self.ds.landmarks))  # [T] the tracked lip gap over the mouth width
-        lips = lc.closed_lip_frame_weight > 0 or lc.closed_lip_frame_share > 0
         self.frame_draw = frame_draw_probabilities(  # [train frames] or None (uniform)
-            np.asarray(self.ds.blink), self.data.train_ids, lc.blink_frame_weight,
-            lip_gap=gaps if lips else None, lip_weight=lc.closed_lip_frame_weight,
-            blink_share=lc.blink_frame_share, lip_share=lc.closed_lip_frame_share)
+            np.asarray(self.ds.blink), self.data.train_ids, lc.blink_frame_share, lip_gap=gaps,
+            lip_share=lc.closed_lip_frame_share)
         if self.frame_draw is not None:
             shares = draw_shares(self.frame_draw, np.asarray(self.ds.blink), self.data.train_ids, lip_gap=gaps)
             print("pdgs-train: image draws: " + "; ".join(
@@ -141,8 +139,6 @@ class Trainer:
             self.avatar = Avatar(**{k: v.to(self.device) for k, v in ckpt["avatar"].items()})
             self.seed_info = ckpt["seed_info"]
             self.step = ckpt["step"]
-        if cfg.optim.lr_torso_pose > 0 and self.avatar.pose_grid is None:  # (also onto a Stage 1 of before)
-            self.avatar.use_pose_field(*self._follow_field_box(cfg.optim.torso_pose_cell))
         self.extent = self._extent() if ckpt is None else float(ckpt["extent"])
         # [T, 3, 4] the torso's motion since the seeding frame, camera space [A | s] (identity: off); measured once
         # per run and kept in the checkpoint, so that a resumed run and its export use the same track
@@ -172,7 +168,7 @@ class Trainer:
         with torch.random.fork_rng():  # the same initial weights whatever Stage 1 consumed
             torch.manual_seed(cfg.seed + 1)
             self.motion = MotionGenerator(cfg.motion, **self.motion_args).to(self.device)
-        names = Avatar.PARAMS + tuple(k for k in ("follow_grid", "pose_grid") if getattr(self.avatar, k) is not None)
+        names = Avatar.PARAMS + (("follow_grid",) if self.avatar.follow_grid is not None else ())
         self.gopt = torch.optim.Adam(
             [{"params": [getattr(self.avatar, k)], "name": k, "lr": 0.0} for k in names], eps=1e-15)
         self.mopt = torch.optim.AdamW(self.motion.parameters(), lr=cfg.optim.lr_motion,
@@ -200,6 +196,19 @@ class Trainer:
         rasterize.use_compiled_kernels(cfg.compile, cfg.speed.shape_buckets)
 
     # -- bookkeeping -------------------------------------------------------------------------
+    def _provenance(self, ckpt: dict | None, made_by: dict | None, init_from) -> dict:
+        """What made this run: its command (and the commands that resumed it), the dataset's
+        manifest checksum and command, the wall seconds trained so far (`seconds`, added to by run()).
+        A resumed run keeps the provenance of its checkpoint."""
+        kept = (ckpt or {}).get("provenance") if init_from is None else None
+        if kept is not None:
+            out = {**kept, "resumed": [*kept.get("resumed", []), made_by] if made_by else kept.get("resumed", [])}
+            return out
+        manifest = self.ds.root / "dataset.json"
+        return {"run": made_by, "seconds": 0.0, "init_from": str(init_from) if init_from else None,
+                "dataset": {"path": str(self.ds.root.resolve()), "manifest_sha256": sha256_file(manifest),
+                            "made_by": self.ds.manifest.get("made_by")}}
+
     def _extent(self) -> float:
         with torch.no_grad():
             t = int(self.data.train_ids[0])
@@ -260,6 +269,7 @@ class Trainer:
             "gopt": self.gopt.state_dict(), "mopt": self.mopt.state_dict(),
             "densifier": self.densifier.state_dict(),
             "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+            "provenance": self.provenance,
         }
 
     # -- the model's frames ------------------------------------------------------------------
@@ -363,7 +373,7 @@ class Trainer:
         lc, d, w = self.cfg.loss, self.data, self.cfg.window
         lo, hi = int(d.train_ids[0]), int(d.train_ids[-1]) + 1
         audio, ph, blink = d.windows(batch, w, lo, hi)
-        deform_all, gate_all = self.motion(audio, ph, blink)
+        deform_all, _ = self.motion(audio, ph, blink)
         deform_b = deform_all[:, w]
         idx = torch.as_tensor(batch, device=self.device)
         wts, tracked = self.closure_weights[idx], d.residuals[idx]
@@ -383,10 +393,6 @@ class Trainer:
                 term = weighted_mean((alone[:, w] - tracked[:, d.articulation_ids]).norm(dim=-1).mean(1), wts) * 100.0
                 total = total + weight * term
                 terms[name] = term.item()
-        if lc.gate_weight > 0 and self.cfg.motion.fusion == "gated":
-            gate = gate_all[:, w].mean()  # the phoneme stream's share: it must pay for itself
-            total = total + lc.gate_weight * gate
-            terms["gate"] = gate.item()
         return deform_b, total, terms
 
     def train_step(self) -> dict:
@@ -399,7 +405,7 @@ class Trainer:
         if joint:
             batch = np.concatenate([[t], self.rng.choice(d.train_ids, lc.motion_batch - 1)])
             deform_b, extra, terms = self.motion_losses(batch)
-            deform = scale_gradient(deform_b[0], lc.image_to_motion)
+            deform = deform_b[0]
             logs.update(terms)
             # A share of Stage 2's image steps renders the tracked deformation, as Stage 1 does: the
             # Gaussians stay true to the tracked geometry (closed lips render closed), while the motion
@@ -476,8 +482,7 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         for folder in (self.out, self.out / "preview"):  # temporary files of a run killed mid-write
             remove_leftovers(folder)
-        atomic_write_text(self.out / "config.json", json.dumps(
-            {"config": to_dict(cfg), "perceptual": self.perceptual, "device": str(self.device)}, indent=2))
+        self._write_config()
         if self.perceptual == "d-ssim":
             print("pdgs-train: perceptual term: D-SSIM (no --lpips-weights given)", file=sys.stderr)
         refine_at = self.torso_refine_steps()
@@ -487,6 +492,7 @@ class Trainer:
         last = {}
         log = open(self.out / "metrics.jsonl", "a")
         start = time.perf_counter()
+        trained_before = float(self.provenance["seconds"])
         try:
             while self.step < end:
                 row = self.train_step()
@@ -504,6 +510,7 @@ class Trainer:
                     log.write(json.dumps(row) + "\n")
                     log.flush()
                 if self.step % cfg.checkpoint_every == 0 or self.step == end:
+                    self.provenance["seconds"] = trained_before + time.perf_counter() - start
                     self.save()
                 if self.step == cfg.canonical_steps:  # kept: Stage 2 variants start from it
                     save_checkpoint(self.out / STAGE1_FILENAME, self.state())
@@ -512,4 +519,11 @@ class Trainer:
             log.close()
             bar.close()
         plot_losses(self.history, self.out / "loss.png")
+        self._write_config()
         return last
+
+    def _write_config(self) -> None:
+        """RUN/config.json: the resolved settings (`pdgs-train --config` replays them) and the provenance."""
+        atomic_write_text(self.out / "config.json", json.dumps(
+            {"config": to_dict(self.cfg), "perceptual": self.perceptual, "device": str(self.device),
+             "provenance": self.provenance}, indent=2))
