@@ -52,9 +52,9 @@ fi
 # A regular install, so the tests run against the installed package (shaders included);
 # PDGS_EDITABLE=1 installs in development mode instead.
 if [ "${PDGS_EDITABLE:-0}" = 1 ]; then
-  $PIP install -e ".[train,eval,dev]"
+  $PIP install -e ".[train,eval,dev,scale]"
 else
-  $PIP install ".[train,eval,dev]"
+  $PIP install ".[train,eval,dev,scale]"
 fi
 # mediapipe last and without its dependencies: a plain install downgrades numpy and overwrites
 # the headless opencv with a GUI one (see docs/install.md). Last, because its metadata still
