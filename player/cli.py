@@ -2,6 +2,7 @@
 
     pdgs-play BUNDLE --audio SPEECH.wav --out OUT.mp4            make an avatar bundle speak
     pdgs-play BUNDLE --audio SPEECH.wav --frames DIR | --window  ... to PNGs, or live with sound
+    pdgs-play BUNDLE --audio SPEECH.wav --web DIR                 ... a static page that plays it (WebGPU)
     pdgs-play BUNDLE --live - --out OUT.mp4 < speech.s16le        as the speech arrives (or the microphone)
     pdgs-play SCENE.ply --camera CAMERA.json --out FRAME.png     render any 3DGS PLY headless
     pdgs-play SCENE.ply --orbit N --out DIR_OR.mp4               a turntable around it

@@ -218,6 +218,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--out", help=f"write an mp4 (H.264 + the speech as AAC), {FPS} fps")
     out.add_argument("--frames", metavar="DIR", help="write one PNG per 40 ms frame into DIR")
     out.add_argument("--window", action="store_true", help="play in a window, in real time, with sound")
+    out.add_argument("--web", metavar="DIR", help="write a static web page into DIR that plays it in the browser "
+                     "(WebGPU; any static file server; docs/player.md)")
     parser.add_argument("--asr", choices=("whisper", "pocketsphinx"), default=None,
                         help="speech recognition without --transcript: whisper (default when installed) or "
                              "pocketsphinx; pocketsphinx aligns the phones to the words")
@@ -260,6 +262,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.live is not None:
         return exit_code_of("pdgs-play", lambda: _run_live(args))
+    if args.web:
+        return exit_code_of("pdgs-play", _run_web, args)
 
     def go():
         perf = play(args.bundle, args.audio, _output(args), args.transcript, args.textgrid, args.pose,
@@ -272,9 +276,21 @@ def run(args: argparse.Namespace) -> int:
     return exit_code_of("pdgs-play", go)
 
 
+def _run_web(args: argparse.Namespace) -> None:
+    from pdgs.player.web_page import write_page
+
+    if args.profile:
+        raise PdgsError("--web writes a page: the browser measures its own render times (?bench=K, docs/player.md)")
+    print(write_page(args.bundle, args.audio, args.web, args.transcript, args.textgrid, args.pose, args.asr,
+                     args.asr_model))
+
+
 def _run_live(args: argparse.Namespace) -> None:
     from pdgs.player.live_play import live_play
 
+    if args.web:
+        raise PdgsError("--web writes the page of one utterance (--audio); live in the browser is pdgs-serve "
+                        "(docs/live.md)")
     if args.live not in ("-", "mic"):
         raise PdgsError(f"--live takes '-' (PCM on stdin) or nothing (the microphone), got {args.live!r}")
     if args.textgrid:

@@ -88,25 +88,23 @@ async function main() {
   await player.drawFrame(frameAt(0));
   const clock = play.audio ? new AudioClock(play.fps) : new WallClock(play.fps);
   if (play.audio) await clock.load(play.audio);
-  const stats = page.stats = { shown: 0, render_ms: [], lag_frames: [] };
+  const stats = page.stats = { shown: 0, render_ms: [], lag_frames: [], targets: [], frames: play.frames };
   const showStats = () => {
     statsLine.textContent = `${stats.shown} of ${play.frames} frames drawn, render p50 ${percentile(stats.render_ms, 0.5)?.toFixed(1)} ms`
-      + `, p95 ${percentile(stats.render_ms, 0.95)?.toFixed(1)} ms; shown frame minus the audio clock's: max `
-      + `${Math.max(0, ...stats.lag_frames.map(Math.abs))}`;
+      + `, p95 ${percentile(stats.render_ms, 0.95)?.toFixed(1)} ms; the audio clock's frame when it appears minus the `
+      + `frame drawn: p50 ${percentile(stats.lag_frames, 0.5)}, max ${Math.max(0, ...stats.lag_frames)}`;
   };
-  let ema = 0;  // the render time, to draw the frame the clock will say when it appears
-
   async function run() {
     button.disabled = true;
     await clock.start();
     setState("playing", `playing ${play.name}`);
     const end = play.frames / play.fps;
     while (clock.seconds() < end) {
-      const target = Math.min(play.frames - 1, Math.max(0, Math.floor((clock.seconds() + ema / 1000) * play.fps)));
+      // the frame the audio clock says now; it appears one render time later
+      const target = Math.min(play.frames - 1, Math.max(0, Math.floor(clock.seconds() * play.fps)));
       const ms = await player.drawFrame(frameAt(target));
-      ema = ema ? 0.8 * ema + 0.2 * ms : ms;
-      const now = Math.floor(clock.seconds() * play.fps);
-      if (now < play.frames) stats.lag_frames.push(target - now);
+      stats.targets.push(target);
+      stats.lag_frames.push(Math.floor(clock.seconds() * play.fps) - target);
       stats.shown += 1;
       stats.render_ms.push(ms);
       if (stats.shown % 10 === 0) showStats();
