@@ -75,12 +75,6 @@ def nlerp_identity(q: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
     return blend / blend.norm(dim=-1, keepdim=True)
 
 
-def rotation_feature(rel_rot: torch.Tensor) -> torch.Tensor:
-    """[3, 3] the head's rotation since the reference -> r [3] = 2 * the vector part of its unit
-    quaternion (w >= 0): the rotation vector to second order, what the torso pose field multiplies."""
-    return 2.0 * rotmat_to_quat(rel_rot)[1:]
-
-
 def torso_moved(x: torch.Tensor, torso: torch.Tensor) -> torch.Tensor:
     """x [N, 3] moved by the torso's motion: [3, 4] the affine [A | s] (A x + s) or [3] a translation."""
     if torso.shape == (3, 4):

@@ -116,19 +116,11 @@ def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
     follow = (rng_f.uniform(0, 1, len(b.group)) * (b.group == 0)).astype(np.float32)
     with torch.no_grad():
         avatar.follow.copy_(torch.as_tensor(follow))
-    # and a torso pose field, as `optim.lr_torso_pose` would learn one, written as the export does
-    from pdgs.trainer.export import static_torso_pose
-
-    avatar.use_pose_field((-1.0, -1.0, 1.0, 1.0), 0.25)
-    with torch.no_grad():
-        avatar.pose_grid.copy_(torch.as_tensor(rng_f.normal(0, 0.05, tuple(avatar.pose_grid.shape))))
-    field = static_torso_pose(avatar)
-    assert np.abs(field[b.group == 0]).max() > 0.01 and not np.any(field[b.group != 0])
     # and an affine torso motion [A | s], as trainer/torso.py measures one
     torso = (np.eye(3, 4) + rng_f.normal(0, 0.01, (3, 4))).astype(np.float32)
     got_m, got_q, timings = _gpu_posed(b.cloud, b.canonical_means, b.canonical_quats, b.group, b.bind_vertices,
                                        b.bind_weights, b.num_vertices, deform, pose, timing=True,
-                                       follow=follow, ref_pose=b.reference_pose, torso=torso, torso_pose=field)
+                                       follow=follow, ref_pose=b.reference_pose, torso=torso)
     with torch.no_grad():
         want = avatar.posed(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(deform),
                             torch.as_tensor(torso))

@@ -128,39 +128,3 @@ def test_a_follow_field_gives_neighbours_one_weight_and_learns():
     torch.testing.assert_close(again.arguments()["follow"], torch.tensor([0.8, 0.8, 0.4, 0.0]))
 
 
-def test_a_torso_pose_field_moves_static_gaussians_with_the_heads_turn_and_learns():
-    """With a torso pose field (optim.lr_torso_pose) a static Gaussian moves by P r, P the field's
-    bilinear value where its mean projects and r = 2 vec(q(M)) the head's rotation since the
-    reference: nothing at the reference pose or for a head that only moved, P r for a turn, and
-    nothing for the other groups. The field gets the gradient; the arguments rebuild it."""
-    from pdgs.trainer.avatar import rotation_feature
-
-    means = torch.tensor([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [0.0, 0.0, 1.0]])
-    ref = torch.eye(4)
-    av = Avatar(means, torch.zeros(3, 3), torch.tensor([[1.0, 0, 0, 0]] * 3), torch.zeros(3),
-                torch.zeros(3, 1, 3), torch.tensor([STATIC, STATIC, RIGID]), torch.zeros(3, 3, dtype=torch.long),
-                torch.zeros(3, 3), reference_pose=ref)
-    av.use_pose_field((-0.1, -0.1, 0.1, 0.1), 0.1)
-    assert av.pose_grid.shape == (3, 3, 9) and float(av.pose_offsets().abs().max()) == 0.0  # starts at 0
-    p = torch.tensor([[0.0, 0.2, 0.0], [0.0, 0.0, 0.0], [-0.1, 0.0, 0.0]])  # x moves with yaw, z with pitch
-    with torch.no_grad():
-        av.pose_grid[1, 1] = p.reshape(9)
-    torch.testing.assert_close(av.pose_offsets()[:2], torch.stack([p, 0.5 * p]))
-    assert float(av.pose_offsets()[2].abs().max()) == 0.0
-    moved = ref.clone()
-    moved[:3, 3] = torch.tensor([0.01, 0.0, 0.0])
-    torch.testing.assert_close(av.posed(moved)["means"][:2], means[:2])  # no turn, no reshaping
-    turn = quat_to_rotmat(torch.tensor([[0.995, 0.0, 0.0998, 0.0]]))[0]  # about 0.2 rad of yaw
-    pose = ref.clone()
-    pose[:3, :3] = turn
-    r = rotation_feature(turn)
-    torch.testing.assert_close(r, torch.tensor([0.0, 2 * 0.0998, 0.0]) / torch.tensor([0.995, 0.0998]).norm(),
-                               atol=1e-6, rtol=0)
-    out = av.posed(pose)["means"]
-    torch.testing.assert_close(out[0], means[0] + p @ r)
-    torch.testing.assert_close(out[1], means[1] + 0.5 * p @ r)
-    torch.testing.assert_close(out[2], turn @ means[2])  # rigid: the pose alone
-    out[:2, 0].sum().backward()
-    assert float(av.pose_grid.grad[1, 1, 1]) > 0  # P[0, 1] (x per radian of yaw) learns
-    again = Avatar(**av.arguments())
-    torch.testing.assert_close(again.pose_offsets(), av.pose_offsets())

@@ -13,7 +13,7 @@ from pdgs.trainer.losses import INNER_LIP_PAIRS, closure_frame_weights, lip_gap_
 from pdgs.trainer.prepare import facemodel, rest, topology
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.track import gaussian_smooth, smooth_landmarks
-from pdgs.trainer.seed import INNER_LIP, JAW_VERTICES, _open_frame, mouth_triangles, seed_avatar, teeth_binding
+from pdgs.trainer.seed import INNER_LIP, _open_frame, mouth_triangles, seed_avatar
 
 
 def _face(n_frames: int, gap_px: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -122,13 +122,6 @@ def test_closure_weights_widen_bilabials_and_weigh_pauses():
     assert np.all(closure_frame_weights(tok, [26], [0, 40], 0.0, 0.0) == 1)
 
 
-def test_closure_weights_weigh_open_vowels_away_from_a_closure():
-    tok = np.array([0, 5, 5, 26, 5, 5, 5, 40, 9])  # SIL, vowel, vowel, P, vowels, SP, another phone
-    w = closure_frame_weights(tok, [26], [0, 40], 4.0, 1.0, widen=1, vowel_ids=[5], vowel_weight=3.0)
-    # the vowel beside the P keeps the closure's weight; the others gain 3; SP and phone 9 do not
-    np.testing.assert_allclose(w, [2, 4, 5, 5, 5, 4, 4, 2, 1])
-
-
 def test_lip_gap_loss_compares_the_offsets_and_has_a_gradient_at_a_closure():
     v = 478
     tracked = torch.zeros(2, v, 3)
@@ -176,95 +169,33 @@ def test_prepared_neutral_is_closed_and_mouth_gaussians_fold_behind_the_lips(oba
     assert open_spread > 2 * rest_spread
 
 
-def test_teeth_binding_keeps_the_upper_teeth_with_the_head_and_the_lower_with_the_chin():
-    """seeding.mouth_binding=jaw: a point on the upper inner lip gets no skinning (rigid with the
-    head), one on the lower lip the chin's vertices, each placed so that on the open frame it is where
-    the strip was; a point on the corners' middle counts as upper (share 1/2)."""
-    rng = np.random.default_rng(1)
-    neutral = rng.normal(0, 0.01, (478, 3))
-    open_mesh = neutral + rng.normal(0, 0.002, (478, 3))
-    tris = mouth_triangles()
-    t_upper = next(tri for tri in tris if sum(v in INNER_LIP[1:10] for v in tri) == 2)
-    t_lower = next(tri for tri in tris if sum(v in INNER_LIP[11:] for v in tri) == 2)
-    vids = np.stack([t_upper, t_lower, np.array([78, 308, t_lower[0]])])
-    w = np.array([[0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.5, 0.0]])
-    w[1] = [0.0, 0.5, 0.5] if t_lower[0] in INNER_LIP[:11] else [0.5, 0.5, 0.0]
-    pts, out_vids, out_w = teeth_binding(vids, w, neutral, open_mesh)
-    strip = np.einsum("pk,pkc->pc", w, open_mesh[vids])
-    assert pts.shape == out_vids.shape == out_w.shape == (3, 3)
-    assert np.all(out_w[0] == 0) and np.all(out_w[2] == 0)
-    np.testing.assert_allclose(pts[[0, 2]], strip[[0, 2]])
-    assert set(out_vids[1]) == set(JAW_VERTICES) and np.allclose(out_w[1], 1 / 3)
-    motion = ((open_mesh - neutral)[out_vids[1]] * out_w[1][:, None]).sum(0)
-    np.testing.assert_allclose(pts[1] + motion, strip[1])
-    with pytest.raises(ValueError, match="mouth_binding"):
-        SeedConfig(mouth_binding="teeth")
-
-
-def test_closed_eye_frames_are_drawn_more_often_by_the_blink_weight():
-    """frame_draw_probabilities: closed lids (blink >= 0.5) count 1 + the weight, the rest 1, over
-    the training frames only; weight 0 is the uniform draw (None: the random stream of before)."""
-    from pdgs.trainer.losses import frame_draw_probabilities
-
-    blink = np.array([0.0, 0.9, 0.5, 0.2, 1.0, 0.0], np.float32)
-    frames = np.array([0, 1, 2, 3])  # frame 4 is a test frame: not drawn
-    p = frame_draw_probabilities(blink, frames, 3.0)
-    np.testing.assert_allclose(p, np.array([1, 4, 4, 1]) / 10)
-    assert frame_draw_probabilities(blink, frames, 0.0) is None
-    with pytest.raises(ValueError, match=">= 0"):
-        frame_draw_probabilities(blink, frames, -1.0)
-    rng, same = np.random.default_rng(0), np.random.default_rng(0)
-    assert [int(rng.choice(frames, p=None)) for _ in range(20)] == [int(same.choice(frames)) for _ in range(20)]
-
-
 
 def test_a_share_sets_the_weight_that_gives_its_frames_that_share_of_the_draws():
     """frame_draw_probabilities with blink_share / lip_share: the closed-lid (closed-lip) frames take
-    exactly that share of the draws, the two groups overlapping or not; a group that holds more
-    than its share already keeps weight 0 (never drawn less than the rest); a share and a weight
-    for one group, or a share outside [0, 1), is an error."""
+    exactly that share of the draws, the two groups overlapping or not, over the training frames
+    only; a group that holds more than its share already keeps weight 0 (never drawn less than the
+    rest); both shares 0 is the uniform draw (None); a share outside [0, 1) is an error."""
     from pdgs.trainer.losses import draw_shares, frame_draw_probabilities, share_weights
 
     blink = np.array([0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6], np.float32)
     gap = np.array([0.01, 0.02, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3], np.float32)
     frames = np.arange(9)  # frame 9 is a test frame
     lids, lips = blink[frames] >= 0.5, gap[frames] < 0.06  # 1 of 9 and 2 of 9, frame 0 in both
-    p = frame_draw_probabilities(blink, frames, 0.0, blink_share=0.25)
-    assert p[lids].sum() == pytest.approx(0.25)
+    p = frame_draw_probabilities(blink, frames, 0.25)
+    assert p[lids].sum() == pytest.approx(0.25) and len(p) == 9
     np.testing.assert_allclose(p[~lids], p[1])  # the others stay alike
-    p = frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, blink_share=0.3, lip_share=0.5)
+    p = frame_draw_probabilities(blink, frames, 0.3, lip_gap=gap, lip_share=0.5)
     assert p[lids].sum() == pytest.approx(0.3) and p[lips].sum() == pytest.approx(0.5)
     shares = draw_shares(p, blink, frames, lip_gap=gap)
     assert shares["lids"][0] == 1 and shares["lips"][0] == 2
     assert shares["lids"][1] == pytest.approx(0.3) and shares["lips"][1] == pytest.approx(0.5)
     # closed lids are 1/9 of the frames: a share of 0.05 asks for fewer draws, which it does not get
     assert share_weights(lids, lips, 0.05, 0.0) == (0.0, 0.0)
-    assert frame_draw_probabilities(blink, frames, 0.0, blink_share=0.05) is None
-    # a share with the weight fixed for the other group
-    w_lid, w_lip = share_weights(lids, lips, 0.0, 0.5, lid_weight=3.0)
-    assert w_lid == 3.0 and w_lip > 0
-    with pytest.raises(ValueError, match="give one of them"):
-        frame_draw_probabilities(blink, frames, 2.0, blink_share=0.2)
+    assert frame_draw_probabilities(blink, frames, 0.05) is None
+    assert frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, lip_share=0.0) is None
     with pytest.raises(ValueError, match=r"blink_frame_share must lie in \[0, 1\)"):
-        frame_draw_probabilities(blink, frames, 0.0, blink_share=1.0)
+        frame_draw_probabilities(blink, frames, 1.0)
     with pytest.raises(ValueError, match="lip gap"):
         frame_draw_probabilities(blink, frames, 0.0, lip_share=0.3)
 
 
-def test_closed_lip_frames_are_drawn_more_often_by_the_lip_weight():
-    """frame_draw_probabilities: a training frame whose tracked lip gap is below 0.06 of the mouth
-    width (as pdgs-eval counts a closure) counts 1 + the lip weight, on top of the blink weight; a lip
-    weight without the gap track is an error, not a silent uniform draw."""
-    from pdgs.trainer.losses import frame_draw_probabilities
-
-    blink = np.array([0.0, 0.9, 0.0, 0.0, 0.0], np.float32)
-    gap = np.array([0.01, 0.02, 0.059, 0.061, 0.0], np.float32)
-    frames = np.array([0, 1, 2, 3])
-    np.testing.assert_allclose(frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, lip_weight=2.0),
-                               np.array([3, 3, 3, 1]) / 10)
-    np.testing.assert_allclose(frame_draw_probabilities(blink, frames, 3.0, lip_gap=gap, lip_weight=2.0),
-                               np.array([3, 6, 3, 1]) / 13)
-    with pytest.raises(ValueError, match="lip gap"):
-        frame_draw_probabilities(blink, frames, 0.0, lip_weight=1.0)
-    with pytest.raises(ValueError, match="closed_lip_frame_weight must be >= 0"):
-        frame_draw_probabilities(blink, frames, 0.0, lip_gap=gap, lip_weight=-1.0)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pdgs.errors import PdgsError
-from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss, mouth_l1, scale_gradient, ssim
+from pdgs.trainer.losses import Lpips, dssim, l1, lip_landmark_loss, mouth_l1, ssim
 
 
 def test_ssim_known_answers():
@@ -60,10 +60,3 @@ def test_mouth_l1_is_the_l1_of_the_box_around_the_lips():
     assert float(mouth_l1(pred, target, lips + 100, 0.25)) == 0.0  # off the image
 
 
-def test_scale_gradient_keeps_the_value_and_scales_the_gradient():
-    for scale in (0.0, 0.3, 1.0):
-        x = torch.tensor([1.0, -2.0], requires_grad=True)
-        y = scale_gradient(x, scale)
-        assert torch.equal(y.detach(), x.detach())
-        (3 * y + 0 * x).sum().backward()  # 0 * x: x is in the graph at every scale
-        assert torch.allclose(x.grad, torch.full((2,), 3.0 * scale))

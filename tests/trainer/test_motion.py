@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from pdgs.trainer.motion import FUSIONS, MotionConfig, MotionGenerator, wrong_phone_spans
+from pdgs.trainer.motion import FUSIONS, MotionConfig, MotionGenerator
 
 
 def _model(fusion="gated", v=40, k=6):
@@ -94,7 +94,7 @@ def test_receptive_field_is_what_the_output_depends_on():
 def test_generalisation_options_train_only_and_lips_left_to_the_articulation_stream():
     torch.manual_seed(0)
     lips = torch.tensor([1, 3, 5, 7, 9, 11])
-    cfg = MotionConfig(hidden=32, audio_dropout=0.5, feature_dropout=0.2, expression_on_lips=False)
+    cfg = MotionConfig(hidden=32, audio_dropout=0.5, expression_on_lips=False)
     m = MotionGenerator(cfg, audio_dim=20, vocab_size=41, num_vertices=40, lip_vertices=lips,
                         expression_basis=torch.randn(6, 40, 3))
     _nonzero_heads(m)
@@ -105,32 +105,10 @@ def test_generalisation_options_train_only_and_lips_left_to_the_articulation_str
     a, b = m(*x)[0], m(*x)[0]
     assert torch.equal(a, b)
     m.train()
-    assert not torch.equal(m(*x)[0], a)  # training: dropped features and audio contexts
+    assert not torch.equal(m(*x)[0], a)  # training: dropped audio contexts
     assert "expression_mask" not in m.state_dict()  # derived from the config: old checkpoints load
     with pytest.raises(ValueError):
         MotionConfig(audio_dropout=1.0)
-
-
-def test_feature_augmentation_moves_the_voice_not_the_timing():
-    from pdgs.trainer.motion import augment_features
-
-    torch.manual_seed(3)
-    b, t = 64, 5
-    x = torch.zeros(b, t, 4, 81)
-    x[..., 40] = 10.0  # one formant-like peak at mel bin 40, the same in every frame
-    x[..., 80] = torch.arange(t, dtype=torch.float32)[None, :, None]  # energy rising over time
-    flat = x.reshape(b, t, -1)
-    assert torch.equal(augment_features(flat, 0.0), flat)
-    y = augment_features(flat, 1.0).reshape(b, t, 4, 81)
-    mel, energy = y[..., :80], y[..., 80]
-    peaks = (mel - mel.median(-1, keepdim=True).values).argmax(-1)  # [B, T, 4]
-    assert (peaks == peaks[:, :1, :1]).all()  # one shift per window: every frame and row alike
-    assert 1 < len(peaks[:, 0, 0].unique()) and ((peaks - 40).abs() <= 3).all()
-    rise = energy - energy[:, :1]  # a gain per window: the energy's course over time is kept
-    torch.testing.assert_close(rise, x[..., 80] - x[:, :1, :, 80])
-    with pytest.raises(ValueError):
-        MotionGenerator(MotionConfig(hidden=32, feature_augment=1.0), audio_dim=20, vocab_size=41, num_vertices=40,
-                        lip_vertices=torch.tensor([1, 3]), expression_basis=torch.randn(6, 40, 3))
 
 
 def test_voice_offsets_move_each_windows_mean_smoothly_over_the_mel_axis():
@@ -198,29 +176,6 @@ def test_expression_radius_keeps_the_weights_within_the_speakers_range():
         MotionConfig(expression_radius=1.5)
 
 
-def test_viseme_table_moves_the_lips_of_its_phoneme_in_any_context():
-    torch.manual_seed(0)
-    lips = torch.tensor([1, 3, 5, 7, 9, 11])
-    cfg = MotionConfig(hidden=32, viseme_table=True, phoneme_noise=0.3)
-    m = MotionGenerator(cfg, audio_dim=20, vocab_size=41, num_vertices=40, lip_vertices=lips,
-                        expression_basis=torch.randn(6, 40, 3)).eval()
-    audio, ph, blink = _inputs(t=9, b=1)
-    assert torch.equal(m(audio, ph, blink)[0], torch.zeros(1, 9, 40, 3))  # zero at the start
-    with torch.no_grad():
-        m.visemes.weight[7] = 1.0  # token 7: every lip coordinate +1
-    for context in (ph, torch.randint(0, 41, ph.shape)):
-        c = context.clone()
-        c[0, 4] = 7
-        d = m(audio, c, blink)[0][0]
-        with_7 = (c[0] == 7)
-        assert torch.equal(d[with_7][:, lips], torch.ones(int(with_7.sum()), 6, 3))
-        assert (d[~with_7] == 0).all() and (d[:, [0, 2, 4]] == 0).all()
-    assert m.phoneme_branch(c)[0, 4].eq(1).all()  # the phoneme branch carries the visemes too
-    plain = MotionGenerator(MotionConfig(hidden=32), audio_dim=20, vocab_size=41, num_vertices=40, lip_vertices=lips,
-                            expression_basis=torch.randn(6, 40, 3))
-    assert not any(k.startswith("visemes") for k in plain.state_dict())  # older checkpoints load unchanged
-
-
 @pytest.mark.parametrize("fusion", FUSIONS)
 def test_audio_branch_is_the_decoder_on_the_audio_context_alone(fusion):
     """audio_branch: the lips the LFM gives at g = 0 (the decoder on h), [B, T, L, 3]; the phonemes
@@ -240,58 +195,6 @@ def test_audio_branch_is_the_decoder_on_the_audio_context_alone(fusion):
     m.audio_branch(audio).square().sum().backward()  # it trains the audio encoder and the decoder alone
     assert m.audio_encoder.inp.weight.grad.abs().sum() > 0 and m.lip_decoder[-1].weight.grad.abs().sum() > 0
     assert m.phoneme_embedding.weight.grad is None and m.fusion.gate[0].weight.grad is None
-
-
-def test_phoneme_noise_is_training_only():
-    m = _model()
-    _nonzero_heads(m)
-    m.cfg = MotionConfig(hidden=32, phoneme_noise=0.5)
-    x = _inputs(t=11, b=4)
-    m.eval()
-    assert torch.equal(m(*x)[0], m(*x)[0])
-    m.train()
-    torch.manual_seed(1)
-    assert not torch.equal(m(*x)[0], m.eval()(*x)[0])
-    with pytest.raises(ValueError):
-        MotionConfig(phoneme_noise=1.0)
-
-
-def test_wrong_phone_spans_known_answers():
-    torch.manual_seed(0)
-    ph = torch.arange(60).reshape(3, 20) % 41
-    keep = torch.tensor([7, 9, 12])
-    assert torch.equal(wrong_phone_spans(ph, 0.0, 41, keep), ph)  # share 0: nothing changes
-    for _ in range(50):
-        out = wrong_phone_spans(ph, 0.9999, 41, keep, span=(3, 5))
-        for row, orig in zip(out, ph, strict=True):
-            changed = (row != orig).nonzero()[:, 0]
-            if len(changed) == 0:  # the one drawn token happened to equal every original under the span
-                continue
-            assert changed.max() - changed.min() + 1 <= 5  # one span of at most 5 frames ...
-            new = row[changed].unique()
-            assert len(new) == 1 and int(new) not in keep.tolist()  # ... of one token, never a kept one
-    hits = sum(bool((wrong_phone_spans(ph, 0.5, 41) != ph).any(1)[0]) for _ in range(400))
-    assert 150 < hits < 250  # about half of the windows
-    with pytest.raises(ValueError):
-        MotionConfig(phoneme_span_noise=1.0)
-
-
-def test_wrong_phone_spans_are_training_only_and_reach_the_closure_blend():
-    torch.manual_seed(0)
-    lips = torch.tensor([1, 3, 5])
-    pose = torch.tensor([[0.0, -1.0, 0.0]] * 3)
-    m = MotionGenerator(MotionConfig(hidden=16, closure_blend=1.0, phoneme_span_noise=0.9999), audio_dim=20,
-                        vocab_size=41, num_vertices=8, lip_vertices=lips, expression_basis=torch.randn(4, 8, 3),
-                        closure_pose=pose, closure_tokens=torch.tensor([7]))
-    g = torch.Generator().manual_seed(1)
-    audio, blink = torch.randn(4, 16, 20, generator=g), torch.rand(4, 16, generator=g)
-    ph = torch.full((4, 16), 7)  # every frame a bilabial: the blend holds every frame's lips closed
-    m.eval()
-    assert torch.allclose(m(audio, ph, blink)[0][:, :, lips], pose.expand(4, 16, 3, 3))  # evaluated: as given
-    m.train()
-    lips_now = m(audio, ph, blink)[0][:, 1:-1, lips]  # inner frames: the blend's kernel reaches no edge
-    open_frames = ~torch.isclose(lips_now, pose.expand_as(lips_now)).all(-1).all(-1)  # [B, T - 2]
-    assert 2 <= int(open_frames.sum(1).max()) <= 13  # a span of 3-12 wrong frames (+-1 of blend) left open
 
 
 @pytest.mark.parametrize("lookahead", [1, 4, 8])

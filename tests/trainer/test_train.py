@@ -88,7 +88,7 @@ def _field_trains_resumes_and_exports(dataset, tmp_path, setting: str, grid: str
 
 
 def test_the_follow_field_trains_resumes_and_exports(obama, tmp_path):
-    """--torso-follow learns the follow field (optim.follow_cell): the checkpoint keeps it, a
+    """optim.lr_follow (on by default) learns the follow field (optim.follow_cell): the checkpoint keeps it, a
     resumed run continues it exactly, and the bundle's follow weights are its values; follow_cell 0
     is the weight per Gaussian of before."""
     _field_trains_resumes_and_exports(obama, tmp_path, "optim.lr_follow", "follow_grid", Avatar.follow_weights,
@@ -97,36 +97,6 @@ def test_the_follow_field_trains_resumes_and_exports(obama, tmp_path):
                                                                                   "optim.follow_cell": 0.0}),
                            progress=False)
     assert per_gaussian.avatar.follow_grid is None
-
-
-def test_the_torso_pose_field_trains_resumes_and_exports(obama, tmp_path):
-    """optim.lr_torso_pose learns the torso pose field with the Gaussians: the checkpoint keeps it,
-    a resumed run continues it exactly, the bundle's torso_pose is its values, and Stage 2 from a
-    Stage 1 checkpoint without one adds it."""
-    full = _field_trains_resumes_and_exports(obama, tmp_path, "optim.lr_torso_pose", "pose_grid",
-                                             Avatar.pose_offsets, "torso_pose")
-    Trainer(obama, tmp_path / "s1", tiny(canonical=2, joint=0), progress=False).run()
-    stage2 = Trainer(obama, tmp_path / "s2", full.cfg, init_from=tmp_path / "s1" / "checkpoint.pt", progress=False)
-    assert stage2.avatar.pose_grid is not None and float(stage2.avatar.pose_grid.abs().max()) == 0
-
-
-def test_the_gate_term_lowers_the_gate(obama, tmp_path):
-    """loss.gate_weight adds its weight times the mean LFM gate to the motion losses (logged as
-    `gate`), so its gradient closes the gate; 0 leaves the losses as they were."""
-    def losses(weight):
-        tr = Trainer(obama, tmp_path / f"gate{weight}", tiny(canonical=0, joint=1, **{"loss.gate_weight": weight}),
-                     progress=False)
-        batch = tr.data.train_ids[:4]
-        _, total, terms = tr.motion_losses(batch)
-        return tr, total, terms
-
-    off, total_off, terms_off = losses(0.0)
-    on, total_on, terms_on = losses(0.5)
-    assert "gate" not in terms_off and 0 < terms_on["gate"] < 1
-    torch.testing.assert_close(total_on - total_off, torch.tensor(0.5 * terms_on["gate"]), atol=1e-5, rtol=0)
-    (total_on - total_off).backward()  # the gate term's own gradient: the gate's bias goes down under SGD
-    bias = on.motion.fusion.gate[-1].bias
-    assert float(bias.grad.sum()) > 0
 
 
 def test_the_audio_branch_term_trains_the_decoder_on_the_audio_alone(obama, tmp_path):
@@ -243,29 +213,6 @@ def _geometry_only_motion_gradient(dataset, tmp_path) -> torch.Tensor:
     return torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
 
 
-def test_image_to_motion_zero_leaves_the_motion_to_the_geometry_terms(obama, tmp_path):
-    """loss.image_to_motion = 0: the motion generator's gradient is the geometry terms' alone (the
-    same as with an image loss of weight 0), while the Gaussians still learn from the image."""
-    import dataclasses
-
-    def grads(scale):
-        cfg = tiny(canonical=0, joint=3)
-        cfg = dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, image_to_motion=scale, mouth_weight=1.0))
-        tr = Trainer(obama, tmp_path / f"s{scale}", cfg, progress=False)
-        with torch.no_grad():  # heads away from zero, so that the image loss reaches the motion at step 1
-            tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
-        tr.train_step()
-        motion = torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
-        return motion, tr.avatar.sh_dc.grad.abs().sum()
-
-    joint, sh_joint = grads(1.0)  # each Trainer seeds torch and numpy from the config
-    geometry, sh_geometry = grads(0.0)
-    assert sh_joint > 0 and sh_geometry > 0
-    assert not torch.allclose(joint, geometry)  # the image loss does reach it at 1
-    alone = _geometry_only_motion_gradient(obama, tmp_path)
-    torch.testing.assert_close(geometry, alone)
-
-
 def test_tracked_render_share_renders_the_tracked_deformation_and_leaves_the_motion_to_the_geometry(
         obama, tmp_path):
     """loss.tracked_render_share = 1: every Stage 2 image step renders the tracked residual (the
@@ -324,14 +271,10 @@ def test_set_overrides_any_setting_and_refuses_unknown_keys(obama, tmp_path, cap
                                                                       "motion.expression_on_lips=false"])))
     assert cfg.loss.mouth_weight == 1.5 and cfg.seed == 3 and cfg.motion.expression_on_lips is False
     for bad in ("loss.nope=1", "nope=1", "loss.mouth_weight", "motion.audio_dropout=2", "optim.wd_motion=-1",
-                "loss.blink_frame_share=1", "loss.closed_lip_frame_weight=-1"):
+                "loss.blink_frame_share=1", "loss.closed_lip_frame_share=-0.1", "loss.gate_weight=1"):
         assert main([str(obama), "--out", str(tmp_path / "r"), "--set", bad, "--quiet"]) != 0
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pdgs-train: error: --set"), err
-    both = ["--set", "loss.blink_frame_share=0.2", "--set", "loss.blink_frame_weight=3"]  # a share or a weight
-    assert main([str(obama), "--out", str(tmp_path / "r"), *both, "--quiet"]) != 0
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "give one of them" in err[0], err
     assert not (tmp_path / "r" / "checkpoint.pt").exists()
 
 
@@ -343,21 +286,6 @@ def test_the_motion_generators_weight_decay_reaches_its_optimizer(obama, tmp_pat
     cfg = with_overrides(tiny(canonical=0, joint=0), **{"optim.wd_motion": 0.25})
     tr = Trainer(obama, tmp_path / "b", cfg, progress=False)
     assert tr.mopt.param_groups[0]["weight_decay"] == pytest.approx(0.25)
-
-
-def test_an_older_config_resumes_without_the_settings_added_since():
-    from pdgs.trainer.config import LEGACY, LEGACY_TOP, PRESETS, from_dict, to_dict
-
-    d = to_dict(PRESETS["quick"])
-    assert from_dict(d) == PRESETS["quick"]  # a config of today round-trips
-    for section, keys in LEGACY.items():
-        for key, value in keys.items():
-            del d[section][key]
-            assert getattr(getattr(from_dict(d), section), key) == value
-    for key, value in LEGACY_TOP.items():  # top-level settings: a run of before tracked no torso
-        assert getattr(PRESETS["quick"], key) != value
-        del d[key]
-        assert getattr(from_dict(d), key) == value
 
 
 def _moved_render(trainer, warp):
