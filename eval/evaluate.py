@@ -27,10 +27,9 @@ from pdgs.eval.metrics.report import read_metrics, side_by_side_writer, write_re
 from pdgs.eval.metrics.result import NotComputed
 from pdgs.eval.metrics.upper_face import UPPER_FACE_IDS
 from pdgs.eval.tracks import model_on_clip, real_poses, with_tracked_part
-from pdgs.pixels import to_rgb8
+from pdgs.pixels import resize_square, to_rgb8
 from pdgs.png import write_png
 from pdgs.timebase import FPS, SAMPLES_PER_FRAME
-from pdgs.trainer.data import resize_square
 from pdgs.trainer.prepare.dataset import load_dataset
 
 

@@ -9,6 +9,7 @@ import dataclasses
 
 from pdgs.errors import PdgsError, exit_code_of
 from pdgs.trainer.config import (
+    FUSIONS,
     LIVE_LOOKAHEAD,
     LIVE_PHONEME_LOOKAHEAD,
     PRESETS,
@@ -18,7 +19,6 @@ from pdgs.trainer.config import (
     parse_setting,
     with_overrides,
 )
-from pdgs.trainer.motion import FUSIONS
 
 
 def build_parser() -> argparse.ArgumentParser:

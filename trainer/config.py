@@ -1,5 +1,6 @@
 """Training configuration: one frozen dataclass per subsystem, composed, with named presets.
-Field comments are the documentation (docs/training.md); unknown keys are errors."""
+Field comments are the documentation (docs/training.md); unknown keys are errors. Torch-free, so that
+`pdgs-train --help` works on an install without the trainer's extra."""
 
 from __future__ import annotations
 
@@ -7,8 +8,68 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from pdgs.mouth_box import MOUTH_MARGIN
-from pdgs.trainer.densify import DensifyConfig
-from pdgs.trainer.motion import MotionConfig
+
+
+@dataclass(frozen=True)
+class DensifyConfig:
+    start: int = 500  # first step that densifies
+    stop: int = 15_000  # last step that densifies
+    interval: int = 100  # steps between densifications
+    opacity_reset_interval: int = 3000  # steps between opacity resets (0: never)
+    grad_threshold: float = 0.0002  # mean screen-space gradient (NDC units, as 3DGS) to densify
+    percent_dense: float = 0.01  # clone below, split above this fraction of the scene extent
+    min_opacity: float = 0.005  # prune below
+    max_screen_radius: float = 0.0  # prune above this many pixels (0: off)
+    max_world_scale: float = 0.1  # prune above this fraction of the extent
+    budget: int = 50_000  # never more Gaussians than this
+
+
+FUSIONS = ("gated", "concat", "none")
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    hidden: int = 128  # H: audio context size, and the gate's size
+    phoneme_dim: int = 64  # size of the phoneme embedding e_t
+    expression_hidden: int = 64  # hidden size of the expression stream
+    fusion: str = "gated"  # gated (the LFM) | concat | none (audio only)
+    # Generalising to new speech (docs/training.md "Keeping closures"); training only, the export is the same:
+    audio_dropout: float = 0.0  # share of training windows with the audio context h zeroed (phonemes alone)
+    expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
+    expression_augment: float = 0.0  # strength of voice_offsets on the expression stream's features alone
+    # > 0: the expression weights' radius (in the tracked weights' standard deviations) is capped at
+    # this quantile of the tracked training frames' radii (no face further from rest than the speaker's)
+    expression_radius: float = 0.0
+    closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
+    # Live playback: at most this many future frames seen by every stream (None: symmetric windows) ...
+    lookahead: int | None = None
+    # ... and by the phoneme stream (None: as `lookahead`); shorter than the audio's, so that the
+    # live phones' commit delay overlaps the audio lookahead instead of adding to it
+    phoneme_lookahead: int | None = None
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.closure_blend <= 1.0:
+            raise ValueError("closure_blend must be in [0, 1]")
+        if not 0.0 <= self.expression_radius <= 1.0:
+            raise ValueError("expression_radius must be a quantile in (0, 1], or 0 (off)")
+        if self.expression_augment < 0:
+            raise ValueError("expression_augment must be >= 0")
+        if not 0.0 <= self.audio_dropout < 1.0:
+            raise ValueError("audio_dropout must be in [0, 1)")
+        if self.lookahead is not None and self.lookahead < 1:
+            raise ValueError("lookahead must be >= 1 frame (the closure blend looks one frame ahead)")
+        if self.phoneme_lookahead is not None and (
+                self.phoneme_lookahead < 1 or (self.lookahead is not None and self.phoneme_lookahead > self.lookahead)):
+            raise ValueError("phoneme_lookahead must be >= 1 frame and at most the lookahead")
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+
+
+def check_draw_settings(blink_share: float, lip_share: float) -> None:
+    """The frame draws' shares (LossConfig's), or a ValueError naming the `loss.` setting: in [0, 1)."""
+    for name, share in (("blink_frame_share", blink_share), ("closed_lip_frame_share", lip_share)):
+        if not 0.0 <= share < 1.0:
+            raise ValueError(f"loss.{name} must lie in [0, 1), got {share}")
 
 
 @dataclass(frozen=True)
@@ -53,8 +114,6 @@ class LossConfig:
     closed_lip_frame_share: float = 0.30
 
     def __post_init__(self) -> None:
-        from pdgs.trainer.losses import check_draw_settings
-
         check_draw_settings(self.blink_frame_share, self.closed_lip_frame_share)
 
 

@@ -4,20 +4,13 @@ generator's input windows, as tensors."""
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import torch
 
 from pdgs.camera import Camera
 from pdgs.errors import PdgsError
+from pdgs.pixels import resize_square
 from pdgs.trainer.prepare.dataset import Dataset
-
-
-def resize_square(img: np.ndarray, size: int) -> np.ndarray:
-    """A square image [S, S, ...] at size x size (area filter); itself when already that size."""
-    if img.shape[0] == size:
-        return img
-    return cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
 
 
 class TrainingData:

@@ -4,26 +4,11 @@ Children inherit their parent's group and mesh binding."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
 from pdgs.trainer.avatar import Avatar
+from pdgs.trainer.config import DensifyConfig  # noqa: F401  (the settings live with the others)
 from pdgs.trainer.render.project import quat_to_rotmat
-
-
-@dataclass(frozen=True)
-class DensifyConfig:
-    start: int = 500  # first step that densifies
-    stop: int = 15_000  # last step that densifies
-    interval: int = 100  # steps between densifications
-    opacity_reset_interval: int = 3000  # steps between opacity resets (0: never)
-    grad_threshold: float = 0.0002  # mean screen-space gradient (NDC units, as 3DGS) to densify
-    percent_dense: float = 0.01  # clone below, split above this fraction of the scene extent
-    min_opacity: float = 0.005  # prune below
-    max_screen_radius: float = 0.0  # prune above this many pixels (0: off)
-    max_world_scale: float = 0.1  # prune above this fraction of the extent
-    budget: int = 50_000  # never more Gaussians than this
 
 
 class Densifier:

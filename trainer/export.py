@@ -4,7 +4,6 @@ ONNX, the binding, the playback tracks and the background plate, with checksums.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import sys
@@ -15,25 +14,23 @@ import torch
 
 from pdgs.atomic import atomic_dir, remove_leftovers
 from pdgs.bundle_format import build_manifest, write_manifest
-from pdgs.errors import PdgsError, exit_code_of
+from pdgs.errors import PdgsError
 from pdgs.features import feature_info
 from pdgs.gaussians import GaussianCloud
 from pdgs.phonemes import PHONES, VOCAB_VERSION
+from pdgs.pixels import resize_square
 from pdgs.ply import write_ply
 from pdgs.png import write_png
-from pdgs.provenance import record
 from pdgs.timebase import FPS
 from pdgs.torso_motion import as_motion
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.blink_shape import blink_shape_of
 from pdgs.trainer.checkpoint import load_checkpoint
 from pdgs.trainer.config import dropped_keys, from_dict
-from pdgs.trainer.data import resize_square
 from pdgs.trainer.motion import MotionConfig, MotionGenerator
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.rest_face import (
     UPPER_FACE_GAIN,
-    check_upper_face_gain,
     motion_gain_of,
     motion_mean_of,
     pause_face_of,
@@ -205,25 +202,3 @@ def export_bundle(ckpt_path, out_dir, name: str | None = None, upper_face_gain: 
             provenance=provenance)
         write_manifest(tmp, manifest)  # last: a folder with a manifest is a finished bundle
     return out_dir
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="pdgs-export", description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoint", help="a run folder of pdgs-train (or its checkpoint.pt)")
-    ap.add_argument("--out", required=True, help="the bundle folder, e.g. exported_models/NAME")
-    ap.add_argument("--name", help="the avatar's name (default: the folder's name)")
-    ap.add_argument("--upper-face-gain", type=float, default=UPPER_FACE_GAIN, metavar="G",
-                    help="the share in [0, 1] of the motion model's eye, brow and forehead motion the player "
-                         f"shows ({UPPER_FACE_GAIN}: nearest the real face on held-out speech; 1: all of it)")
-    args = ap.parse_args(argv)
-
-    def go() -> None:
-        made_by = record("pdgs-export", argv)
-        print(export_bundle(args.checkpoint, args.out, args.name, check_upper_face_gain(args.upper_face_gain),
-                            made_by))
-
-    return exit_code_of("pdgs-export", go)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

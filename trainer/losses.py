@@ -17,6 +17,7 @@ from torch import nn
 from pdgs.errors import PdgsError
 from pdgs.lids import BLINK_CLOSED
 from pdgs.mouth_box import mouth_box
+from pdgs.trainer.config import check_draw_settings
 from pdgs.trainer.prepare.rest import CLOSED_BELOW as LIPS_CLOSED
 
 
@@ -194,13 +195,6 @@ def frame_draw_probabilities(blink, frames, blink_share: float, lip_gap=None, li
         return None
     w = 1.0 + blink_weight * lids + lip_weight * lips
     return w / w.sum()
-
-
-def check_draw_settings(blink_share: float, lip_share: float) -> None:
-    """The frame draws' shares (LossConfig's), or a ValueError naming the `loss.` setting: in [0, 1)."""
-    for name, share in (("blink_frame_share", blink_share), ("closed_lip_frame_share", lip_share)):
-        if not 0.0 <= share < 1.0:
-            raise ValueError(f"loss.{name} must lie in [0, 1), got {share}")
 
 
 def closed_masks(blink, frames, closed: float = BLINK_CLOSED, lip_gap=None, lips_closed: float = LIPS_CLOSED):

@@ -25,50 +25,10 @@ expression stream's other voices) leave the exported graph as it is.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import nn
 
-FUSIONS = ("gated", "concat", "none")
-
-
-@dataclass(frozen=True)
-class MotionConfig:
-    hidden: int = 128  # H: audio context size, and the gate's size
-    phoneme_dim: int = 64  # size of the phoneme embedding e_t
-    expression_hidden: int = 64  # hidden size of the expression stream
-    fusion: str = "gated"  # gated (the LFM) | concat | none (audio only)
-    # Generalising to new speech (docs/training.md "Keeping closures"); training only, the export is the same:
-    audio_dropout: float = 0.0  # share of training windows with the audio context h zeroed (phonemes alone)
-    expression_on_lips: bool = True  # False: D_exp leaves the articulation vertices to D_lip
-    expression_augment: float = 0.0  # strength of voice_offsets on the expression stream's features alone
-    # > 0: the expression weights' radius (in the tracked weights' standard deviations) is capped at
-    # this quantile of the tracked training frames' radii (no face further from rest than the speaker's)
-    expression_radius: float = 0.0
-    closure_blend: float = 0.0  # /p b m/ frames blend the lips towards the speaker's closed lips (closure_weights)
-    # Live playback: at most this many future frames seen by every stream (None: symmetric windows) ...
-    lookahead: int | None = None
-    # ... and by the phoneme stream (None: as `lookahead`); shorter than the audio's, so that the
-    # live phones' commit delay overlaps the audio lookahead instead of adding to it
-    phoneme_lookahead: int | None = None
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.closure_blend <= 1.0:
-            raise ValueError("closure_blend must be in [0, 1]")
-        if not 0.0 <= self.expression_radius <= 1.0:
-            raise ValueError("expression_radius must be a quantile in (0, 1], or 0 (off)")
-        if self.expression_augment < 0:
-            raise ValueError("expression_augment must be >= 0")
-        if not 0.0 <= self.audio_dropout < 1.0:
-            raise ValueError("audio_dropout must be in [0, 1)")
-        if self.lookahead is not None and self.lookahead < 1:
-            raise ValueError("lookahead must be >= 1 frame (the closure blend looks one frame ahead)")
-        if self.phoneme_lookahead is not None and (
-                self.phoneme_lookahead < 1 or (self.lookahead is not None and self.phoneme_lookahead > self.lookahead)):
-            raise ValueError("phoneme_lookahead must be >= 1 frame and at most the lookahead")
-        if self.fusion not in FUSIONS:
-            raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+from pdgs.trainer.config import FUSIONS, MotionConfig  # noqa: F401  (the settings live with the others)
 
 
 class TemporalEncoder(nn.Module):

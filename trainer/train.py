@@ -17,12 +17,13 @@ from pdgs.atomic import atomic_write_text, remove_leftovers
 from pdgs.checksum import sha256_file
 from pdgs.errors import PdgsError
 from pdgs.phonemes import BILABIALS, SIL, SP, VOCAB_SIZE, phone_to_id
+from pdgs.pixels import resize_square
 from pdgs.png import write_png
 from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
 from pdgs.trainer.config import TrainConfig, from_dict, to_dict
-from pdgs.trainer.data import TrainingData, resize_square
+from pdgs.trainer.data import TrainingData
 from pdgs.trainer.densify import Densifier
 from pdgs.trainer.head_track import centre_shift, corrected_poses, head_mask
 from pdgs.trainer.losses import (

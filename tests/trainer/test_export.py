@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from pdgs.ply import read_ply
-from pdgs.trainer.export import export_bundle, load_run, main
+from pdgs.trainer.export import export_bundle, load_run
+from pdgs.trainer.export_cli import main
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.train import Trainer
 

@@ -143,7 +143,7 @@ def test_export_killed_leaves_no_bundle_that_looks_complete(tiny_bundle, tmp_pat
 
     run_dir, _ = tiny_bundle
     out = tmp_path / "exported" / "avatar"
-    cmd = python_cli("pdgs.trainer.export:main", [str(run_dir), "--out", str(out)])
+    cmd = python_cli("pdgs.trainer.export_cli:main", [str(run_dir), "--out", str(out)])
     rng = random.Random(14)
     for _ in range(2):  # a first export, then one over the bundle the second run made
         had = out.is_dir()

@@ -92,10 +92,10 @@ def test_a_run_without_provenance_is_exported_with_what_it_lacks_said(tiny_bundl
 
 
 def test_a_run_records_its_command_dataset_and_time(obama, tmp_path):
-    from tiny_config import tiny
-
     from pdgs.provenance import record
     from pdgs.trainer.train import Trainer
+
+    from tiny_config import tiny
 
     made_by = record("pdgs-train", [str(obama), "--out", str(tmp_path / "r")])
     tr = Trainer(obama, tmp_path / "r", tiny(canonical=2, joint=0), progress=False, made_by=made_by)
