@@ -19,14 +19,15 @@ FLAGS = ("--headless=new", "--enable-unsafe-webgpu", "--no-sandbox", "--disable-
          "--autoplay-policy=no-user-gesture-required")
 
 
-def chromium(extra=()):
-    """A selenium driver on headless chromium (WebGPU on unless extra flags say otherwise)."""
+def chromium(extra=(), webgpu: bool = True):
+    """A selenium driver on headless chromium, with WebGPU (SwiftShader) or with it switched off."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
-    for flag in (*FLAGS, *extra):
+    flags = FLAGS if webgpu else (*(f for f in FLAGS if f != "--enable-unsafe-webgpu"), "--disable-webgpu")
+    for flag in (*flags, *extra):
         opts.add_argument(flag)
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     return webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
