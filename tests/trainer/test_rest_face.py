@@ -1,11 +1,10 @@
 """trainer/rest_face.py: the speaker's pause face (mean tracked motion in short pauses of the
 training frames) and the mask of what rests, on synthetic tracks with known answers; the export
-writes both, and the motion model's gain per vertex, into tracks.npz, and scripts/refresh_tracks.py
-gives them to a bundle of before."""
+writes both, and the motion model's gain per vertex, into tracks.npz; a bundle of before plays
+without them."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 
@@ -30,12 +29,6 @@ from pdgs.trainer.rest_face import (
     rest_mask_of,
     silence_face_of,
 )
-
-from media import REPO
-
-_spec = importlib.util.spec_from_file_location("refresh_tracks", REPO / "scripts" / "refresh_tracks.py")
-refresh_tracks = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(refresh_tracks)
 
 
 def _audio(quiet_ranges, n_frames):
@@ -115,8 +108,8 @@ def test_motion_gain_is_whole_where_the_face_rests_and_the_gain_above():
     np.testing.assert_allclose(motion_mean_of(res, np.array([1, 2, 3])), [[0, 2, 0], [0, 0, 0]])
 
 
-def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(tiny_bundle, obama, tmp_path, capsys,
-                                                                               monkeypatch):
+def test_export_writes_the_rest_and_a_bundle_of_before_plays_without_it(tiny_bundle, obama, tmp_path,
+                                                                        monkeypatch):
     run, bundle = tiny_bundle
     ds = load_dataset(obama)
     with np.load(bundle / "tracks.npz") as z:
@@ -139,36 +132,12 @@ def test_export_writes_the_rest_and_the_refresh_gives_it_to_a_bundle_of_before(t
     (old / "bundle.json").write_text(json.dumps(manifest))
     assert np.all(load_bundle(old).rest_mask == 1) and np.all(load_bundle(old).motion_gain == 1)  # of before
 
-    assert refresh_tracks.main([str(old), str(obama), "--upper-face-gain", "0.25"]) == 0
-    assert '"pause_frames"' in capsys.readouterr().out
-    b = load_bundle(old)  # checksums rebuilt
-    np.testing.assert_array_equal(b.rest_face, want)
-    np.testing.assert_array_equal(b.rest_mask, rest_mask_of(ds.neutral))
-    np.testing.assert_array_equal(b.motion_gain, motion_gain_of(rest_mask_of(ds.neutral), 0.25))
-    np.testing.assert_array_equal(b.motion_mean, tracks["motion_mean"])
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]  # no .partial / .old left
-    for name in ("avatar.ply", "motion.onnx", "binding.npz"):
-        assert (old / name).read_bytes() == (bundle / name).read_bytes()
-    assert b.silence_face is None
     # a clip with silences of a second: the export writes their face, the player reads it
-    quiet = np.full((b.num_vertices, 3), 2e-3, np.float32)
+    quiet = np.full((load_bundle(bundle).num_vertices, 3), 2e-3, np.float32)
     monkeypatch.setattr(export, "silence_face_of", lambda *a: (quiet, {"frames": 20}))
-    assert refresh_tracks.main([str(old), str(obama)]) == 0
-    assert '"silence_frames": 20' in capsys.readouterr().out
-    np.testing.assert_array_equal(load_bundle(old).silence_face, quiet)
-
-
-def test_refresh_refuses_another_dataset_in_one_line(tiny_bundle, obama, tmp_path, capsys):
-    other = tmp_path / "b"
-    shutil.copytree(tiny_bundle[1], other)
-    manifest = json.loads((other / "bundle.json").read_text())
-    manifest["training"]["dataset_frames"] += 1  # as a bundle trained on another clip
-    (other / "bundle.json").write_text(json.dumps(manifest))
-    before = (other / "tracks.npz").read_bytes()
-    assert refresh_tracks.main([str(other), str(obama)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "is not the dataset" in err[0], err
-    assert (other / "tracks.npz").read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+    b = load_bundle(export.export_bundle(run, tmp_path / "quiet", upper_face_gain=0.25))
+    np.testing.assert_array_equal(b.silence_face, quiet)
+    np.testing.assert_array_equal(b.motion_gain, motion_gain_of(rest_mask_of(ds.neutral), 0.25))
 
 
 def test_export_refuses_a_gain_outside_0_1_in_one_line(tiny_bundle, tmp_path, capsys):
