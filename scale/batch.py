@@ -58,6 +58,23 @@ def resources_for(item: Item, manifest: Manifest, cluster: dict) -> dict[str, fl
     return res
 
 
+def _check_reachable(address: str) -> None:
+    """A HOST:PORT or ray://HOST:PORT that nothing listens on fails here at once: ray.init would retry
+    for minutes."""
+    import socket
+
+    if address == "auto":
+        return
+    hostport = address.removeprefix("ray://")
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise PdgsError(f"--address must be auto, HOST:PORT or ray://HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=10).close()
+    except OSError as exc:
+        raise PdgsError(f"cannot connect to the Ray cluster at {address} ({exc.strerror or exc})") from None
+
+
 def _connect(ray, address: str | None, num_cpus: int | None) -> str:
     quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
     if address is None:
@@ -66,6 +83,7 @@ def _connect(ray, address: str | None, num_cpus: int | None) -> str:
         return "local"
     if num_cpus is not None:
         raise PdgsError("--num-cpus is for the local Ray only (a cluster's nodes say their own with ray start)")
+    _check_reachable(address)
     try:
         ray.init(address=address, **quiet)
     except (ConnectionError, RuntimeError, ValueError) as exc:
