@@ -15,7 +15,7 @@ from pdgs.bundle_format import file_entries
 from pdgs.pauses import LONG_PAUSE_FRAMES, QUIET_FRAMES
 from pdgs.player.bundle import load_bundle
 from pdgs.timebase import SAMPLES_PER_FRAME
-from pdgs.trainer import export
+from pdgs.trainer import export, export_cli
 from pdgs.trainer.prepare.dataset import load_dataset
 from pdgs.trainer.prepare.topology import EYELIDS, N_MESH
 from pdgs.trainer.rest_face import (
@@ -142,7 +142,7 @@ def test_export_writes_the_rest_and_a_bundle_of_before_plays_without_it(tiny_bun
 
 def test_export_refuses_a_gain_outside_0_1_in_one_line(tiny_bundle, tmp_path, capsys):
     out = tmp_path / "b"
-    assert export.main([str(tiny_bundle[0]), "--out", str(out), "--upper-face-gain", "1.5"]) == 2
+    assert export_cli.main([str(tiny_bundle[0]), "--out", str(out), "--upper-face-gain", "1.5"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--upper-face-gain must lie in [0, 1]" in err[0], err
     assert not out.exists()
