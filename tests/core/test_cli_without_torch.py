@@ -41,3 +41,15 @@ def test_a_trainer_command_without_torch_says_so_in_one_line(prog, args, tmp_pat
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1, out.stderr[-2000:]
     assert lines[0].startswith(f"{prog}: error: torch is not installed") and "[train]" in lines[0]
+
+
+def test_pdgs_prepare_without_mediapipe_says_how_to_install_it(tmp_path):
+    from media import FACE_VIDEO_30FPS, FACE_WAV
+
+    setup = "sys.modules['mediapipe'] = None  # as after pip install '.[train]' alone"
+    out = run(python_cli(COMMANDS["pdgs-prepare"], [str(FACE_VIDEO_30FPS), "--audio", str(FACE_WAV), "--out",
+                                                    str(tmp_path / "ds"), "--max-seconds", "1", "--quiet"],
+                         setup=setup), timeout=300)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1, out.stderr[-2000:]
+    assert "mediapipe is not installed" in lines[0] and "--no-deps mediapipe==" in lines[0]
