@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pdgs-train", description=__doc__.splitlines()[0])
     ap.add_argument("dataset", help="a dataset folder written by pdgs-prepare")
     ap.add_argument("--out", required=True, help="the run folder: checkpoint.pt, metrics.jsonl, preview/")
-    ap.add_argument("--preset", choices=sorted(PRESETS), default="quick",
+    ap.add_argument("--preset", choices=sorted(PRESETS),
                     help="quick (default): 256 px, 2000 + 2000 steps, a 30 s clip in about 25 min on 2 CPU cores;"
                          " quick-fast: quick with approximate speed-ups (a little lower PSNR); standard: a GPU,"
                          " 512 px (prepare with --size 512), 10k + 10k steps; paper: a GPU, 512 px, 30k + 100k steps")
@@ -85,7 +85,9 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
     if args.phoneme_lookahead is not None and (args.lookahead is None or not 1 <= args.phoneme_lookahead
                                                <= args.lookahead):
         raise PdgsError("--phoneme-lookahead P needs --lookahead L and 1 <= P <= L")
-    base = PRESETS[args.preset]
+    if args.config and args.preset:
+        raise PdgsError("give --preset or --config, not both (a run's config holds its preset's settings)")
+    base = PRESETS[args.preset or "quick"]
     if args.config:
         try:
             base = from_dict(json.loads(Path(args.config).read_text())["config"])

@@ -55,6 +55,14 @@ _LR_KEYS = {"means": "lr_means", "log_scales": "lr_scales", "quats": "lr_quats",
             "sh_dc": "lr_sh", "sh_rest": "lr_sh", "follow": "lr_follow", "follow_grid": "lr_follow"}
 
 
+def _config_of(ckpt: dict, path) -> TrainConfig:
+    """A checkpoint's settings, or one line saying why it cannot go on (settings since removed)."""
+    try:
+        return from_dict(ckpt["config"])
+    except ValueError as exc:
+        raise PdgsError(f"{path}: {exc}: trained by an older version; pdgs-export still exports it") from None
+
+
 def _with_new_groups(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
     """A Gaussian optimiser state saved before a parameter was added (Avatar.PARAMS grew): the
     new parameters' groups appended with no moments, so the run resumes as it was trained."""
@@ -92,11 +100,11 @@ class Trainer:
             if not (self.out / FILENAME).exists():
                 raise PdgsError(f"{self.out}: --resume given but there is no {FILENAME} to resume from")
             ckpt = load_checkpoint(self.out / FILENAME, map_location=self.device)
-            cfg = from_dict(ckpt["config"])
+            cfg = _config_of(ckpt, self.out / FILENAME)
             dataset = ckpt["dataset"]
         elif init_from is not None:
             ckpt = load_checkpoint(init_from, map_location=self.device)
-            if ckpt["step"] > from_dict(ckpt["config"]).canonical_steps:
+            if ckpt["step"] > _config_of(ckpt, init_from).canonical_steps:
                 raise PdgsError(f"{init_from}: step {ckpt['step']} is past Stage 1; "
                                 "--init-from takes a Stage 1 checkpoint")
             if Path(ckpt["dataset"]).resolve() != Path(dataset).resolve():

@@ -70,6 +70,24 @@ def test_a_runs_config_replays_it_and_a_bad_one_is_one_line(tiny_bundle, tmp_pat
     assert main(["DS", "--out", str(tmp_path / "r"), "--config", str(bad)]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "loss.gate_weight" in err[0], err
+    assert main(["DS", "--out", str(tmp_path / "r"), "--config", str(run / "config.json"), "--preset", "quick"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not both" in err[0], err
+
+
+def test_resuming_a_run_of_removed_settings_is_one_line(tiny_bundle, tmp_path, capsys):
+    from pdgs.trainer.checkpoint import load_checkpoint, save_checkpoint
+    from pdgs.trainer.cli import main
+
+    run, _ = tiny_bundle
+    state = load_checkpoint(run / "checkpoint.pt")
+    state["config"] = {**state["config"], "loss": {**state["config"]["loss"], "gate_weight": 0.0}}
+    old = tmp_path / "old_run"
+    old.mkdir()
+    save_checkpoint(old / "checkpoint.pt", state)
+    assert main([state["dataset"], "--out", str(old), "--resume", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "loss.gate_weight" in err[0] and "older version" in err[0], err
 
 
 def test_a_run_without_provenance_is_exported_with_what_it_lacks_said(tiny_bundle, tmp_path, capsys):
