@@ -160,12 +160,14 @@ def _schedule(ray, manifest: Manifest, out: Path, fps: dict, todo: list[str], pr
         if not running:
             continue
         ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
-        for i in running.values():  # a queued task has started when its runner wrote a new started record
+        for i in running.values():  # a task has started (again) when its runner wrote a new started record
             st = progress.items[i]
-            rec = read_record(state_path(out, i, "started.json")) if st.state == "queued" else None
-            if rec and rec.get("started", 0) >= st.submitted:
+            rec = read_record(state_path(out, i, "started.json"))
+            if rec and rec.get("started", 0) >= st.submitted and rec.get("attempt", 1) != st.attempt:
+                retry = st.state == "running"
                 st.state, st.started, st.attempt = "running", time.monotonic(), rec.get("attempt", 1)
-                progress.say(f"{i}: running ({st.kind}" + (", resumed" if rec.get("resumed") else "")
+                progress.say(f"{i}: {'retried after its worker was lost' if retry else 'running'} ({st.kind}"
+                             + (", resumed from its checkpoint" if rec.get("resumed") else "")
                              + (f", attempt {st.attempt}" if st.attempt > 1 else "") + f", on {rec.get('host')})")
         progress.tick()
         for ref in ready:
