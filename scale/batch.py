@@ -78,6 +78,8 @@ def _check_reachable(address: str) -> None:
 def _connect(ray, address: str | None, num_cpus: int | None) -> str:
     quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
     if address is None:
+        # the raylet waits 30 s for its agents to start, which a loaded machine can take longer than
+        os.environ.setdefault("RAY_agent_register_timeout_ms", "120000")
         ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
                  object_store_memory=128 * 2**20, **quiet)
         return "local"
