@@ -13,7 +13,7 @@ from pdgs.bundle_format import MANIFEST, is_bundle, read_manifest, verify_files 
 from pdgs.camera import Camera
 from pdgs.errors import FormatError
 from pdgs.gaussians import GaussianCloud
-from pdgs.groups import FACE, GROUPS, STATIC
+from pdgs.groups import FACE, GROUPS
 from pdgs.player.posing import canonical_head_space
 from pdgs.torso_motion import as_motion, identity_track
 
@@ -29,7 +29,6 @@ class Bundle:
     bind_vertices: np.ndarray      # [N, 3] int32
     bind_weights: np.ndarray       # [N, 3] float32
     follow: np.ndarray             # [N] float32 in [0, 1]: how far a static Gaussian follows the head
-    torso_pose: np.ndarray         # [N, 3, 3] float32: the torso pose field's P (metres per radian), 0 but static
     canonical_means: np.ndarray    # [N, 3] float32: head space for groups 1-2, camera space for 0
     canonical_quats: np.ndarray    # [N, 4] float32 (w, x, y, z), same spaces
     head_pose: np.ndarray          # [T_track, 4, 4] float32 head -> camera
@@ -106,17 +105,13 @@ def _follow(path: Path, n: int) -> np.ndarray:
     return f
 
 
-def _torso_pose(path: Path, group: np.ndarray) -> np.ndarray:
-    """binding.npz's optional `torso_pose` [N, 3, 3] (a bundle of before has none: zeros, the collar
-    keeps its shape)."""
-    n = len(group)
+def _check_no_torso_pose(path: Path) -> None:
+    """binding.npz's `torso_pose`, a torso pose field (tried and taken out: docs/design-notes.md):
+    all zeros it moved nothing and is ignored; any other value would play the collar otherwise than
+    the run trained it, so it is refused."""
     with np.load(path, allow_pickle=False) as z:
-        p = z["torso_pose"].astype(np.float32) if "torso_pose" in z else np.zeros((n, 3, 3), np.float32)
-    if p.shape != (n, 3, 3) or not np.all(np.isfinite(p)):
-        raise FormatError(f"{path}: torso_pose must be [{n}, 3, 3] finite values, got shape {p.shape}")
-    if np.any(p[group != STATIC]):
-        raise FormatError(f"{path}: torso_pose must be zero but for static Gaussians (group 0)")
-    return p
+        if "torso_pose" in z and np.any(z["torso_pose"]):
+            raise FormatError(f"{path}: torso_pose is nonzero; the torso pose field is no longer supported")
 
 
 def _face_extras(path: Path, v: int) -> tuple[np.ndarray, ...]:
@@ -221,7 +216,7 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     if np.any(face) and (verts[face].min() < 0 or verts[face].max() >= v):
         raise FormatError(f"{root / 'binding.npz'}: bind_vertices outside [0, {v})")
     follow = _follow(root / "binding.npz", n)
-    torso_pose = _torso_pose(root / "binding.npz", group)
+    _check_no_torso_pose(root / "binding.npz")
     tracks = _npz(root / "tracks.npz", {"head_pose": (None, 4, 4), "blink": (None,), "train_frames": (2,)})
     head_pose = tracks["head_pose"].astype(np.float32)
     blink = tracks["blink"].astype(np.float32)
@@ -239,9 +234,8 @@ def load_bundle(path: str | Path, verify: bool = True) -> Bundle:
     canon_means, canon_quats = canonical_head_space(cloud.means, cloud.quats, group, reference)
     return Bundle(root=root, manifest=manifest, cloud=cloud, group=group,
                   bind_vertices=verts.astype(np.int32), bind_weights=binding["bind_weights"].astype(np.float32),
-                  follow=follow, torso_pose=torso_pose,
-                  canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose, blink=blink,
-                  torso_motion=torso_motion,
+                  follow=follow, canonical_means=canon_means, canonical_quats=canon_quats, head_pose=head_pose,
+                  blink=blink, torso_motion=torso_motion,
                   train_frames=(first, end), rest_face=rest_face, rest_mask=rest_mask, blink_shape=blink_shape,
                   blink_mean=blink_mean, motion_gain=motion_gain, motion_mean=motion_mean,
                   reference_pose=reference, background=background, camera=camera,

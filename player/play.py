@@ -29,7 +29,7 @@ class BundlePlayer:
         self.renderer.set_scene(bundle.cloud)
         self.deformer = GpuDeformer(self.renderer, bundle.canonical_means, bundle.canonical_quats, bundle.group,
                                     bundle.bind_vertices, bundle.bind_weights, bundle.num_vertices,
-                                    bundle.follow, bundle.reference_pose, bundle.torso_pose)
+                                    bundle.follow, bundle.reference_pose)
         self.camera = bundle.camera
         self.background = bundle.background  # [H, W, 3]
         self.gpu_ms: dict[str, list[float]] = defaultdict(list)

@@ -40,13 +40,6 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return np.asarray(q) * np.array([1.0, -1.0, -1.0, -1.0])
 
 
-def rotation_feature(rel_rot: np.ndarray) -> np.ndarray:
-    """[3, 3] the head's rotation since the reference -> r [3] = 2 * the vector part of its unit
-    quaternion (w >= 0): the rotation vector to second order, what the torso pose field multiplies
-    (the trainer's avatar.rotation_feature; the deform stage takes it from q(M))."""
-    return 2.0 * quat_from_rotmat(rel_rot)[1:]
-
-
 def canonical_head_space(means: np.ndarray, quats: np.ndarray, group: np.ndarray,
                          reference_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-space values at the reference pose -> the deform stage's canonical values.
@@ -78,16 +71,13 @@ def head_motion(pose: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
 def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind_vertices: np.ndarray,
                    bind_weights: np.ndarray, deform: np.ndarray | None, pose: np.ndarray,
                    follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None,
-                   torso: np.ndarray | None = None,
-                   torso_pose: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   torso: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The deform stage in numpy (the GPU stage's reference): canonical means [N, 3] and quats
     [N, 4] as canonical_head_space returns them, group [N], bind_vertices [N, 3] int,
     bind_weights [N, 3], deform D [V, 3] or None, pose [4, 4], follow [N] in [0, 1] (static
     Gaussians follow the head's motion since reference_pose [4, 4] by it; None: none do), torso
     the torso's motion since then ([3, 4] the affine [A | s] or [3] a translation; static Gaussians
-    follow it by 1 - follow; None: the identity),
-    torso_pose [N, 3, 3] the torso pose field's P (static Gaussians move by P r, r = rotation_feature
-    of the head's motion; None: zeros) -> posed means [N, 3], quats [N, 4]."""
+    follow it by 1 - follow; None: the identity) -> posed means [N, 3], quats [N, 4]."""
     pose = np.asarray(pose, np.float64)
     rot, trans = pose[:3, :3], pose[:3, 3]
     x = np.asarray(means, np.float64)
@@ -107,10 +97,6 @@ def pose_gaussians(means: np.ndarray, quats: np.ndarray, group: np.ndarray, bind
         keep = 1.0 - (np.zeros(len(x)) if follow is None else np.asarray(follow, np.float64))
         a = as_motion(torso)
         static = static + keep[:, None] * (x @ a[:, :3].T + a[:, 3] - x)
-    if torso_pose is not None:
-        r = rotation_feature(head_motion(pose, reference_pose)[:3, :3])
-        p = np.asarray(torso_pose, np.float64) * (group == STATIC)[:, None, None]
-        static = static + p @ r
     posed = np.where(moving, x @ rot.T + trans, static)
     q = np.where(moving, quat_multiply(quat_from_rotmat(rot), quats), q_static)
     return posed.astype(np.float32), q.astype(np.float32)

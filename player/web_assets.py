@@ -14,7 +14,7 @@ import numpy as np
 from pdgs.errors import FormatError
 
 WEB_AVATAR_KIND = "pdgs-web-avatar"
-WEB_AVATAR_VERSION = 1
+WEB_AVATAR_VERSION = 2  # 2: GaussianBinding records of 8 words (version 1: 20)
 SHADERS_VERSION = 1
 # The renderer's modules, in package data (player/web/), copied into a static page's folder.
 SCRIPT_FILES = ("gpu.js", "sort.js", "posing.js", "renderer.js", "avatar.js", "motion.js", "clock.js", "player.js")
@@ -66,7 +66,7 @@ def scene_arrays(cloud, camera, canonical_means=None, canonical_quats=None, bind
     """The GPU buffers of a scene as the Python renderer uploads them (GpuRenderer.set_scene,
     GpuDeformer): means, scales_opacity, quats [N, 4] float32, sh [N * K, 4] float32, the Camera
     uniform [64] uint32 (layouts.camera_record); a bundle's canonical_means / canonical_quats [N, 4]
-    float32 and bindings [N, 20] uint32 (GAUSSIAN_BINDING_DTYPE records); the plate [H, W, 3] uint8."""
+    float32 and bindings [N, 8] uint32 (GAUSSIAN_BINDING_DTYPE records); the plate [H, W, 3] uint8."""
     from pdgs.player.gpu.layouts import camera_record
 
     n, k = len(cloud), cloud.sh.shape[1]
@@ -104,8 +104,7 @@ def bundle_scene(bundle, scale: int = 1) -> tuple[dict, dict[str, np.ndarray]]:
 
         camera = scene_camera(bundle, scale)
         plate = cv2.resize(plate, (camera.width, camera.height), interpolation=cv2.INTER_LINEAR)
-    records = binding_records(bundle.group, bundle.bind_vertices, bundle.bind_weights, bundle.follow,
-                              bundle.torso_pose)
+    records = binding_records(bundle.group, bundle.bind_vertices, bundle.bind_weights, bundle.follow)
     arrays = scene_arrays(bundle.cloud, camera, bundle.canonical_means, bundle.canonical_quats, records, plate)
     m = bundle.manifest
     meta = {"name": m.get("name", bundle.root.name), "bundle_format_version": m.get("format_version"),

@@ -1,10 +1,9 @@
 // Stage deform: pose the canonical Gaussians for one frame, before `project` in the same encoder
 // (docs/bundle-format.md, "Posing"). Static Gaussians keep their camera-space values, moved by
 // their follow weight f part of the way the head moved since the reference pose (M, q(M)) and by
-// 1 - f the way the torso moved ([A | s], an affine map), and by P r with the head's rotation since the
-// reference (r = 2 vec(q(M)), P the Gaussian's torso pose field); rigid
-// and face Gaussians are head-space values moved by the frame's head pose, face ones first
-// displaced by their three bound mesh vertices' motion. Scales, opacities and SH never change.
+// 1 - f the way the torso moved ([A | s], an affine map); rigid and face Gaussians are head-space
+// values moved by the frame's head pose, face ones first displaced by their three bound mesh
+// vertices' motion. Scales, opacities and SH never change.
 
 override WORKGROUP: u32 = 64u;
 
@@ -48,13 +47,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let q = canonical_quats[g];
     if (group == GROUP_STATIC) {
         let f = b.weights.w;
-        let r = 2.0 * pose.rel_quat.yzw;  // the head's rotation since the reference (q(M) has w >= 0)
-        let shaped = vec3<f32>(dot(b.pose_row0.xyz, r), dot(b.pose_row1.xyz, r), dot(b.pose_row2.xyz, r));
-        // what does not follow the head follows the torso, and the collar takes the head's turn
+        // what does not follow the head follows the torso
         let by_torso = vec3<f32>(dot(pose.torso_row0.xyz, x) + pose.torso_row0.w,
                                  dot(pose.torso_row1.xyz, x) + pose.torso_row1.w,
                                  dot(pose.torso_row2.xyz, x) + pose.torso_row2.w);
-        let with_torso = x + (1.0 - f) * (by_torso - x) + shaped;
+        let with_torso = x + (1.0 - f) * (by_torso - x);
         if (f > 0.0) {  // follow the head: x + f (M x + m - x), nlerp(1, q(M), f) * q
             let moved = vec3<f32>(dot(pose.rel_row0.xyz, x) + pose.rel_row0.w,
                                   dot(pose.rel_row1.xyz, x) + pose.rel_row1.w,

@@ -40,9 +40,9 @@ def head_pose_record(pose: np.ndarray, num_gaussians: int, num_vertices: int,
 
 
 def binding_records(group: np.ndarray, bind_vertices: np.ndarray, bind_weights: np.ndarray,
-                    follow: np.ndarray | None = None, torso_pose: np.ndarray | None = None) -> np.ndarray:
-    """group [N], bind_vertices [N, 3], bind_weights [N, 3], follow [N] or None, torso_pose
-    [N, 3, 3] or None -> [N] of GAUSSIAN_BINDING_DTYPE."""
+                    follow: np.ndarray | None = None) -> np.ndarray:
+    """group [N], bind_vertices [N, 3], bind_weights [N, 3], follow [N] or None -> [N] of
+    GAUSSIAN_BINDING_DTYPE."""
     n = len(group)
     rec = np.zeros(n, GAUSSIAN_BINDING_DTYPE)
     rec["vertices"][:, :3] = bind_vertices
@@ -50,9 +50,6 @@ def binding_records(group: np.ndarray, bind_vertices: np.ndarray, bind_weights: 
     rec["weights"][:, :3] = bind_weights
     if follow is not None:
         rec["weights"][:, 3] = follow
-    if torso_pose is not None:
-        for i in range(3):
-            rec[f"pose_row{i}"][:, :3] = torso_pose[:, i]
     return rec
 
 
@@ -67,13 +64,12 @@ class GpuDeformer:
 
     The renderer must hold the bundle's cloud already (set_scene); this adds its "deform" pre-pass.
     canonical_means [N, 3] and canonical_quats [N, 4] come from posing.canonical_head_space; follow
-    [N] and torso_pose [N, 3, 3] are the bundle's (None: zeros).
+    [N] is the bundle's (None: zeros).
     """
 
     def __init__(self, renderer, canonical_means: np.ndarray, canonical_quats: np.ndarray, group: np.ndarray,
                  bind_vertices: np.ndarray, bind_weights: np.ndarray, num_vertices: int,
-                 follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None,
-                 torso_pose: np.ndarray | None = None):
+                 follow: np.ndarray | None = None, reference_pose: np.ndarray | None = None):
         import wgpu
 
         n = renderer.num_gaussians
@@ -85,8 +81,6 @@ class GpuDeformer:
             raise ValueError(f"group must be [{n}], got {np.shape(group)}")
         if follow is not None and np.shape(follow) != (n,):
             raise ValueError(f"follow must be [{n}], got {np.shape(follow)}")
-        if torso_pose is not None and np.shape(torso_pose) != (n, 3, 3):
-            raise ValueError(f"torso_pose must be [{n}, 3, 3], got {np.shape(torso_pose)}")
         self.reference_pose = reference_pose
         self.renderer = renderer
         self.device = renderer.device
@@ -103,8 +97,7 @@ class GpuDeformer:
 
         self._canonical_means = storage("canonical_means", _pad4(np.asarray(canonical_means, np.float32)))
         self._canonical_quats = storage("canonical_quats", np.asarray(canonical_quats, np.float32))
-        self._bindings = storage("gaussian_bindings", binding_records(group, bind_vertices, bind_weights, follow,
-                                                                             torso_pose))
+        self._bindings = storage("gaussian_bindings", binding_records(group, bind_vertices, bind_weights, follow))
         self._offsets = storage("vertex_offsets", np.zeros((max(1, self.num_vertices), 4), np.float32))
         self._pose = dev.create_buffer(label="head_pose", size=HEAD_POSE_DTYPE.itemsize,
                                        usage=u.UNIFORM | u.COPY_DST)

@@ -1,6 +1,6 @@
 """Host-side layouts of the GPU structs in shaders/common/layout.wgsl: one numpy dtype per WGSL
 struct (vec4 fields only, so std430 and numpy agree without padding rules), plus the constants
-the host and the shaders share. tests/test_gpu_layouts.py checks sizes and offsets against the WGSL.
+the host and the shaders share. tests/gpu/test_gpu_shaders.py checks sizes and offsets against the WGSL.
 
 Id spaces (the buffers are named `<to>_from_<from>` after them):
   gaussian g      in [0, N): the scene's order (the cloud as uploaded)
@@ -79,9 +79,6 @@ HEAD_POSE_DTYPE = np.dtype([
 GAUSSIAN_BINDING_DTYPE = np.dtype([
     ("vertices", _u4),    # v0, v1, v2 | group
     ("weights", _f4),     # w0, w1, w2 | follow (static: how far it follows the head)
-    ("pose_row0", _f4),   # the torso pose field's P (static): row 0 | 0
-    ("pose_row1", _f4),
-    ("pose_row2", _f4),
 ])
 
 # WGSL struct name -> dtype, for the layout test.

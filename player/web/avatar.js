@@ -4,7 +4,7 @@
 // does not match its index).
 import { PageError } from "./gpu.js";
 
-const KIND = "pdgs-web-avatar", VERSION = 1;
+const KIND = "pdgs-web-avatar", VERSION = 2;
 const TYPES = { float32: Float32Array, uint32: Uint32Array, uint8: Uint8Array };
 
 async function fetchOk(url, what) {

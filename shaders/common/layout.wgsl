@@ -77,7 +77,4 @@ struct HeadPose {
 struct GaussianBinding {
     vertices: vec4<u32>,  // bind vertices v0, v1, v2 | group (0 static, 1 rigid head, 2 face)
     weights: vec4<f32>,   // bind weights w0, w1, w2 | follow (static: how far it follows the head)
-    pose_row0: vec4<f32>, // static: the torso pose field's P [3, 3] (metres per radian of the head's
-    pose_row1: vec4<f32>, //   rotation since the reference), rows | 0; zeros elsewhere
-    pose_row2: vec4<f32>,
 }

@@ -120,23 +120,22 @@ def test_follow_weights_are_optional_and_checked(bundle_copy):
         load_bundle(bundle_copy)
 
 
-def test_the_torso_pose_field_is_optional_and_checked(bundle_copy):
-    """binding.npz's `torso_pose` [N, 3, 3] (the collar taking the head's turn): the exporter writes
-    it for a run that learned one (the tiny run did not: none); absent, zeros; a wrong shape, a
-    non-finite value or a value on a Gaussian that is not static is refused."""
+def test_a_torso_pose_array_is_ignored_when_zero_and_refused_otherwise(bundle_copy):
+    """binding.npz's `torso_pose` (a torso pose field, tried and taken out): the exporter no longer
+    writes one; all zeros, it is ignored and the bundle plays as without; any other value (a NaN
+    too) is refused with one line, since the player no longer moves the collar by it."""
     b = load_bundle(bundle_copy)
     n = len(b.group)
-    assert b.torso_pose.shape == (n, 3, 3) and not np.any(b.torso_pose[b.group != 0])
-    _rewrite_npz(bundle_copy, "binding.npz", torso_pose=None)
-    assert np.all(load_bundle(bundle_copy).torso_pose == 0)
     field = np.zeros((n, 3, 3), np.float32)
-    field[b.group == 0, 0, 1] = 0.05
     _rewrite_npz(bundle_copy, "binding.npz", torso_pose=field)
-    np.testing.assert_array_equal(load_bundle(bundle_copy).torso_pose, field)
-    for bad in (field[:, :2], np.where(b.group[:, None, None] == 0, np.nan, 0).astype(np.float32),
-                np.ones((n, 3, 3), np.float32)):
-        _rewrite_npz(bundle_copy, "binding.npz", torso_pose=bad)
-        with pytest.raises(FormatError, match="torso_pose must be"):
+    zero = load_bundle(bundle_copy)
+    assert not hasattr(zero, "torso_pose")
+    np.testing.assert_array_equal(zero.canonical_means, b.canonical_means)
+    np.testing.assert_array_equal(zero.follow, b.follow)
+    for value in (0.05, np.nan):
+        field[b.group == 0, 0, 1] = value
+        _rewrite_npz(bundle_copy, "binding.npz", torso_pose=field)
+        with pytest.raises(FormatError, match="torso_pose is nonzero; the torso pose field is no longer supported"):
             load_bundle(bundle_copy)
 
 

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(not adapter_available(), reason="no wgpu adapter
 
 
 def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose, timing=False,
-               follow=None, ref_pose=None, torso=None, torso_pose=None):
+               follow=None, ref_pose=None, torso=None):
     """-> posed means [N, 3], quats [N, 4] read back from the renderer's buffers, and the timings."""
     from pdgs.player.gpu.context import get_device
     from pdgs.player.gpu.deform import GpuDeformer
@@ -25,7 +25,7 @@ def _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform
     dev = get_device()
     r = GpuRenderer(dev, timing=timing)
     r.set_scene(cloud)
-    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v, follow, ref_pose, torso_pose)
+    d = GpuDeformer(r, canon_means, canon_quats, group, verts, weights, v, follow, ref_pose)
     d.set_frame(deform, pose, torso)
     result = r.render(Camera(32, 32, 30.0, 30.0, 16.0, 16.0))
     n = len(cloud)
@@ -44,13 +44,11 @@ def _random_pose(rng) -> np.ndarray:
     return pose
 
 
-@pytest.mark.parametrize("follows, torso, shaped", [(False, False, False), (True, False, False), (True, True, False),
-                                                    (False, True, False), (True, True, True), (False, False, True)])
-def test_deform_matches_the_numpy_reference(follows, torso, shaped):
+@pytest.mark.parametrize("follows, torso", [(False, False), (True, False), (True, True), (False, True)])
+def test_deform_matches_the_numpy_reference(follows, torso):
     """With follow weights the static Gaussians move part of the way the head moved (shaders/
     deform.wgsl's follow branch); without, they stay bit for bit; with the torso's motion s they move
-    by (1 - follow) s besides, and with a torso pose field P by P r (r the head's rotation since the
-    reference)."""
+    by (1 - follow) s besides."""
     rng = np.random.default_rng(3)
     n, v = 1000, 50
     means = rng.normal(0, 0.1, (n, 3)) + [0, 0, 1.0]
@@ -67,22 +65,13 @@ def test_deform_matches_the_numpy_reference(follows, torso, shaped):
     shift = None
     if torso:  # an affine [A | s]: a little scale and shear besides the translation
         shift = np.eye(3, 4) + np.array([[0.02, -0.01, 0.0, 0.03], [0.01, -0.03, 0.0, -0.02], [0.0, 0.0, 0.0, 0.01]])
-    field = (rng.normal(0, 0.02, (n, 3, 3)) * (group == 0)[:, None, None]).astype(np.float32) if shaped else None
     got_m, got_q, _ = _gpu_posed(cloud, canon_means, canon_quats, group, verts, weights, v, deform, pose,
-                                 follow=follow, ref_pose=ref_pose, torso=shift, torso_pose=field)
+                                 follow=follow, ref_pose=ref_pose, torso=shift)
     want_m, want_q = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose,
-                                    shift, field)
+                                    shift)
     np.testing.assert_allclose(got_m, want_m, atol=2e-6)
     np.testing.assert_allclose(got_q, want_q, atol=2e-6)
     static = group == 0
-    if shaped:  # the field moves static Gaussians by P r, r = 2 vec(q(M)), and nothing else
-        without, _ = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose,
-                                    shift)
-        r = 2.0 * quat_from_rotmat((pose @ np.linalg.inv(ref_pose))[:3, :3])[1:]
-        assert np.linalg.norm(r) > 0.1
-        np.testing.assert_allclose(got_m[static] - without[static], field[static] @ r, atol=2e-6)
-        np.testing.assert_allclose(got_m[~static], without[~static], atol=2e-6)
-        return
     if torso:  # the torso's motion moves what does not follow the head: (1 - f) (A x + s - x)
         keep = 1.0 - (np.zeros(n) if follow is None else follow)
         without, _ = pose_gaussians(canon_means, canon_quats, group, verts, weights, deform, pose, follow, ref_pose)
@@ -112,8 +101,11 @@ def test_deform_matches_the_trainers_avatar_posed(tiny_bundle):
     deform = rng.normal(0, 0.005, (b.num_vertices, 3)).astype(np.float32)
     pose = b.head_pose[b.train_frames[1] - 1].astype(np.float64)
     # the tiny run's follow weights are near 0: set some as training would, in the run and the bundle alike
+    # (one weight per Gaussian: the run's follow field, which would override them, is dropped; the
+    # bundle holds per-Gaussian values either way)
     rng_f = np.random.default_rng(5)
     follow = (rng_f.uniform(0, 1, len(b.group)) * (b.group == 0)).astype(np.float32)
+    avatar.follow_grid = None
     with torch.no_grad():
         avatar.follow.copy_(torch.as_tensor(follow))
     # and an affine torso motion [A | s], as trainer/torso.py measures one
@@ -154,6 +146,20 @@ def test_pose_uniform_holds_the_rotation_quaternion():
     np.testing.assert_allclose(rec["rot_row1"], pose[1].astype(np.float32))
     np.testing.assert_allclose(rec["quat"], quat_from_rotmat(pose[:3, :3]).astype(np.float32))
     assert rec["counts"].tolist() == [7, 3, 0, 0]
+
+
+def test_a_binding_record_is_the_vertices_group_weights_and_follow():
+    from pdgs.player.gpu.deform import binding_records
+    from pdgs.player.gpu.layouts import GAUSSIAN_BINDING_DTYPE
+
+    group = np.array([0, 1, 2], np.uint8)
+    verts = np.array([[0, 0, 0], [0, 0, 0], [4, 5, 6]], np.int32)
+    weights = np.array([[0, 0, 0], [0, 0, 0], [0.2, 0.3, 0.5]], np.float32)
+    rec = binding_records(group, verts, weights, np.array([0.25, 0, 0], np.float32))
+    assert GAUSSIAN_BINDING_DTYPE.itemsize == 32 and rec.nbytes == 3 * 32
+    assert rec["vertices"].tolist() == [[0, 0, 0, 0], [0, 0, 0, 1], [4, 5, 6, 2]]
+    np.testing.assert_array_equal(rec["weights"], np.array([[0, 0, 0, 0.25], [0, 0, 0, 0], [0.2, 0.3, 0.5, 0]],
+                                                           np.float32))
 
 
 def test_a_pre_pass_name_cannot_shadow_a_stage():

@@ -49,7 +49,7 @@ def test_bundle_files_and_checksums(run_and_bundle):
     np.testing.assert_allclose(binding["bind_weights"][face].sum(1), 1.0, atol=1e-5)
     follow = binding["follow"]  # the torso's follow weights: learned for static Gaussians, 0 elsewhere
     assert follow.shape == (n,) and np.all((follow >= 0) & (follow <= 1)) and np.all(follow[binding["group"] != 0] == 0)
-    assert "torso_pose" not in binding  # the torso pose field: the tiny run has none (the reader's zeros)
+    assert set(binding) == {"group", "bind_vertices", "bind_weights", "follow"}
     tracks = np.load(bundle / "tracks.npz")
     assert tracks["head_pose"].shape[1:] == (4, 4) and tracks["blink"].shape == tracks["head_pose"].shape[:1]
 

@@ -105,10 +105,10 @@ def test_a_page_that_cannot_load_its_avatar_says_why(browser, obama_page, web_ro
     other = root / "other"
     shutil.copytree(folder, other)
     doc = json.loads((other / "avatar.json").read_text())
-    doc["version"] = 2
+    doc["version"] = 1  # an avatar of before: its binding records are another size
     (other / "avatar.json").write_text(json.dumps(doc))
     browser.get(f"{url}/other/index.html?frame=0")
-    assert "has format version 2; this page reads version 1" in wait_state(browser)
+    assert "has format version 1; this page reads version 2" in wait_state(browser)
     browser.get(f"{url}/obama/index.html?frame=100000")
     assert wait_state(browser).startswith("error: ?frame=100000: this utterance has ")
 

@@ -52,7 +52,7 @@ def test_a_web_avatar_round_trips_and_refuses_another_version():
         assert back[k].dtype == a.dtype and np.array_equal(back[k], a)
         assert json.loads(doc)["arrays"][k]["offset"] % 16 == 0
     other = json.loads(doc)
-    other["version"] = 2
+    other["version"] = web_assets.WEB_AVATAR_VERSION - 1
     with pytest.raises(FormatError, match="version"):
         web_assets.decode_avatar(json.dumps(other).encode(), blob)
     with pytest.raises(FormatError, match="sha256"):
