@@ -5,7 +5,8 @@ functions, plain and relative imports, importlib.import_module("...") with a lit
     including preparation, pdgs.trainer.prepare), the evaluation wing (pdgs.eval) or torch;
   - the shared package (pdgs/) imports nothing of the wings above it (pdgs.trainer, pdgs.player,
     pdgs.shaders, pdgs.eval) and no torch, since the player imports it;
-  - the trainer never imports the evaluation wing, which sits above it.
+  - the trainer never imports the evaluation wing, which sits above it;
+  - the scale wing (scale/) runs the commands, never the trainer's or evaluation's internals or torch.
 """
 
 from __future__ import annotations
@@ -19,13 +20,16 @@ from media import REPO
 
 # source folder -> the package it is installed as (pyproject.toml's package-dir)
 WINGS = {"pdgs": "pdgs", "trainer": "pdgs.trainer", "player": "pdgs.player", "shaders": "pdgs.shaders",
-         "eval": "pdgs.eval"}
+         "eval": "pdgs.eval", "scale": "pdgs.scale"}
 TORCH = ("torch", "torchvision", "torchaudio")
 NEVER = {
     "player": ("pdgs.trainer", "pdgs.eval", *TORCH),
     "shaders": ("pdgs.trainer", "pdgs.eval", *TORCH),
     "pdgs": ("pdgs.trainer", "pdgs.player", "pdgs.shaders", "pdgs.eval", *TORCH),
     "trainer": ("pdgs.eval",),
+    # scale/ runs the commands (as Ray tasks, the CLIs' own processes) and pdgs-serve's server,
+    # never the trainer's or the evaluation's internals, and no torch in a Serve replica
+    "scale": ("pdgs.trainer", "pdgs.eval", *TORCH),
 }
 
 
