@@ -41,7 +41,9 @@ def speech_pcm(seconds: float) -> bytes:
     from pdgs.features import load_audio
 
     audio = np.concatenate([load_audio(p) for p in SPEECH])
-    audio = np.tile(audio, int(np.ceil(seconds * 16000 / len(audio))))[: int(seconds * 16000)]
+    from pdgs.timebase import SAMPLE_RATE
+
+    audio = np.tile(audio, int(np.ceil(seconds * SAMPLE_RATE / len(audio))))[: int(seconds * SAMPLE_RATE)]
     return (np.clip(audio, -1, 1) * 32767).astype("<i2").tobytes()
 
 

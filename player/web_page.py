@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from pdgs.player import motion_frames, web_assets
+from pdgs.timebase import SAMPLE_RATE
 
 PAGE_TEMPLATE = "static.html"
 PAGE_SCRIPT = "static.js"
@@ -20,7 +21,7 @@ PLAY_VERSION = 1
 
 
 def write_folder(out_dir: str | os.PathLike, meta: dict, arrays: dict[str, np.ndarray], frames: list[bytes],
-                 fps: float, audio: np.ndarray | None = None, sample_rate: int = 16000) -> Path:
+                 fps: float, audio: np.ndarray | None = None, sample_rate: int = SAMPLE_RATE) -> Path:
     """Write the page's folder: index.html, the modules, shaders.json, avatar.json + avatar.bin,
     motion.bin (the motion frames one after another, all the same size), play.json, speech.wav
     (audio [S] float32 in [-1, 1], when given). -> the folder."""

@@ -26,7 +26,7 @@ COMMANDS = [
     ("pdgs-prepare", "pdgs.trainer.prepare.cli", ("pdgs.trainer.prepare.pipeline", "prepare"),
      ["talk.mp4", "--out", "ds"]),
     ("pdgs-train", "pdgs.trainer.cli", ("pdgs.trainer.train", "Trainer"), ["ds", "--out", "run"]),
-    ("pdgs-export", "pdgs.trainer.export", ("pdgs.trainer.export", "export_bundle"), ["run", "--out", "b"]),
+    ("pdgs-export", "pdgs.trainer.export_cli", ("pdgs.trainer.export", "export_bundle"), ["run", "--out", "b"]),
     ("pdgs-eval", "pdgs.eval.evaluate", ("pdgs.eval.evaluate", "evaluate"), ["run", "ds", "--out", "r"]),
     ("pdgs-play", "pdgs.player.cli", ("pdgs.player.play", "play"),
      ["bundle", "--audio", "s.wav", "--out", "x.mp4"]),

@@ -20,12 +20,24 @@ from pdgs.trainer.train import Trainer
 from tiny_config import tiny
 
 
+def _assert_same_gaussians(a, b):
+    """Every Gaussian parameter equal; with a follow field its grid and the weights it gives (the
+    per-Gaussian `follow` then only holds the values as last saved)."""
+    for k in Avatar.PARAMS:
+        if k == "follow" and a.follow_grid is not None:
+            torch.testing.assert_close(a.follow_grid, b.follow_grid, rtol=0, atol=0)
+            torch.testing.assert_close(a.follow_weights(), b.follow_weights(), rtol=0, atol=0)
+            continue
+        torch.testing.assert_close(getattr(a, k), getattr(b, k), rtol=0, atol=0)
+
+
 def test_gradients_reach_every_parameter_of_both_streams_and_all_gaussians(obama, tmp_path):
     for fusion in FUSIONS:
         tr = Trainer(obama, tmp_path / fusion, tiny(canonical=0, joint=3, fusion=fusion), progress=False)
         tr.train_step()  # the output heads start at zero: the second step reaches everything
         tr.train_step()
-        for k in Avatar.PARAMS:
+        for k in Avatar.PARAMS:  # with the follow field (the default) it learns instead of `follow`
+            k = "follow_grid" if k == "follow" and tr.avatar.follow_grid is not None else k
             g = getattr(tr.avatar, k).grad
             assert g is not None and g.abs().sum() > 0, (fusion, k)
         dead = [n for n, p in tr.motion.named_parameters() if p.grad is None or p.grad.abs().sum() == 0]
@@ -56,8 +68,7 @@ def test_resume_equals_uninterrupted(obama, tmp_path):
     assert resumed.step == 7
     resumed.run()
     assert resumed.step == full.step == 12
-    for k in Avatar.PARAMS:
-        torch.testing.assert_close(getattr(resumed.avatar, k), getattr(full.avatar, k), rtol=0, atol=0)
+    _assert_same_gaussians(resumed.avatar, full.avatar)
     for (n, a), (_, b) in zip(resumed.motion.named_parameters(), full.motion.named_parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0, msg=n)
     rows = [json.loads(x) for x in (tmp_path / "part" / "metrics.jsonl").read_text().splitlines()]
@@ -195,8 +206,7 @@ def test_quick_fast_speed_settings_train_and_resume_exactly(obama, tmp_path, mon
     del part
     resumed = Trainer(obama, tmp_path / "part", cfg, resume=True, progress=False)
     resumed.run()
-    for k in Avatar.PARAMS:
-        torch.testing.assert_close(getattr(resumed.avatar, k), getattr(full.avatar, k), rtol=0, atol=0)
+    _assert_same_gaussians(resumed.avatar, full.avatar)
 
 
 def _geometry_only_motion_gradient(dataset, tmp_path) -> torch.Tensor:
@@ -207,7 +217,7 @@ def _geometry_only_motion_gradient(dataset, tmp_path) -> torch.Tensor:
     with torch.no_grad():
         tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
     ids = tr.data.train_ids  # the frames train_step draws
-    batch = np.concatenate([[int(tr.rng.choice(ids))], tr.rng.choice(ids, cfg.loss.motion_batch - 1)])
+    batch = np.concatenate([[int(tr.rng.choice(ids, p=tr.frame_draw))], tr.rng.choice(ids, cfg.loss.motion_batch - 1)])
     _, total, _ = tr.motion_losses(batch)
     total.backward()
     return torch.cat([p.grad.flatten() for p in tr.motion.parameters() if p.grad is not None])
@@ -230,7 +240,7 @@ def test_tracked_render_share_renders_the_tracked_deformation_and_leaves_the_mot
             tr.motion.lip_decoder[-1].weight.normal_(0, 1e-3)
         replay = np.random.default_rng()
         replay.bit_generator.state = tr.rng.bit_generator.state
-        t = int(replay.choice(tr.data.train_ids))  # the frame train_step draws first
+        t = int(replay.choice(tr.data.train_ids, p=tr.frame_draw))  # the frame train_step draws first
         with torch.no_grad():
             img, _ = tr.render_frame(t, tr.data.residuals[t])
             tracked_psnr = psnr(img, tr.data.frame(t))
