@@ -6,6 +6,7 @@ pdgs-train, and the killed render left no partial mp4 (the retry wrote a whole o
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -73,15 +74,22 @@ transcript = "{SPEECH / 'mother.txt'}"
     train_log = (out / ".pdgs-batch" / "avatar.log").read_text()
     assert train_log.count("--- attempt") >= 2 and "--resume" in train_log.split("--- attempt")[-1].splitlines()[0]
 
-    # the same training, uninterrupted, without Ray
+    # the same training, uninterrupted, without Ray, on as many threads as the task had (1 CPU: a
+    # different thread count sums in another order, which changes the last bits)
     clean = tmp_path / "clean"
     code = "import sys\nfrom pdgs.trainer.cli import main\nsys.exit(main(sys.argv[1:]))"
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     done = subprocess.run([sys.executable, "-P", "-c", code, str(obama), "--out", str(clean), *TRAIN_ARGS],
-                          capture_output=True, text=True, timeout=900)
+                          capture_output=True, text=True, timeout=900, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     a = torch.load(clean / "checkpoint.pt", weights_only=False)
     b = torch.load(out / "avatar" / "checkpoint.pt", weights_only=False)
     assert a["step"] == b["step"] == 8
+    # what made them differs: the batch's run records its resume (trainer provenance), the rest is equal
+    pa, pb = a.pop("provenance", None), b.pop("provenance", None)
+    assert (pa is None) == (pb is None)
+    if pb is not None:
+        assert pb.get("resumed") and not pa.get("resumed")
     _assert_same(a, b)
 
     import imageio_ffmpeg
