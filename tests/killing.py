@@ -63,3 +63,23 @@ def kill_when(cmd: list[str], condition: Callable[[], bool], delay: float = 0.0,
 def leftovers(folder: Path) -> list[str]:
     """Hidden temporary names (pdgs.atomic's) anywhere under `folder`."""
     return sorted(str(p.relative_to(folder)) for p in Path(folder).rglob(".*"))
+
+
+def assert_same_state(a, b, where="checkpoint"):
+    """Two checkpoints (nested dicts, lists, tensors, plain values) equal bit for bit; the failing
+    key path in the message."""
+    import torch
+
+    assert type(a) is type(b), where
+    if isinstance(a, torch.Tensor):
+        assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same_state(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_state(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import torch
+from killing import assert_same_state
 from ray_env import need_ray_on_loopback, run_on_loopback
 
 from media import SPEECH
@@ -19,22 +20,6 @@ from media import SPEECH
 HERE = Path(__file__).resolve().parent
 TRAIN_ARGS = ["--resolution", "64", "--canonical-steps", "4", "--joint-steps", "4", "--checkpoint-every", "1",
               "--no-compile", "--quiet"]
-
-
-def _assert_same(a, b, where="checkpoint"):
-    assert type(a) is type(b), where
-    if isinstance(a, torch.Tensor):
-        assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for k in a:
-            _assert_same(a[k], b[k], f"{where}[{k!r}]")
-    elif isinstance(a, list | tuple):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _assert_same(x, y, f"{where}[{i}]")
-    else:
-        assert a == b, where
 
 
 def test_killed_worker_nodes_lose_nothing(obama, tmp_path):
@@ -90,7 +75,7 @@ transcript = "{SPEECH / 'mother.txt'}"
     assert (pa is None) == (pb is None)
     if pb is not None:
         assert pb.get("resumed") and not pa.get("resumed")
-    _assert_same(a, b)
+    assert_same_state(a, b)
 
     import imageio_ffmpeg
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import killing
 import torch
-from killing import kill_when, leftovers, python_cli, run
+from killing import assert_same_state, kill_when, leftovers, python_cli, run
 
 from media import FACE_VIDEO_30FPS, FACE_WAV
 
@@ -28,22 +28,6 @@ def _train(dataset: Path, out: Path) -> list[str]:
 def _rows(out: Path) -> int:
     path = out / "metrics.jsonl"
     return path.read_text().count("\n") if path.is_file() else 0
-
-
-def _assert_same(a, b, where="checkpoint"):
-    assert type(a) is type(b), where
-    if isinstance(a, torch.Tensor):
-        assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for k in a:
-            _assert_same(a[k], b[k], f"{where}[{k!r}]")
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _assert_same(x, y, f"{where}[{i}]")
-    else:
-        assert a == b, where
 
 
 def test_train_killed_mid_checkpoint_and_mid_step_resumes_bit_for_bit(obama, tmp_path):
@@ -80,7 +64,7 @@ def test_train_killed_mid_checkpoint_and_mid_step_resumes_bit_for_bit(obama, tmp
     assert pa["run"]["command"].startswith("pdgs-train ") and "resumed" not in pa
     assert all(r["command"].endswith("--resume") for r in pb.get("resumed", [])) and pb["seconds"] > 0
     assert pa["dataset"] == pb["dataset"]
-    _assert_same(a, b)
+    assert_same_state(a, b)
     steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps == list(range(1, 9))
     assert leftovers(out) == []  # the killed writes' temporary files are gone
