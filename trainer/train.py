@@ -211,8 +211,7 @@ class Trainer:
         A resumed run keeps the provenance of its checkpoint."""
         kept = (ckpt or {}).get("provenance") if init_from is None else None
         if kept is not None:
-            out = {**kept, "resumed": [*kept.get("resumed", []), made_by] if made_by else kept.get("resumed", [])}
-            return out
+            return {**kept, "resumed": [*kept.get("resumed", []), *([made_by] if made_by else [])]}
         manifest = self.ds.root / "dataset.json"
         return {"run": made_by, "seconds": 0.0, "init_from": str(init_from) if init_from else None,
                 "dataset": {"path": str(self.ds.root.resolve()), "manifest_sha256": sha256_file(manifest),
