@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pdgs.mouth_box import MOUTH_MARGIN
 
 
+# The class defaults are 3DGS's own schedule; the presets set theirs (TrainConfig.densify, PRESETS).
 @dataclass(frozen=True)
 class DensifyConfig:
     start: int = 500  # first step that densifies
@@ -27,6 +28,9 @@ class DensifyConfig:
 FUSIONS = ("gated", "concat", "none")
 
 
+# The class defaults leave each generalisation feature off: that is what a config saved before the
+# setting existed means (config.from_dict fills a missing key from here). The method's values are
+# TrainConfig.motion's below, which every preset uses.
 @dataclass(frozen=True)
 class MotionConfig:
     hidden: int = 128  # H: audio context size, and the gate's size

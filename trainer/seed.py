@@ -185,7 +185,7 @@ def seed_avatar(ds, cfg: SeedConfig, rng: np.random.Generator, frame: int | None
     op = np.clip(cat["opacity"], 1e-3, 1 - 1e-3)
 
     def t_(a, dtype=torch.float32):
-        return torch.as_tensor(np.asarray(a), dtype=dtype)
+        return torch.tensor(np.asarray(a), dtype=dtype)  # a copy: the dataset's arrays are read-only
 
     avatar = Avatar(t_(cat["means"]), t_(np.log(np.repeat(cat["scales"][:, None], 3, 1))), t_(quats),
                     t_(np.log(op / (1 - op))), t_(sh), t_(cat["group"], torch.int64),

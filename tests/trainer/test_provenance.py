@@ -15,9 +15,6 @@ from pdgs.bundle_format import read_manifest
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.parent for p in (REPO / "exported_models").glob("*/bundle.json"))
-# Shipped bundles not yet rebuilt by today's recipe: the test below fails for them (strict: a
-# rebuilt one must leave this list). The anchor's 71 s clip trains for over an hour on 2 cores.
-AWAITING_REBUILD = {"cnn_anchor": "made by the method before the one recipe (issue 45): not rebuilt yet"}
 # what a documented command may carry besides its inputs and outputs: no setting changes the method
 TRAIN_FLAGS = {"--out", "--live", "--quiet"}
 PREPARE_FLAGS = {"--out", "--audio", "--transcript", "--quiet"}
@@ -32,9 +29,7 @@ def test_the_shipped_bundles_are_found():
     assert {p.name for p in SHIPPED} >= {"obama", "andrew", "cnn_anchor", "obama_live"}
 
 
-@pytest.mark.parametrize("bundle", [
-    pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=AWAITING_REBUILD[p.name]))
-    if p.name in AWAITING_REBUILD else p for p in SHIPPED], ids=[p.name for p in SHIPPED])
+@pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_a_shipped_bundle_was_made_by_the_documented_commands_with_todays_defaults(bundle):
     """The recorded pdgs-prepare / pdgs-train / pdgs-export commands carry no setting (no --set,
     --preset, --seed, --init-from ...), the code was committed, and the recorded training config is
