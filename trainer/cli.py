@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("dataset", help="a dataset folder written by pdgs-prepare")
     ap.add_argument("--out", required=True, help="the run folder: checkpoint.pt, metrics.jsonl, preview/")
     ap.add_argument("--preset", choices=sorted(PRESETS),
-                    help="quick (default): 256 px, 2000 + 2000 steps, a 30 s clip in about 40 min on 2 CPU cores;"
+                    help="quick (default): 256 px, 2000 + 2000 steps, a 30 s clip in about 18 min on 2 CPU cores;"
                          " quick-fast: quick with approximate speed-ups (a little lower PSNR); standard: a GPU,"
                          " 512 px (prepare with --size 512), 10k + 10k steps; paper: a GPU, 512 px, 30k + 100k steps")
     ap.add_argument("--config", metavar="RUN/config.json",

@@ -209,7 +209,7 @@ class TrainConfig:
 LIVE_LOOKAHEAD, LIVE_PHONEME_LOOKAHEAD = 4, 2
 
 PRESETS = {
-    # The default: a 30 s clip at 256 px on a 2-core CPU in about 40 min (README, docs/training.md "Speed").
+    # The default: a 30 s clip at 256 px on a 2-core CPU in about 18 min (README, docs/training.md "Speed").
     # Exact speed-ups only (the same images and gradients up to summation order).
     "quick": TrainConfig(speed=SpeedConfig(shape_buckets=True)),
     # The quick preset with the approximate ones too: half size for the first 1000 Stage 1 steps,
