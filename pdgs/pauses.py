@@ -12,9 +12,8 @@ A person between two phrases keeps the face they pause with (some speakers part 
 one silent for longer closes the mouth. So in a pause the mouth eases to the speaker's pause face
 (the rest face, `rest_face` of the bundle: zero = the closed-lip neutral when the speaker has no
 pauses to learn it from); in a pause of SILENCE_FRAMES or more to the face the speaker holds in
-their own silences of REST_MIN_SECONDS or more (`silence_face` of the bundle: from the training
-video's own such silences, `rest_frames`, else zeros, the closed-lip neutral; a bundle of before
-without it: the pause face goes on); and in a pause of
+their own silences of REST_MIN_SECONDS or more (`silence_face` of the bundle, where the training
+video has such silences: `rest_frames`; else the pause face goes on); and in a pause of
 LONG_PAUSE_FRAMES or more to the closed neutral, by REST_EASE of the way per frame (offline starting
 before the speech resumes, as people open to speak; live as the quiet frames come).
 

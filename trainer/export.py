@@ -101,28 +101,28 @@ def static_follow(avatar: Avatar) -> np.ndarray:
 def write_tracks(path: Path, ds, torso: np.ndarray | None = None, head_pose: np.ndarray | None = None,
                  upper_face_gain: float = UPPER_FACE_GAIN) -> dict:
     """tracks.npz of the dataset: the playback tracks, the rest in pauses (trainer/rest_face.py: the
-    speaker's pause face from the training split, the silence face from its silences of a second or
-    more, zeros (the closed-lip neutral) where it has none, the mask of what rests), the motion model's gain
+    speaker's pause face from the training split, the silence face where the split has silences of
+    a second or more, the mask of what rests), the motion model's gain
     per vertex about the training split's mean deformation (`upper_face_gain` on the eyes and brows,
     trainer/rest_face.py), the blink shape
     (trainer/blink_shape.py) and the torso's motion torso [T, 3, 4] (trainer/torso.py; None: not
     written, the player holds the torso still). head_pose [T, 4, 4]: the run's refined poses
-    (trainer/head_track.py; None: the dataset's) -> {"pause_frames": n, "silence_frames": n (0: the
-    closed-lip neutral), "lid_closing_mm": of a full blink}."""
+    (trainer/head_track.py; None: the dataset's) -> {"pause_frames": n, "silence_frames": n (0: no
+    silence face), "lid_closing_mm": of a full blink}."""
     train = ds.train_ids
     face, info = pause_face_of(ds.residuals, ds.audio(), train)
     silence, silence_info = silence_face_of(ds.residuals, ds.phone_intervals, ds.fps, train)
     blink, blink_info = blink_shape_of(ds.residuals, ds.blink, train, ds.neutral)
     extra = {} if torso is None else {"torso_motion": as_motion(torso).astype(np.float32)}
-    if silence is None:  # no silence of a second to learn it from: the mouth closes (the closed-lip neutral)
-        silence = np.zeros_like(face)
+    if silence is not None:
+        extra["silence_face"] = silence
     head_pose = ds.head_pose if head_pose is None else head_pose
     mask = rest_mask_of(ds.neutral)
     np.savez(path, head_pose=np.asarray(head_pose, np.float32), blink=np.asarray(ds.blink, np.float32),
              train_frames=np.array([train[0], train[-1] + 1], np.int64), rest_face=face,
              rest_mask=mask, motion_gain=motion_gain_of(mask, upper_face_gain),
              motion_mean=motion_mean_of(ds.residuals, train), blink_shape=blink,
-             blink_mean=np.float32(blink_info["blink_mean"]), silence_face=silence, **extra)
+             blink_mean=np.float32(blink_info["blink_mean"]), **extra)
     return {"pause_frames": info["frames"], "silence_frames": silence_info["frames"],
             "lid_closing_mm": blink_info["lid_closing_mm"]}
 

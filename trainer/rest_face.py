@@ -46,7 +46,7 @@ def silence_face_of(residuals: np.ndarray, intervals, fps: float, frames: np.nda
     """-> (silence_face [V, 3] float32 or None, {"frames": how many made it}): the mean tracked motion
     over the frames of `frames` inside the phone track's silences of a second or more, their ends left
     out (pdgs.pauses.rest_frames: where pdgs-eval measures the speaker's rest gap); None with fewer
-    than MIN_FRAMES of them (the export then writes zeros: the closed-lip neutral). A speaker
+    than MIN_FRAMES of them (the player then holds the pause face in such silences too). A speaker
     may breathe through parted lips between phrases and close them when silent for longer
     (docs/training.md "The silence face")."""
     residuals = np.asarray(residuals)

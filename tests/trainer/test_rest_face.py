@@ -121,8 +121,7 @@ def test_export_writes_the_rest_and_a_bundle_of_before_plays_without_it(tiny_bun
     assert tracks["motion_gain"].min() == UPPER_FACE_GAIN and tracks["motion_gain"].max() == 1
     np.testing.assert_allclose(tracks["motion_mean"], np.asarray(ds.residuals)[ds.train_ids].mean(0), atol=1e-7)
     silence, _ = silence_face_of(ds.residuals, ds.phone_intervals, ds.fps, ds.train_ids)
-    assert silence is None  # this clip has no training silence of a second: the mouth closes in one
-    np.testing.assert_array_equal(tracks["silence_face"], np.zeros_like(tracks["rest_face"]))
+    assert silence is None and "silence_face" not in tracks  # this clip has no training silence of a second
 
     old = tmp_path / "old"
     shutil.copytree(bundle, old)
