@@ -110,6 +110,17 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
     return cfg
 
 
+# The flags that choose settings (what resolve_config reads); the others (--device, --quiet, ...) do not.
+SETTING_FLAGS = ("preset", "config", "fusion", "live", "lookahead", "phoneme_lookahead", "lpips_weights",
+                 "canonical_steps", "joint_steps", "resolution", "seed", "checkpoint_every", "no_compile",
+                 "original_schedule", "settings")
+
+
+def settings_given(args: argparse.Namespace) -> bool:
+    """Whether the command line chose any setting (so a --resume must check them against the run's)."""
+    return any(getattr(args, name) not in (None, False, []) for name in SETTING_FLAGS)
+
+
 def _run(args: argparse.Namespace) -> int:
     import torch  # noqa: F401  (a clear message below when the trainer's extra is missing)
 
@@ -119,7 +130,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = resolve_config(args)
     trainer = Trainer(args.dataset, args.out, cfg, device=args.device, lpips_weights=args.lpips_weights,
                       resume=args.resume, progress=not args.quiet, init_from=args.init_from,
-                      made_by=record("pdgs-train", args.argv))
+                      made_by=record("pdgs-train", args.argv), settings_given=settings_given(args))
     last = trainer.run()
     print(f"pdgs-train: done: step {last.get('step')}, {last.get('gaussians')} Gaussians, "
           f"train PSNR {last.get('psnr', float('nan')):.2f} dB -> {args.out}")

@@ -239,6 +239,15 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
+def differences(cfg: TrainConfig, other: TrainConfig) -> list[str]:
+    """The settings in which cfg differs from other, as "motion.lookahead=4 (not None)", in field order."""
+    def flat(d, head=""):
+        for k, v in d.items():
+            yield from flat(v, f"{head}{k}.") if isinstance(v, dict) else [(head + k, v)]
+    theirs = dict(flat(to_dict(other)))
+    return [f"{k}={v} (not {theirs[k]})" for k, v in flat(to_dict(cfg)) if theirs[k] != v]
+
+
 SECTIONS = {"seeding": SeedConfig, "loss": LossConfig, "optim": OptimConfig, "densify": DensifyConfig,
             "motion": MotionConfig, "speed": SpeedConfig}
 

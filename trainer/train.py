@@ -22,7 +22,7 @@ from pdgs.png import write_png
 from pdgs.torso_motion import as_motion, identity_track
 from pdgs.trainer.avatar import Avatar
 from pdgs.trainer.checkpoint import FILENAME, load_checkpoint, save_checkpoint
-from pdgs.trainer.config import TrainConfig, from_dict, to_dict
+from pdgs.trainer.config import TrainConfig, differences, from_dict, to_dict
 from pdgs.trainer.data import TrainingData
 from pdgs.trainer.densify import Densifier
 from pdgs.trainer.head_track import centre_shift, corrected_poses, head_mask
@@ -88,8 +88,9 @@ class Trainer:
 
     def __init__(self, dataset: str | Path, out_dir: str | Path, cfg: TrainConfig, device: str | None = None,
                  lpips_weights: list[str] | None = None, resume: bool = False, progress: bool = True,
-                 init_from: str | Path | None = None, made_by: dict | None = None):
-        """init_from: a Stage 1 checkpoint (e.g. RUN/checkpoint_stage1.pt) to start Stage 2 from,
+                 init_from: str | Path | None = None, made_by: dict | None = None, settings_given: bool = False):
+        """settings_given (with resume): the command set settings of its own; they must be the run's
+        (a resume never changes the method halfway), else one line naming them. init_from: a Stage 1 checkpoint (e.g. RUN/checkpoint_stage1.pt) to start Stage 2 from,
         with a fresh motion generator of this config's fusion: the ablation's shared canonical avatar.
         made_by: the command's provenance (pdgs.provenance.record), kept with the run (`provenance`)."""
         self.out = Path(out_dir)
@@ -100,7 +101,11 @@ class Trainer:
             if not (self.out / FILENAME).exists():
                 raise PdgsError(f"{self.out}: --resume given but there is no {FILENAME} to resume from")
             ckpt = load_checkpoint(self.out / FILENAME, map_location=self.device)
-            cfg = _config_of(ckpt, self.out / FILENAME)
+            stored = _config_of(ckpt, self.out / FILENAME)
+            if settings_given and cfg != stored:
+                raise PdgsError(f"{self.out}: --resume goes on with the run's own settings, and this command's "
+                                f"differ: {', '.join(differences(cfg, stored))} (drop them, or train into a new --out)")
+            cfg = stored
             dataset = ckpt["dataset"]
         elif init_from is not None:
             ckpt = load_checkpoint(init_from, map_location=self.device)

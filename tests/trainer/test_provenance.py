@@ -90,6 +90,35 @@ def test_resuming_a_run_of_removed_settings_is_one_line(tiny_bundle, tmp_path, c
     assert len(err) == 1 and "loss.gate_weight" in err[0] and "older version" in err[0], err
 
 
+def test_resuming_with_other_settings_is_one_line_and_the_same_ones_are_allowed(tiny_bundle, tmp_path, capsys):
+    """A --resume never changes the method halfway: a flag or --set that differs from the run's own
+    settings is refused before anything is written, naming it; the run's own settings pass."""
+    from pdgs.trainer.checkpoint import load_checkpoint, save_checkpoint
+    from pdgs.trainer.cli import build_parser, main, resolve_config, settings_given
+    from pdgs.trainer.config import differences, from_dict, with_overrides
+
+    run, _ = tiny_bundle
+    state = load_checkpoint(run / "checkpoint.pt")
+    copy = tmp_path / "run"
+    copy.mkdir()
+    save_checkpoint(copy / "checkpoint.pt", state)
+    before = sorted(p.name for p in copy.iterdir())
+    mouth = from_dict(state["config"]).loss.mouth_weight
+    assert main([state["dataset"], "--out", str(copy), "--resume", "--quiet", "--set",
+                 f"loss.mouth_weight={mouth + 1}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"loss.mouth_weight={mouth + 1} (not {mouth})" in err[0] and "--resume" in err[0], err
+    assert sorted(p.name for p in copy.iterdir()) == before  # nothing written
+
+    args = build_parser().parse_args(["DS", "--out", "R", "--resume", "--quiet", "--device", "cpu"])
+    assert not settings_given(args)  # a bare --resume takes the run's settings, whatever they are
+    args = build_parser().parse_args(["DS", "--out", "R", "--resume", "--live"])
+    assert settings_given(args) and resolve_config(args).motion.lookahead == 4
+    cfg = from_dict(state["config"])
+    assert differences(cfg, cfg) == []
+    assert differences(with_overrides(cfg, seed=cfg.seed + 1), cfg) == [f"seed={cfg.seed + 1} (not {cfg.seed})"]
+
+
 def test_a_run_without_provenance_is_exported_with_what_it_lacks_said(tiny_bundle, tmp_path, capsys):
     from pdgs.trainer.checkpoint import load_checkpoint, save_checkpoint
     from pdgs.trainer.export import export_bundle
