@@ -90,7 +90,8 @@ class Trainer:
                  lpips_weights: list[str] | None = None, resume: bool = False, progress: bool = True,
                  init_from: str | Path | None = None, made_by: dict | None = None, settings_given: bool = False):
         """settings_given (with resume): the command set settings of its own; they must be the run's
-        (a resume never changes the method halfway), else one line naming them. init_from: a Stage 1 checkpoint (e.g. RUN/checkpoint_stage1.pt) to start Stage 2 from,
+        (a resume never changes the method halfway), else one line naming them.
+        init_from: a Stage 1 checkpoint (e.g. RUN/checkpoint_stage1.pt) to start Stage 2 from,
         with a fresh motion generator of this config's fusion: the ablation's shared canonical avatar.
         made_by: the command's provenance (pdgs.provenance.record), kept with the run (`provenance`)."""
         self.out = Path(out_dir)
