@@ -3,10 +3,11 @@
 (also the coarse early Stage 1 and the Stage 2 face region), in one run.
 
     .venv/bin/python benchmarks/train.py /tmp/obama_ds [--steps 200] [--warmup 10] [--block 10] [--threads N]
-        [--variants baseline quick quick-fast quick-1thread]
+        [--variants baseline quick quick-fast quick-1thread quick-eager]
 
 quick-1thread is the quick preset with `speed.threads=1` (torch's intra-op pool of one thread), the
-others at torch's default (the cores).
+others at torch's default (the cores); quick-eager is the quick preset without torch.compile
+(`--no-compile`).
 
 Each variant runs in a process of its own with an empty inductor cache (both compile from cold) on
 the dataset at the quick preset's settings; they take turns, a block of steps each, so that a
@@ -38,8 +39,9 @@ import tempfile
 import time
 
 VARIANTS = ("baseline", "quick", "quick-fast")  # baseline: the quick preset's original schedule
-# more, by --variants: the quick preset at one torch thread (speed.threads=1), the others at torch's default
-EXTRA_VARIANTS = ("quick-1thread",)
+# more, by --variants: the quick preset at one torch thread (speed.threads=1), the others at torch's
+# default; the quick preset without torch.compile
+EXTRA_VARIANTS = ("quick-1thread", "quick-eager")
 PRESET_PREVIEW_EVERY = PRESET_CHECKPOINT_EVERY = 250  # the quick preset's, read in _config
 RAMP_END = 1000  # the step by which a real quick run reaches its Gaussian budget (assumed)
 
@@ -49,13 +51,15 @@ def _config(variant: str):
     inside the timed phases (they are timed on their own)."""
     from pdgs.trainer.config import PRESETS, SpeedConfig
 
-    cfg = PRESETS["quick" if variant in ("baseline", "quick-1thread") else variant]
+    cfg = PRESETS["quick" if variant in ("baseline", *EXTRA_VARIANTS) else variant]
     global PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY
     PRESET_PREVIEW_EVERY, PRESET_CHECKPOINT_EVERY = cfg.preview_every, cfg.checkpoint_every
     if variant == "baseline":
         cfg = dataclasses.replace(cfg, speed=SpeedConfig())
     elif variant == "quick-1thread":
         cfg = dataclasses.replace(cfg, speed=dataclasses.replace(cfg.speed, threads=1))
+    elif variant == "quick-eager":
+        cfg = dataclasses.replace(cfg, compile=False)
     return dataclasses.replace(cfg, preview_every=10**9, checkpoint_every=10**9)
 
 
@@ -275,7 +279,7 @@ def main() -> None:
     print("|---|---|" + "---|" * len(others))
     for k in ("stage1_s", "stage2_s", "compile_s", "previews_checkpoints_s", "total_s"):
         pa = proj["baseline"][k]
-        cells = [f"{proj[v][k]:.0f} ({pa / proj[v][k]:.2f}x)" if proj[v][k] > 0 else "0" for v in others]
+        cells = [f"{proj[v][k]:.0f} ({pa / proj[v][k]:.2f}x)" if proj[v][k] >= 0.5 else "0" for v in others]
         print(f"| {k[:-2]} | {pa:.0f} | " + " | ".join(cells) + " |")
     print("\nCompile time: the first compile and every recompile inside the timed phases.")
 

@@ -164,7 +164,7 @@ class TrainConfig:
     joint_steps: int = 2000  # Stage 2: the motion generator trained jointly with the Gaussians
     window: int = 16  # frames of context on each side of a frame fed to the motion generator
     seed: int = 0
-    compile: bool = True  # torch.compile the rasterizer's per-chunk kernels (CPU: about 1.4x)
+    compile: bool = True  # torch.compile the rasterizer's per-chunk kernels (CPU: a quick run 1.16x)
     log_every: int = 10  # steps between metrics lines
     preview_every: int = 250  # steps between preview images
     checkpoint_every: int = 250  # steps between checkpoints

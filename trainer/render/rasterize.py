@@ -133,8 +133,9 @@ def _without_duck_sizing(fn):
 
 
 def use_compiled_kernels(enabled: bool = True, shape_buckets: bool = False) -> None:
-    """Run the per-chunk math through torch.compile (dynamic shapes): about 2x faster on the CPU
-    after 20-30 s of compilation, so worth it for training, not for a few renders.
+    """Run the per-chunk math through torch.compile (dynamic shapes): a training step about 1.25x
+    faster on the CPU after about 40 s of compilation (`benchmarks/train.py --variants baseline quick
+    quick-eager`), so worth it for training, not for a few renders.
     shape_buckets (with render(shape_buckets=True)): no duck sizing, so that the kernels compile
     once per mode (with and without gradients) whatever the chunk shapes; and the per-pair test
     of the tile intersection compiled too."""
