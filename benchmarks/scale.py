@@ -126,15 +126,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if os.environ.get(INSIDE) != "1":
         from pdgs.scale.local_cluster import loopback_available, loopback_command
+        from pdgs.scale.ray_waits import AGENT_WAIT, SERVE_WAITS
 
         why = loopback_available()
         if why:
             print(f"scale.py: {why}", file=sys.stderr)
             return 2
-        env = dict(os.environ, **{INSIDE: "1", "RAY_USAGE_STATS_ENABLED": "0",
-                                  "RAY_agent_register_timeout_ms": "120000",
-                                  "RAY_SERVE_PROXY_READY_CHECK_TIMEOUT_S": "120",
-                                  "RAY_SERVE_QUEUE_LENGTH_RESPONSE_DEADLINE_S": "5"})
+        env = dict(os.environ, **{INSIDE: "1", "RAY_USAGE_STATS_ENABLED": "0"}, **AGENT_WAIT, **SERVE_WAITS)
         return subprocess.run(loopback_command([sys.executable, "-P", __file__, *(argv or sys.argv[1:])]),
                               env=env).returncode
     bundle = args.bundle.resolve()

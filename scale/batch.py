@@ -13,6 +13,7 @@ from pathlib import Path
 from pdgs.errors import PdgsError, error_line, exit_code_of
 from pdgs.scale.manifest import Item, Manifest, load_manifest
 from pdgs.scale.progress import Progress, Status
+from pdgs.scale.ray_waits import AGENT_WAIT, set_defaults
 from pdgs.scale.work import (
     COMMANDS,
     SUMMARY,
@@ -78,8 +79,7 @@ def _check_reachable(address: str) -> None:
 def _connect(ray, address: str | None, num_cpus: int | None) -> str:
     quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
     if address is None:
-        # the raylet waits 30 s for its agents to start, which a loaded machine can take longer than
-        os.environ.setdefault("RAY_agent_register_timeout_ms", "120000")
+        set_defaults(AGENT_WAIT)
         ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
                  object_store_memory=128 * 2**20, **quiet)
         return "local"

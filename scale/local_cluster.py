@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from pdgs.scale.ray_waits import AGENT_WAIT
+
 
 def loopback_command(cmd: list[str]) -> list[str]:
     """`cmd` in a new network namespace with only the loopback device, up (needs root or user namespaces)."""
@@ -104,11 +106,9 @@ class LocalCluster:
         self.timeout = start_timeout_s
         self.nodes: list[Node] = []
         self._ray = str(Path(sys.executable).with_name("ray"))
-        # lost nodes are noticed in about a second instead of Ray's 30 s default; a loaded machine
-        # starts a node's agents in more than the raylet's default wait
+        # lost nodes are noticed in about a second instead of Ray's 30 s default
         self.env = dict(os.environ, RAY_health_check_period_ms="500", RAY_health_check_timeout_ms="1000",
-                        RAY_health_check_failure_threshold="3", RAY_USAGE_STATS_ENABLED="0",
-                        RAY_agent_register_timeout_ms="120000")
+                        RAY_health_check_failure_threshold="3", RAY_USAGE_STATS_ENABLED="0", **AGENT_WAIT)
 
     def _start(self, args: list[str]) -> None:
         subprocess.run([self._ray, "start", *args, "--disable-usage-stats"], check=True, env=self.env,

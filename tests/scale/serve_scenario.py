@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 from pdgs.scale.local_cluster import free_port
+from pdgs.scale.ray_waits import AGENT_WAIT, SERVE_WAITS, set_defaults
 from pdgs.scale.serve_app import HEADER, build
 
 CHUNK = 1600  # 0.1 s of 16 kHz samples a message
@@ -91,12 +92,8 @@ async def scenario(pcm: bytes, port: int, kill) -> dict:
 
 
 def main(bundle: str, audio: str, result: str) -> int:
-    # a loaded 2-core machine starts Serve's proxy in more than its default 5 s readiness check
-    for var in ("RAY_SERVE_PROXY_READY_CHECK_TIMEOUT_S", "RAY_SERVE_PROXY_HEALTH_CHECK_TIMEOUT_S"):
-        os.environ.setdefault(var, "120")
-    os.environ.setdefault("RAY_agent_register_timeout_ms", "120000")
-    # Serve's router asks each replica for its queue length within 0.1 s, which a loaded machine misses
-    os.environ.setdefault("RAY_SERVE_QUEUE_LENGTH_RESPONSE_DEADLINE_S", "5")
+    # pdgs.scale.ray_waits; the proxy's health check too (a loaded machine answers it late)
+    set_defaults({**AGENT_WAIT, **SERVE_WAITS, "RAY_SERVE_PROXY_HEALTH_CHECK_TIMEOUT_S": "120"})
     import ray
     from ray import serve
 
