@@ -110,15 +110,15 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
     return cfg
 
 
-# The flags that choose settings (what resolve_config reads); the others (--device, --quiet, ...) do not.
-SETTING_FLAGS = ("preset", "config", "fusion", "live", "lookahead", "phoneme_lookahead", "lpips_weights",
-                 "canonical_steps", "joint_steps", "resolution", "seed", "checkpoint_every", "no_compile",
-                 "original_schedule", "settings")
+# The arguments that choose no setting; every other flag does (what resolve_config reads).
+RUN_ARGUMENTS = ("dataset", "out", "device", "resume", "init_from", "quiet", "argv")
 
 
 def settings_given(args: argparse.Namespace) -> bool:
-    """Whether the command line chose any setting (so a --resume must check them against the run's)."""
-    return any(getattr(args, name) not in (None, False, []) for name in SETTING_FLAGS)
+    """Whether the command line gave any setting flag (so a --resume must check them against the run's):
+    one whose value is not what the bare command (`DATASET --out RUN`) parses to."""
+    bare = vars(build_parser().parse_args([args.dataset, "--out", args.out]))
+    return any(v != bare[k] for k, v in vars(args).items() if k not in RUN_ARGUMENTS)
 
 
 def _run(args: argparse.Namespace) -> int:
